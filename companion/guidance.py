@@ -1,0 +1,83 @@
+"""One guidance update (pure): geometry -> law -> bank command.
+
+The shared last step of every law turns the lateral acceleration into a bank command,
+phi = atan(a / g) (the exact form of the paper's eq. 16, which prints the small-angle one),
+clamped to the bank limit and slew-limited. Bank is positive to the right (radians).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from companion.laws import Law
+from companion.path import Mission, PathError, track_mission
+from companion.units import GRAVITY_M_S2
+
+
+@dataclass(frozen=True, slots=True)
+class BankLimits:
+    """limit_rad: the bank limit (>0); slew_rad_s: the largest bank-command rate (<=0: none)."""
+
+    limit_rad: float = math.radians(35.0)
+    slew_rad_s: float = math.radians(60.0)
+
+
+def bank_command(accel_m_s2: float, prev_bank_rad: float, dt_s: float, limits: BankLimits) -> float:
+    """phi = atan(a/g), clamped to +/-limit and moved from ``prev_bank_rad`` by at most
+    slew * dt. A non-finite demand is treated as wings level; the result is always finite and
+    within the limit."""
+    # Conditionals rather than min()/max(): this runs on every telemetry update.
+    lim = limits.limit_rad
+    prev = prev_bank_rad if prev_bank_rad == prev_bank_rad else 0.0  # NaN -> 0
+    if prev > lim:
+        prev = lim
+    elif prev < -lim:
+        prev = -lim
+    phi = math.atan(accel_m_s2 / GRAVITY_M_S2) if math.isfinite(accel_m_s2) else 0.0
+    if phi > lim:
+        phi = lim
+    elif phi < -lim:
+        phi = -lim
+    slew = limits.slew_rad_s
+    if slew > 0.0:
+        step = slew * dt_s if dt_s > 0.0 and dt_s < math.inf else 0.0
+        if phi > prev + step:
+            phi = prev + step
+        elif phi < prev - step:
+            phi = prev - step
+    return phi
+
+
+class GuidanceResult(NamedTuple):
+    """error: the tracking state (its leg_index is the new active leg); accel_m_s2: the law's
+    demand (+ right); bank_cmd_rad: the command to send; memory: the law state to hand back;
+    q1: the LQR weight in force (nan for other laws)."""
+
+    error: PathError
+    accel_m_s2: float
+    bank_cmd_rad: float
+    memory: float
+    q1: float
+
+
+def guidance_update(
+    mission: Mission,
+    active_index: int,
+    north_m: float,
+    east_m: float,
+    v_n_m_s: float,
+    v_e_m_s: float,
+    law: Law,
+    memory: float,
+    prev_bank_rad: float,
+    dt_s: float,
+    limits: BankLimits,
+) -> GuidanceResult:
+    """Track the mission from the vehicle's NED position and ground velocity, run the law and
+    shape the bank command. All inputs are arguments; nothing is read from a clock."""
+    err = track_mission(mission, active_index, north_m, east_m, v_n_m_s, v_e_m_s)
+    out = law.step(err, memory, dt_s)
+    bank = bank_command(out.accel_m_s2, prev_bank_rad, dt_s, limits)
+    return GuidanceResult(err, out.accel_m_s2, bank, out.memory, out.q1)

@@ -1,0 +1,82 @@
+"""PNG figures (matplotlib, Agg). Imported only by the commands that draw: never by
+``companion run``. Degrees and metres at this edge; east to the right, north up."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from companion.path import Line, Mission, Orbit  # noqa: E402
+
+
+def path_polyline(mission: Mission) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(east, north) arrays for each segment, for drawing."""
+    out = []
+    for seg in mission.segments:
+        if isinstance(seg, Line):
+            out.append((np.array([seg.e1_m, seg.e2_m]), np.array([seg.n1_m, seg.n2_m])))
+        elif isinstance(seg, Orbit):
+            a = np.linspace(0.0, 2.0 * np.pi, 361)
+            out.append((seg.centre_e_m + seg.radius_m * np.sin(a),
+                        seg.centre_n_m + seg.radius_m * np.cos(a)))
+    return out
+
+
+def _draw_path(ax: plt.Axes, mission: Mission) -> None:
+    for i, (e, n) in enumerate(path_polyline(mission)):
+        ax.plot(e, n, "k--", lw=1.0, label="path" if i == 0 else None)
+
+
+def ground_track(
+    path: Path, mission: Mission, tracks: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    title: str, zoom_to_tracks: bool = False,
+) -> None:
+    """tracks: (label, north_m, east_m)."""
+    fig, ax = plt.subplots(figsize=(7, 6))
+    _draw_path(ax, mission)
+    for label, n, e in tracks:
+        ax.plot(e, n, lw=1.2, label=label)
+        ax.plot(e[:1], n[:1], "o", ms=4, color=ax.lines[-1].get_color())
+    if zoom_to_tracks and tracks:
+        alln = np.concatenate([t[1] for t in tracks])
+        alle = np.concatenate([t[2] for t in tracks])
+        pad = 0.1 * max(np.ptp(alln), np.ptp(alle), 100.0)
+        ax.set_xlim(alle.min() - pad, alle.max() + pad)
+        ax.set_ylim(alln.min() - pad, alln.max() + pad)
+    ax.set_aspect("equal", adjustable="box" if zoom_to_tracks else "datalim")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def time_series(
+    path: Path, series: Sequence[tuple[str, np.ndarray, np.ndarray]], ylabel: str, title: str,
+    ylim: tuple[float, float] | None = None, band: float | None = None,
+) -> None:
+    """series: (label, t_s, values)."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for label, t, y in series:
+        ax.plot(t, y, lw=1.1, label=label)
+    if band is not None:
+        ax.axhspan(-band, band, color="g", alpha=0.08, label=f"+/-{band:g} m")
+    if ylim:
+        ax.set_ylim(*ylim)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

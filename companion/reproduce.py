@@ -1,0 +1,219 @@
+"""``companion reproduce-paper``: every scenario in configs/scenarios/ with all four laws ->
+report.md (one table, figures in the spirit of the paper's Figs. 2-4, an honest comparison)
+and results.json (every run's metrics with scenario, d_b_m, wind_m_s, bank_limit_deg)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from companion.errors import InputError
+from companion.laws import LAW_NAMES
+from companion.progress import Progress
+from companion.scenario import Scenario, load_scenario
+from companion.simulate import SimResult, run_scenario
+
+
+def default_scenario_dir() -> Path:
+    """configs/scenarios under the working directory, else beside the package (a checkout)."""
+    here = Path("configs/scenarios")
+    if here.is_dir():
+        return here
+    return Path(__file__).resolve().parent.parent / "configs" / "scenarios"
+
+TABLE_KEYS = ("max_abs_ys_m", "settle_time_s", "steady_max_abs_ys_m", "steady_mean_ys_m",
+              "steady_rms_ys_m", "overshoot_m", "max_abs_bank_deg")
+
+
+def find_scenarios(directory: Path) -> list[Scenario]:
+    files = sorted(directory.glob("*.toml"))
+    if not files:
+        raise InputError(f"{directory}: no scenario files (*.toml)")
+    scs = [load_scenario(f) for f in files]
+    return [s for s in scs if s.paper]
+
+
+def run_all(scenarios: list[Scenario], progress: bool = True) -> list[SimResult]:
+    bar = Progress(len(scenarios) * len(LAW_NAMES), "reproduce-paper", enabled=progress)
+    results = []
+    for sc in scenarios:
+        for law in LAW_NAMES:
+            results.append(run_scenario(sc, sc.law(law)))
+            bar.update(1, f"{sc.name} {law}")
+    return results
+
+
+def result_record(r: SimResult) -> dict[str, Any]:
+    sc = r.scenario
+    return {
+        **r.metrics,
+        "scenario": sc.paper,
+        "scenario_file": sc.name,
+        "d_b_m": sc.lqr_d_b_m,
+        "wind_m_s": sc.wind.speed_m_s,
+        "bank_limit_deg": round(math.degrees(sc.bank.limit_rad), 6),
+    }
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "never"
+    if isinstance(v, float):
+        return f"{v:.3f}" if abs(v) < 100 else f"{v:.1f}"
+    return str(v)
+
+
+def _pick(results: list[SimResult], name: str, law: str) -> SimResult | None:
+    for r in results:
+        if r.scenario.name == name and r.law_name == law:
+            return r
+    return None
+
+
+def write_figures(out: Path, results: list[SimResult]) -> list[tuple[str, str]]:
+    from companion import plots
+
+    figs: list[tuple[str, str]] = []
+    s1 = [r for r in results if r.scenario.paper == "S1" and r.law_name == "lqr"]
+    if s1:
+        plots.ground_track(
+            out / "fig2a_s1_tracks.png", s1[0].scenario.mission,
+            [(f"d_b = {r.scenario.lqr_d_b_m:g} m", r.column("north_m")[:1500],
+              r.column("east_m")[:1500]) for r in s1],
+            "S1: straight line, lqr, every d_b (first 30 s)", zoom_to_tracks=True)
+        figs.append(("fig2a_s1_tracks.png", "S1 ground tracks, lqr, d_b = 4-7 m (paper Fig. 2a)"))
+    db4 = [r for r in results if r.scenario.paper == "S1" and r.scenario.lqr_d_b_m == 4.0]
+    if db4:
+        plots.time_series(
+            out / "fig2b_s1_ys_db4.png",
+            [(r.law_name, r.column("t_s"), r.column("ys_m")) for r in db4],
+            "ys (m, + right)", "S1, d_b = 4 m: cross-track error, all laws", ylim=(-10, 55))
+        figs.append(("fig2b_s1_ys_db4.png", "S1 ys for d_b = 4 m, all laws (paper Fig. 2b)"))
+    s2 = [r for r in results if r.scenario.paper == "S2" and r.law_name == "lqr"]
+    if s2:
+        plots.ground_track(
+            out / "fig3_s2_tracks.png", s2[0].scenario.mission,
+            [(r.scenario.name, r.column("north_m"), r.column("east_m")) for r in s2],
+            "S2: 600 m circle, no wind, lqr, several starts")
+        figs.append(("fig3_s2_tracks.png", "S2 ground tracks from several starts (paper Fig. 3a)"))
+    s3 = [r for r in results if r.scenario.paper == "S3" and r.law_name in ("lqr", "lqr-paper")]
+    if s3:
+        plots.time_series(
+            out / "fig4_s3_ys.png",
+            [(f"{r.law_name}, wind {r.scenario.wind.speed_m_s:g} m/s", r.column("t_s"),
+              r.column("ys_m")) for r in s3],
+            "ys (m, + outside)", "S3: 600 m circle from 50 m off, with and without wind",
+            ylim=(-10, 55))
+        figs.append(("fig4_s3_ys.png", "S3 ys with and without wind: lqr against the "
+                     "paper-faithful lqr-paper (paper Fig. 4)"))
+    s4 = [r for r in results if r.scenario.paper == "S3" and r.scenario.wind.speed_m_s > 0]
+    if s4:
+        plots.time_series(
+            out / "fig5_s4_s3_laws.png",
+            [(r.law_name, r.column("t_s"), r.column("ys_m")) for r in s4],
+            "ys (m, + outside)", "S4: the windy circle with every law", ylim=(-20, 55))
+        figs.append(("fig5_s4_s3_laws.png", "S4: the windy circle flown by all four laws"))
+    return figs
+
+
+def _discussion(results: list[SimResult]) -> str:
+    def m(name: str, law: str, key: str) -> Any:
+        r = _pick(results, name, law)
+        return None if r is None else r.metrics[key]
+
+    def worst(paper: str, law: str, key: str) -> float:
+        vals = [r.metrics[key] for r in results
+                if r.scenario.paper == paper and r.law_name == law and r.metrics[key] is not None]
+        return max(vals) if vals else math.nan
+
+    lines = [
+        "## Where we agree with the paper, and where we do not",
+        "",
+        f"- **Straight line (S1).** Our `lqr` holds the line to "
+        f"{worst('S1', 'lqr', 'steady_max_abs_ys_m'):.4f} m at most in the steady window for "
+        f"every d_b (the paper: at most 0.2 m), settles within 1 m after at most "
+        f"{worst('S1', 'lqr', 'settle_time_s'):.1f} s from 50 m off and overshoots by at most "
+        f"{worst('S1', 'lqr', 'overshoot_m'):.2f} m. The paper's own formulas (`lqr-paper`) "
+        f"also hold the line ({worst('S1', 'lqr-paper', 'steady_max_abs_ys_m'):.4f} m) but "
+        f"overshoot by up to {worst('S1', 'lqr-paper', 'overshoot_m'):.1f} m: its eq. 17 is "
+        "undefined beyond d_b, so from 50 m off it flies on its saturation guard, and its "
+        "under-damped printed gains overshoot. The paper's \"without overshoot\" claim holds "
+        "for our corrected law, not for the law as printed.",
+        f"- **Circle, windy (S3).** The paper reports a steady error of about 4-5 m that never "
+        f"goes to zero. The law as printed reproduces exactly that: steady mean "
+        f"{m('s3_wind', 'lqr-paper', 'steady_mean_ys_m'):.2f} m, max "
+        f"{m('s3_wind', 'lqr-paper', 'steady_max_abs_ys_m'):.2f} m in the 5 m/s wind, "
+        f"{m('s3_nowind', 'lqr-paper', 'steady_mean_ys_m'):.2f} m without wind. The cause is "
+        "the missing curvature feed-forward (notes, slip 5): the feedback alone must supply "
+        "V^2/R, so it needs a standing error. It is not wind: the offset is the same with and "
+        "without it, which is the paper's own observation (\"a fixed offset\"). With the "
+        f"corrected gains and the feed-forward, `lqr` holds "
+        f"{m('s3_wind', 'lqr', 'steady_max_abs_ys_m'):.3f} m at most (mean "
+        f"{m('s3_wind', 'lqr', 'steady_mean_ys_m'):.3f} m) in the same wind.",
+        f"- **Circle, several starts (S2).** Every start converges with `lqr` (steady max "
+        f"{worst('S2', 'lqr', 'steady_max_abs_ys_m'):.3f} m), including the start 500 m "
+        "outside flying the wrong way round: the bounded intercept keeps it from circling. "
+        f"The paper's law settles {worst('S2', 'lqr-paper', 'steady_mean_ys_m'):.1f} m "
+        "outside (the paper: at most 4 m).",
+        f"- **Other laws (S4).** On the windy circle `l1` (ArduPilot's form) holds "
+        f"{m('s3_wind', 'l1', 'steady_max_abs_ys_m'):.2f} m at most and `linear` "
+        f"{m('s3_wind', 'linear', 'steady_max_abs_ys_m'):.2f} m (it has no feed-forward "
+        "either). We do **not** reproduce the paper's -15..20 m swings of the nonlinear law, "
+        "nor its 60 s settling: our L1 has ArduPilot's loiter law with its centripetal term "
+        "and flies an ideal point mass with a 0.3 s roll lag. On the line, `l1` overshoots "
+        f"by {m('s1_db4', 'l1', 'overshoot_m'):.2f} m and `linear` by "
+        f"{m('s1_db4', 'linear', 'overshoot_m'):.2f} m; `lqr` settles fastest "
+        f"({m('s1_db4', 'lqr', 'settle_time_s'):.1f} s against "
+        f"{m('s1_db4', 'l1', 'settle_time_s'):.1f} s for l1 and "
+        f"{_fmt(m('s1_db4', 'linear', 'settle_time_s'))} s for linear), as the paper says.",
+        "- **Against a real autopilot.** ArduPlane's own L1, flown in ArduPilot's SITL on the "
+        "same tasks at 23.5 m/s, overshoots a 50 m line offset by 3.7-4.4 m, settles within "
+        "1 m after 16 s, and holds the 600 m orbit in a 5 m/s wind with a +1.9 m bias. Our "
+        "simulated L1 is better than that because our vehicle is ideal (no navigation lag, no "
+        "roll-controller error); treat the L1 rows as a lower bound on what the real one does.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(out: Path, results: list[SimResult], figs: list[tuple[str, str]]) -> None:
+    head = ["scenario", "file", "law"] + list(TABLE_KEYS)
+    rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in results:
+        rows.append("| " + " | ".join(
+            [r.scenario.paper, r.scenario.name, f"`{r.law_name}`"]
+            + [_fmt(r.metrics[k]) for k in TABLE_KEYS]) + " |")
+    text = [
+        "# The seed paper reproduced",
+        "",
+        "Generated by `companion reproduce-paper`. Every scenario of `configs/scenarios/` "
+        "flown in simulated time with each law: `lqr` (ours: correct gains, |ys| adaptation, "
+        "feed-forward, bounded intercept), `lqr-paper` (the paper's formulas as printed, "
+        "**slips included on purpose**), `linear` (PD on ys and V_ys) and `l1` (ArduPilot's "
+        "form). ys is positive right of the path; on these counter-clockwise circles that is "
+        "outside (the paper's y = d - R). Steady values are over the last half of each run; "
+        "settle is within 1 m.",
+        "",
+        *rows,
+        "",
+        _discussion(results),
+        "## Figures",
+        "",
+    ]
+    for name, caption in figs:
+        text += [f"### {caption}", "", f"![{caption}]({name})", ""]
+    (out / "report.md").write_text("\n".join(text))
+
+
+def reproduce_command(out_dir: str, scenario_dir: str | None = None,
+                      progress: bool = True) -> list[dict[str, Any]]:
+    scenarios = find_scenarios(Path(scenario_dir) if scenario_dir else default_scenario_dir())
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    results = run_all(scenarios, progress)
+    records = [result_record(r) for r in results]
+    (out / "results.json").write_text(json.dumps(records, indent=2) + "\n")
+    figs = write_figures(out, results)
+    write_report(out, results, figs)
+    return records

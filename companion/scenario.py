@@ -1,0 +1,162 @@
+"""Scenario files (TOML) for the offline simulator: vehicle, wind, start, path, law, metrics.
+
+See ``configs/scenarios/`` for the paper's scenarios; every key is listed in the schemas below
+with its unit in its name.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from companion.config import (
+    GUIDANCE_SCHEMA,
+    build_bank_limits,
+    build_law,
+    build_mission,
+)
+from companion.errors import InputError
+from companion.guidance import BankLimits
+from companion.laws import Law
+from companion.path import Mission
+from companion.schema import Field, Schema, check_keys, load_toml, validate
+from sitl_mock.dynamics import AirframeParams, WindParams
+
+TOP_SCHEMA: Schema = {
+    "name": Field("str", required=True),
+    "paper": Field("str", "", choices=("", "S1", "S2", "S3")),
+    "description": Field("str", ""),
+    "duration_s": Field("float", 120.0, 1.0, 1e6),
+    "seed": Field("int", 0, 0, 2**32 - 1),
+}
+RATES_SCHEMA: Schema = {
+    "integration_hz": Field("float", 100.0, 10.0, 2000.0),
+    "telemetry_hz": Field("float", 25.0, 0.5, 1000.0),
+}
+VEHICLE_SCHEMA: Schema = {
+    "airspeed_m_s": Field("float", 25.0, 5.0, 100.0),
+    "roll_tau_s": Field("float", 0.3, 0.01, 5.0),
+    "roll_limit_deg": Field("float", 45.0, 5.0, 80.0),
+}
+WIND_SCHEMA: Schema = {
+    "speed_m_s": Field("float", 0.0, 0.0, 50.0),
+    "from_deg": Field("float", 0.0, -360.0, 360.0),
+    "gust_sigma_m_s": Field("float", 0.0, 0.0, 20.0),
+    "gust_tau_s": Field("float", 3.0, 0.1, 100.0),
+}
+NOISE_SCHEMA: Schema = {
+    "pos_sigma_m": Field("float", 0.0, 0.0, 100.0),
+    "vel_sigma_m_s": Field("float", 0.0, 0.0, 20.0),
+}
+START_SCHEMA: Schema = {
+    "north_m": Field("float", 0.0),
+    "east_m": Field("float", 0.0),
+    "alt_m": Field("float", 100.0, -500.0, 20000.0),
+    "heading_deg": Field("float", 0.0, -360.0, 360.0),
+}
+METRICS_SCHEMA: Schema = {
+    "settle_band_m": Field("float", 1.0, 0.01, 1000.0),
+    "steady_from_s": Field("float", -1.0, -1.0, 1e6, doc="-1: the last half of the run"),
+}
+SECTIONS = {"rates", "vehicle", "wind", "noise", "start", "path", "guidance", "lqr", "l1",
+            "linear", "metrics"}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    paper: str
+    duration_s: float
+    seed: int
+    integration_hz: float
+    telemetry_hz: float
+    guidance_hz: float
+    airframe: AirframeParams
+    wind: WindParams
+    pos_sigma_m: float
+    vel_sigma_m_s: float
+    start_north_m: float
+    start_east_m: float
+    start_alt_m: float
+    start_heading_rad: float
+    mission: Mission
+    law_name: str
+    bank: BankLimits
+    settle_band_m: float
+    steady_from_s: float
+    tables: dict[str, Any]
+    origin: str
+
+    def law(self, name: str | None = None) -> Law:
+        return build_law(name or self.law_name, self.tables, self.origin, self.bank)
+
+    @property
+    def lqr_d_b_m(self) -> float:
+        return float(self.tables.get("lqr", {}).get("d_b_m", 10.0))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    origin = str(path)
+    raw = load_toml(path)
+    return parse_scenario(raw, origin)
+
+
+def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
+    top_keys = set(TOP_SCHEMA)
+    check_keys(raw, top_keys | SECTIONS, "", origin)
+    top = validate({k: v for k, v in raw.items() if k in top_keys}, TOP_SCHEMA, "", origin)
+    rates = validate(raw.get("rates"), RATES_SCHEMA, "rates.", origin)
+    veh = validate(raw.get("vehicle"), VEHICLE_SCHEMA, "vehicle.", origin)
+    wind = validate(raw.get("wind"), WIND_SCHEMA, "wind.", origin)
+    noise = validate(raw.get("noise"), NOISE_SCHEMA, "noise.", origin)
+    start = validate(raw.get("start"), START_SCHEMA, "start.", origin)
+    guid = validate(raw.get("guidance"), GUIDANCE_SCHEMA, "guidance.", origin)
+    met = validate(raw.get("metrics"), METRICS_SCHEMA, "metrics.", origin)
+    if "path" not in raw:
+        raise InputError(f"{origin}: missing [[path]]")
+    mission = build_mission(raw["path"], origin)
+    bank = build_bank_limits(guid)
+    if bank.limit_rad > math.radians(veh["roll_limit_deg"]):
+        raise InputError(
+            f"{origin}: guidance.bank_limit_deg {guid['bank_limit_deg']} exceeds the airframe's "
+            f"vehicle.roll_limit_deg {veh['roll_limit_deg']}"
+        )
+    tables = {k: raw.get(k, {}) for k in ("lqr", "l1", "linear")}
+    sc = Scenario(
+        name=top["name"],
+        paper=top["paper"],
+        duration_s=top["duration_s"],
+        seed=top["seed"],
+        integration_hz=rates["integration_hz"],
+        telemetry_hz=rates["telemetry_hz"],
+        guidance_hz=guid["rate_hz"],
+        airframe=AirframeParams(
+            trim_airspeed_m_s=veh["airspeed_m_s"],
+            roll_tau_s=veh["roll_tau_s"],
+            roll_limit_rad=math.radians(veh["roll_limit_deg"]),
+        ),
+        wind=WindParams(
+            speed_m_s=wind["speed_m_s"],
+            from_rad=math.radians(wind["from_deg"]),
+            gust_sigma_m_s=wind["gust_sigma_m_s"],
+            gust_tau_s=wind["gust_tau_s"],
+        ),
+        pos_sigma_m=noise["pos_sigma_m"],
+        vel_sigma_m_s=noise["vel_sigma_m_s"],
+        start_north_m=start["north_m"],
+        start_east_m=start["east_m"],
+        start_alt_m=start["alt_m"],
+        start_heading_rad=math.radians(start["heading_deg"]),
+        mission=mission,
+        law_name=guid["law"],
+        bank=bank,
+        settle_band_m=met["settle_band_m"],
+        steady_from_s=met["steady_from_s"] if met["steady_from_s"] >= 0 else top["duration_s"] / 2,
+        tables=tables,
+        origin=origin,
+    )
+    for name in ("lqr", "l1", "linear"):
+        sc.law(name)  # validates each law's table now, not mid-run
+    return sc

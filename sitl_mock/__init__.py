@@ -1,0 +1,1 @@
+"""The mock autopilot: fixed-wing point-mass dynamics and a MAVLink vehicle to fly against."""
