@@ -1,0 +1,139 @@
+"""What differs between ArduPlane and PX4 on the wire, with the source of each fact.
+
+ArduPlane (ArduPlane/mode.h, GCS_Mavlink.cpp):
+- HEARTBEAT autopilot MAV_AUTOPILOT_ARDUPILOTMEGA (3), type MAV_TYPE_FIXED_WING (1);
+  custom_mode is the mode number: MANUAL 0, CIRCLE 1, FBWA 5, AUTO 10, RTL 11, LOITER 12,
+  GUIDED 15.
+- SET_ATTITUDE_TARGET is honoured only in GUIDED. ArduPlane inverts type_mask and uses
+  ``attitude_mask = ~type_mask & 0b10000111``: roll is forced when ``attitude_mask & 0b10000001``
+  or ``attitude_mask == 0b10000000`` (likewise pitch with bit 1, yaw with bit 2); throttle is
+  forced when ``~type_mask & 0b01000000``. So type_mask 198 (0b11000110: ignore attitude,
+  pitch rate, yaw rate, throttle) forces roll alone and leaves pitch and throttle to TECS.
+  Each forced axis is held 3 s after the last message (Plane::calc_nav_roll, GUIDED_TIMEOUT),
+  then GUIDED's own navigation (a loiter at the point where GUIDED was entered) takes over.
+- Mode change: MAV_CMD_DO_SET_MODE param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = mode.
+
+PX4 (src/modules/commander/px4_custom_mode.h, mavlink_receiver.cpp):
+- HEARTBEAT autopilot MAV_AUTOPILOT_PX4 (12); custom_mode = main_mode << 16 | sub_mode << 24;
+  main modes MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5, OFFBOARD 6, STABILIZED 7; AUTO sub
+  modes READY 1, TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6. OFFBOARD = 393216.
+- SET_ATTITUDE_TARGET: attitude used unless ATTITUDE_IGNORE (bit 7); thrust from ``thrust``
+  unless THROTTLE_IGNORE (bit 6). type_mask 7 (ignore the three body rates) sends attitude
+  and thrust. PX4 runs no TECS in attitude offboard: the companion owns pitch and thrust.
+- OFFBOARD is refused (MAV_RESULT_TEMPORARILY_REJECTED) without a setpoint stream of at least
+  2 Hz already running; COM_OF_LOSS_T (default 1 s) after the stream stops, the failsafe
+  COM_OBL_RC_ACT acts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from companion.wire import M
+
+ARDUPLANE_MODES = {0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO",
+                   5: "FBWA", 6: "FBWB", 7: "CRUISE", 8: "AUTOTUNE", 10: "AUTO", 11: "RTL",
+                   12: "LOITER", 13: "TAKEOFF", 15: "GUIDED", 16: "INITIALISING"}
+ARDUPLANE_GUIDED = 15
+ARDUPLANE_AUTO = 10
+ARDUPLANE_LOITER = 12
+ARDUPLANE_RTL = 11
+ARDUPLANE_ROLL_ONLY_MASK = 0b11000110  # 198: roll forced, pitch and throttle left to TECS
+
+PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
+            7: "STABILIZED", 8: "RATTITUDE"}
+PX4_AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
+PX4_MAIN_OFFBOARD = 6
+PX4_MAIN_POSCTL = 3
+PX4_MAIN_AUTO = 4
+PX4_SUB_LOITER = 3
+PX4_SUB_MISSION = 4
+PX4_SUB_RTL = 5
+PX4_ATTITUDE_MASK = 0b00000111  # 7: attitude and thrust, no body rates
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+def px4_split(custom_mode: int) -> tuple[int, int]:
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+PX4_OFFBOARD = px4_custom_mode(PX4_MAIN_OFFBOARD)
+
+
+@dataclass(frozen=True)
+class Flavour:
+    """An autopilot family as the companion sees it."""
+
+    name: str  # "arduplane" | "px4"
+    autopilot_id: int
+
+    def mode_name(self, custom_mode: int) -> str:
+        if self.name == "arduplane":
+            return ARDUPLANE_MODES.get(custom_mode, f"MODE{custom_mode}")
+        main, sub = px4_split(custom_mode)
+        name = PX4_MAIN.get(main, f"MAIN{main}")
+        if main == PX4_MAIN_AUTO:
+            name += "_" + PX4_AUTO_SUB.get(sub, str(sub))
+        return name
+
+    def is_guided(self, custom_mode: int) -> bool:
+        """The mode in which the companion may fly: ArduPlane GUIDED, PX4 OFFBOARD."""
+        if self.name == "arduplane":
+            return custom_mode == ARDUPLANE_GUIDED
+        return px4_split(custom_mode)[0] == PX4_MAIN_OFFBOARD
+
+    @property
+    def guided_custom_mode(self) -> int:
+        return ARDUPLANE_GUIDED if self.name == "arduplane" else PX4_OFFBOARD
+
+    @property
+    def type_mask(self) -> int:
+        return ARDUPLANE_ROLL_ONLY_MASK if self.name == "arduplane" else PX4_ATTITUDE_MASK
+
+    @property
+    def needs_pitch_thrust(self) -> bool:
+        return self.name == "px4"
+
+    @property
+    def needs_prestream(self) -> bool:
+        """PX4 refuses OFFBOARD unless setpoints are already streaming."""
+        return self.name == "px4"
+
+    def set_mode_params(self, custom_mode: int) -> tuple[float, float, float]:
+        """MAV_CMD_DO_SET_MODE param1..3 for ``custom_mode``."""
+        base = float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        if self.name == "arduplane":
+            return base, float(custom_mode), 0.0
+        main, sub = px4_split(custom_mode)
+        return base, float(main), float(sub)
+
+    def custom_mode_from_params(self, p2: float, p3: float) -> int:
+        if self.name == "arduplane":
+            return int(p2)
+        return px4_custom_mode(int(p2), int(p3))
+
+    def fallback_mode(self, name: str) -> int:
+        """LOITER / RTL / AUTO in this flavour's encoding."""
+        if self.name == "arduplane":
+            return {"LOITER": ARDUPLANE_LOITER, "RTL": ARDUPLANE_RTL, "AUTO": ARDUPLANE_AUTO}[name]
+        sub = {"LOITER": PX4_SUB_LOITER, "RTL": PX4_SUB_RTL, "AUTO": PX4_SUB_MISSION}[name]
+        return px4_custom_mode(PX4_MAIN_AUTO, sub)
+
+
+ARDUPLANE = Flavour("arduplane", M.MAV_AUTOPILOT_ARDUPILOTMEGA)
+PX4 = Flavour("px4", M.MAV_AUTOPILOT_PX4)
+
+
+def flavour_from_heartbeat(autopilot: int) -> Flavour | None:
+    if autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return ARDUPLANE
+    if autopilot == M.MAV_AUTOPILOT_PX4:
+        return PX4
+    return None
+
+
+def flavour_by_name(name: str) -> Flavour:
+    return {"arduplane": ARDUPLANE, "px4": PX4}[name]

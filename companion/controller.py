@@ -1,0 +1,405 @@
+"""The companion's flight logic (sans-IO): session events and the time in, setpoints and
+commands out through the session, announcements in ``notices``.
+
+It flies only while the autopilot is in its guided mode (ArduPlane GUIDED, PX4 OFFBOARD), is
+armed, the link is up and the last position fix is younger than ``stale_after_s``; it stops at
+once when any of these goes and resumes when they return. With ``engage`` it asks for the guided
+mode itself, once: PX4 after the setpoint stream has run for ``prestream_s``, as PX4 requires.
+It does not take the vehicle back from a pilot who left the guided mode.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from companion import wire
+from companion.autopilots import Flavour
+from companion.geo import LocalFrame
+from companion.guidance import BankLimits, GuidanceResult, guidance_update
+from companion.laws import Law, LqrLaw
+from companion.link import (
+    AutopilotFound,
+    CommandAcked,
+    CommandTimedOut,
+    Event,
+    HeartbeatReceived,
+    LinkLost,
+    LinkRestored,
+    MavlinkSession,
+    MissionDownloaded,
+    MissionDownloadFailed,
+    StatusText,
+    TelemetryUpdated,
+)
+from companion.missions import LocalMission, items_to_mission
+from companion.wire import M, MissionItem
+from sitl_mock.tecs import HoldGains, altitude_airspeed_hold
+
+DEFAULT_TELEMETRY_HZ = {
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 25.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+}
+
+
+@dataclass(frozen=True)
+class CompanionConfig:
+    law: Law = field(default_factory=LqrLaw)
+    bank: BankLimits = field(default_factory=BankLimits)
+    setpoint_rate_hz: float = 25.0
+    stale_after_s: float = 0.5
+    telemetry_hz: dict[int, float] = field(default_factory=lambda: dict(DEFAULT_TELEMETRY_HZ))
+    path_source: str = "autopilot"  # autopilot | items (file) | mission (config, local NED)
+    mission_items: tuple[MissionItem, ...] = ()
+    local_mission: Any = None  # companion.path.Mission for path_source == "mission"
+    origin: tuple[float, float, float] | None = None  # lat, lon, alt of the local frame
+    default_loiter_radius_m: float = 80.0
+    engage: bool = False
+    prestream_s: float = 1.0
+    cruise_airspeed_m_s: float = 25.0
+    cruise_alt_m: float | None = None  # PX4 hold; None: the relative altitude at engage
+
+
+@dataclass
+class CompanionCounters:
+    setpoints_sent: int = 0
+    setpoints_outside_guided: int = 0
+    prestream_setpoints: int = 0
+    fixes: int = 0
+    engagements: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class TraceRow:
+    t_s: float
+    north_m: float
+    east_m: float
+    ys_m: float
+    v_ys_m_s: float
+    leg: int
+    bank_cmd_rad: float
+    bank_rad: float
+    commanding: bool
+    guided: bool
+
+
+class CompanionCore:
+    def __init__(self, config: CompanionConfig, session: MavlinkSession) -> None:
+        self.cfg = config
+        self.session = session
+        self.counters = CompanionCounters()
+        self.notices: list[str] = []
+        self.trace: list[TraceRow] = []
+        self.flavour: Flavour | None = None
+        self.mode_name = "?"
+        self.guided = False
+        self.armed = False
+        self.link_up = False
+        self.commanding = False
+        self.stop_reason = "waiting for the autopilot"
+        self.frame: LocalFrame | None = None
+        self.mission: LocalMission | None = None
+        self.mission_total: int | None = None
+        self.leg = 0
+        self.memory = 0.0
+        self.result: GuidanceResult | None = None
+        self.last_fix_s: float | None = None
+        self.last_fix_time_boot: float | None = None
+        self.last_setpoint_s = -math.inf
+        self.bank_rad = 0.0
+        self.pitch_rad = 0.0
+        self.yaw_rad = 0.0
+        self.airspeed_m_s = self.cfg.cruise_airspeed_m_s
+        self.rel_alt_m = 0.0
+        self.climb_m_s = 0.0
+        self.hold_alt_m: float | None = config.cruise_alt_m
+        self._engage_state = "idle" if config.engage else "off"
+        self._engage_t0 = 0.0
+        self._setpoint_times: deque[float] = deque(maxlen=64)
+        self._fix_times: deque[float] = deque(maxlen=64)
+        self.hold_gains = HoldGains()
+        if config.path_source == "mission" and config.origin is not None:
+            self._set_frame(*config.origin)
+
+    # ---- announcements ------------------------------------------------------------------
+
+    def _notice(self, text: str, gcs: bool = True) -> None:
+        self.notices.append(text)
+        if gcs and self.session.target_sysid:
+            self.session.send(wire.statustext(M.MAV_SEVERITY_NOTICE, f"companion: {text}"[:50]))
+
+    def take_notices(self) -> list[str]:
+        out, self.notices = self.notices, []
+        return out
+
+    # ---- events -------------------------------------------------------------------------
+
+    def handle(self, events: list[Event], now_s: float) -> None:
+        for ev in events:
+            if isinstance(ev, TelemetryUpdated):
+                self._on_telemetry(ev.record, now_s)
+            elif isinstance(ev, HeartbeatReceived):
+                self._on_heartbeat(ev, now_s)
+            elif isinstance(ev, AutopilotFound):
+                self.flavour = ev.flavour
+                self._notice(f"autopilot {ev.flavour.name} sysid {ev.sysid} compid {ev.compid}",
+                             gcs=False)
+                self._request_streams(now_s)
+                if self.cfg.path_source == "autopilot":
+                    self.session.start_mission_download(now_s)
+                else:
+                    self._load_configured_path()
+            elif isinstance(ev, MissionDownloaded):
+                self._on_mission(ev.items, now_s)
+            elif isinstance(ev, MissionDownloadFailed):
+                self._notice(f"mission download failed: {ev.reason}; retrying", gcs=False)
+                self.session.start_mission_download(now_s)
+            elif isinstance(ev, CommandAcked):
+                self._on_ack(ev, now_s)
+            elif isinstance(ev, CommandTimedOut):
+                self._notice(f"command {ev.command} not acknowledged", gcs=False)
+                if ev.command == M.MAV_CMD_DO_SET_MODE and self._engage_state == "asked":
+                    self._engage_state = "idle"
+            elif isinstance(ev, LinkLost):
+                self.link_up = False
+                self._notice(f"link lost ({ev.silent_s:.1f} s without a heartbeat)", gcs=False)
+            elif isinstance(ev, LinkRestored):
+                self._notice("link restored", gcs=False)
+            elif isinstance(ev, StatusText):
+                self.notices.append(f"autopilot says: {ev.text}")
+        self._update_commanding(now_s)
+
+    def _request_streams(self, now_s: float) -> None:
+        for mid, rate in self.cfg.telemetry_hz.items():
+            self.session.set_message_interval(mid, rate, now_s)
+
+    def _on_ack(self, ev: CommandAcked, now_s: float) -> None:
+        if ev.command == M.MAV_CMD_SET_MESSAGE_INTERVAL and ev.result != M.MAV_RESULT_ACCEPTED:
+            self._notice(f"the autopilot refused a message interval (result {ev.result})",
+                         gcs=False)
+        if ev.command == M.MAV_CMD_DO_SET_MODE and self._engage_state == "asked":
+            if ev.result == M.MAV_RESULT_ACCEPTED:
+                self._engage_state = "done"
+            else:
+                self._notice(f"guided mode refused (result {ev.result}); asking again", gcs=False)
+                self._engage_state = "idle"
+                self._engage_t0 = now_s + 1.0
+
+    def _on_heartbeat(self, ev: HeartbeatReceived, now_s: float) -> None:
+        assert self.flavour is not None
+        self.link_up = True
+        hb = ev.heartbeat
+        self.mode_name = ev.mode_name
+        was_guided = self.guided
+        self.guided = self.flavour.is_guided(hb.custom_mode)
+        self.armed = hb.armed
+        if ev.mode_changed:
+            self._notice(f"mode {ev.mode_name}", gcs=False)
+            if was_guided and not self.guided and self._engage_state == "done":
+                self._engage_state = "off"  # the pilot took it: do not take it back
+
+    def _set_frame(self, lat: float, lon: float, alt: float) -> None:
+        self.frame = LocalFrame(lat, lon, alt)
+
+    def _load_configured_path(self) -> None:
+        if self.cfg.path_source == "items":
+            self._build_from_items(self.cfg.mission_items, "mission file")
+        elif self.cfg.path_source == "mission" and self.frame is not None:
+            self.mission = LocalMission(self.cfg.local_mission, (), self.frame)
+            self._notice("path from the config", gcs=False)
+
+    def _on_mission(self, items: tuple[MissionItem, ...], now_s: float) -> None:
+        self.mission_total = len(items)
+        self._build_from_items(items, "autopilot mission")
+
+    def _build_from_items(self, items: tuple[MissionItem, ...] | list[MissionItem],
+                          what: str) -> None:
+        if not items:
+            self._notice(f"{what} is empty: nothing to fly", gcs=False)
+            self.mission = None
+            return
+        home = items[0]
+        if self.frame is None:
+            self._set_frame(home.lat_deg, home.lon_deg, home.alt_m)
+        assert self.frame is not None
+        try:
+            self.mission = items_to_mission(items, self.frame, self.cfg.default_loiter_radius_m,
+                                            origin=what)
+        except Exception as exc:  # an unflyable mission is announced, not fatal
+            self._notice(f"{what} not flyable: {exc}", gcs=False)
+            self.mission = None
+            return
+        self.leg = 0
+        self.memory = 0.0
+        self._notice(f"{what}: {len(items)} items, {len(self.mission.mission.segments)} "
+                     f"segments", gcs=False)
+
+    def _on_telemetry(self, rec: Any, now_s: float) -> None:
+        if isinstance(rec, wire.GlobalPosition):
+            self._on_fix(rec, now_s)
+        elif isinstance(rec, wire.Attitude):
+            self.bank_rad, self.pitch_rad, self.yaw_rad = rec.roll_rad, rec.pitch_rad, rec.yaw_rad
+        elif isinstance(rec, wire.VfrHud):
+            self.airspeed_m_s = rec.airspeed_m_s
+        elif isinstance(rec, wire.MissionCurrent):
+            if (self.cfg.path_source == "autopilot" and rec.total is not None
+                    and self.mission_total is not None and rec.total != self.mission_total
+                    and not self.session.mission_download_active):
+                self._notice(f"the autopilot's mission changed ({self.mission_total} -> "
+                             f"{rec.total} items): reading it again", gcs=False)
+                self.mission_total = rec.total
+                self.session.start_mission_download(now_s)
+
+    def _on_fix(self, fix: wire.GlobalPosition, now_s: float) -> None:
+        if not all(math.isfinite(v) for v in (fix.lat_deg, fix.lon_deg, fix.v_n_m_s, fix.v_e_m_s)):
+            return
+        if self.last_fix_time_boot is not None and fix.time_boot_s == self.last_fix_time_boot:
+            return  # a duplicate of the last fix
+        self.counters.fixes += 1
+        self._fix_times.append(now_s)
+        dt = 0.0 if self.last_fix_s is None else now_s - self.last_fix_s
+        self.last_fix_s = now_s
+        self.last_fix_time_boot = fix.time_boot_s
+        self.rel_alt_m = fix.relative_alt_m
+        self.climb_m_s = -fix.v_d_m_s
+        if self.frame is None and self.cfg.path_source == "mission":
+            self._set_frame(fix.lat_deg, fix.lon_deg, fix.alt_m - fix.relative_alt_m)
+            self._load_configured_path()
+        if self.mission is None or self.frame is None:
+            return
+        n, e, _ = self.frame.to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
+        prev_bank = self.result.bank_cmd_rad if self.result is not None else self.bank_rad
+        if not self.commanding:
+            prev_bank = self.bank_rad  # start from the bank actually flown
+        res = guidance_update(self.mission.mission, self.leg, n, e, fix.v_n_m_s, fix.v_e_m_s,
+                              self.cfg.law, self.memory, prev_bank, dt, self.cfg.bank)
+        if res.error.leg_index != self.leg:
+            self._notice(f"leg {res.error.leg_index}", gcs=False)
+        self.leg = res.error.leg_index
+        self.memory = res.memory
+        self.result = res
+        self._update_commanding(now_s)
+        self.trace.append(TraceRow(now_s, n, e, res.error.ys_m, res.error.v_ys_m_s, self.leg,
+                                   res.bank_cmd_rad, self.bank_rad, self.commanding,
+                                   self.guided))
+        if self.commanding and now_s - self.last_setpoint_s >= 0.9 / self.cfg.setpoint_rate_hz:
+            self._send_setpoint(now_s)
+
+    # ---- the decision -------------------------------------------------------------------
+
+    def _fresh(self, now_s: float) -> bool:
+        return self.last_fix_s is not None and now_s - self.last_fix_s <= self.cfg.stale_after_s
+
+    def _why_not(self, now_s: float) -> str | None:
+        if self.flavour is None:
+            return "waiting for the autopilot"
+        if not self.link_up:
+            return "link lost"
+        if self.mission is None:
+            return "no path yet"
+        if not self._fresh(now_s):
+            return "telemetry stale" if self.last_fix_s is not None else "no position yet"
+        if not self.armed:
+            return "disarmed"
+        if not self.guided:
+            return f"not in guided mode ({self.mode_name})"
+        if self.result is None:
+            return "no guidance yet"
+        return None
+
+    def _update_commanding(self, now_s: float) -> None:
+        reason = self._why_not(now_s)
+        now_commanding = reason is None
+        if now_commanding and not self.commanding:
+            self.counters.engagements += 1
+            if self.hold_alt_m is None:
+                self.hold_alt_m = self.rel_alt_m
+            self._notice(f"commanding: {self.mode_name}, armed, leg {self.leg}")
+        elif self.commanding and not now_commanding:
+            self._notice(f"stopped commanding: {reason}")
+        self.commanding = now_commanding
+        self.stop_reason = reason or ""
+
+    def tick(self, now_s: float) -> None:
+        """Timers: staleness, the setpoint stream, engaging."""
+        self._update_commanding(now_s)
+        if self.commanding and now_s - self.last_setpoint_s >= 1.0 / self.cfg.setpoint_rate_hz:
+            self._send_setpoint(now_s)
+        self._engage_step(now_s)
+
+    def _engage_step(self, now_s: float) -> None:
+        st = self._engage_state
+        if st in ("off", "done") or self.flavour is None or self.guided:
+            if self.guided and st not in ("off",):
+                self._engage_state = "done"
+            return
+        ready = (self.link_up and self.armed and self.mission is not None and self._fresh(now_s)
+                 and self.result is not None)
+        if not ready or now_s < self._engage_t0:
+            return
+        if st == "idle":
+            if self.flavour.needs_prestream:
+                self._engage_state = "prestream"
+                self._engage_t0 = now_s
+                self._notice("streaming setpoints before asking for OFFBOARD", gcs=False)
+            else:
+                self._ask_guided(now_s)
+        if self._engage_state == "prestream":
+            if now_s - self.last_setpoint_s >= 1.0 / self.cfg.setpoint_rate_hz:
+                self._send_setpoint(now_s, prestream=True)
+            if now_s - self._engage_t0 >= self.cfg.prestream_s:
+                self._ask_guided(now_s)
+        elif self._engage_state == "asked" and self.flavour.needs_prestream:
+            # keep the stream alive until PX4 answers
+            if now_s - self.last_setpoint_s >= 1.0 / self.cfg.setpoint_rate_hz:
+                self._send_setpoint(now_s, prestream=True)
+
+    def _ask_guided(self, now_s: float) -> None:
+        assert self.flavour is not None
+        self._engage_state = "asked"
+        self._notice(f"asking for {self.flavour.mode_name(self.flavour.guided_custom_mode)}",
+                     gcs=False)
+        self.session.command(M.MAV_CMD_DO_SET_MODE,
+                             self.flavour.set_mode_params(self.flavour.guided_custom_mode), now_s)
+
+    def _send_setpoint(self, now_s: float, prestream: bool = False) -> None:
+        if self.result is None or self.flavour is None:
+            return
+        bank = self.result.bank_cmd_rad
+        pitch, thrust = 0.0, 0.0
+        if self.flavour.needs_pitch_thrust:
+            target_alt = self.hold_alt_m if self.hold_alt_m is not None else self.rel_alt_m
+            pitch, thrust = altitude_airspeed_hold(
+                self.rel_alt_m, self.climb_m_s, self.airspeed_m_s, target_alt,
+                self.cfg.cruise_airspeed_m_s, self.bank_rad, self.hold_gains)
+        self.session.send(wire.set_attitude_target(
+            now_s, self.session.target_sysid, self.session.target_compid,
+            self.flavour.type_mask, bank, pitch, self.yaw_rad, thrust))
+        self.last_setpoint_s = now_s
+        self._setpoint_times.append(now_s)
+        self.counters.setpoints_sent += 1
+        if prestream:
+            self.counters.prestream_setpoints += 1
+        elif not self.guided:
+            self.counters.setpoints_outside_guided += 1
+
+    # ---- status -------------------------------------------------------------------------
+
+    @staticmethod
+    def _rate(times: deque[float], now_s: float) -> float:
+        recent = [t for t in times if now_s - t <= 2.0]
+        if len(recent) < 2:
+            return 0.0
+        return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
+
+    def status_line(self, now_s: float) -> str:
+        ys = f"{self.result.error.ys_m:+7.2f} m" if self.result else "    -  "
+        bank = f"{math.degrees(self.result.bank_cmd_rad):+5.1f}" if self.result else "  -  "
+        state = "FLYING" if self.commanding else f"idle: {self.stop_reason}"
+        return (f"{self.mode_name:<10} leg {self.leg:<2} ys {ys} bank {bank} deg | "
+                f"fix {self._rate(self._fix_times, now_s):4.1f} Hz sp "
+                f"{self._rate(self._setpoint_times, now_s):4.1f} Hz | {state}")

@@ -1,0 +1,221 @@
+"""Missions: autopilot mission items <-> files, and items -> the local path the core flies.
+
+File formats, read and written:
+- QGroundControl ``.plan`` (JSON, mission version 2: SimpleItem entries with command, frame
+  and params [p1, p2, p3, p4, lat, lon, alt]; plannedHomePosition).
+- ``QGC WPL 110`` text (``.waypoints``): one item a line, tab-separated
+  seq, current, frame, command, p1, p2, p3, p4, lat, lon, alt, autocontinue.
+Both use ArduPilot's numbering on the way in: item 0 is home.
+
+Items -> path: the navigation items (WAYPOINT, TAKEOFF, LAND, SPLINE_WAYPOINT and the loiters)
+in execution order, DO_JUMP loops unrolled (an infinite repeat is unrolled
+``MAX_JUMP_UNROLL`` times), become straight legs between consecutive points; a loiter item
+becomes an orbit around its point (radius param3, ArduPilot's sign: + clockwise, - counter-
+clockwise; 0 takes the configured default) and holds the vehicle there.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from companion.errors import InputError
+from companion.geo import LocalFrame
+from companion.path import Line, Mission, Orbit, Segment
+from companion.wire import M, MissionItem
+
+NAV_POINTS = {M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND,
+              M.MAV_CMD_NAV_SPLINE_WAYPOINT}
+NAV_LOITERS = {M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_NAV_LOITER_TURNS,
+               M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_LOITER_TO_ALT}
+MAX_JUMP_UNROLL = 3
+HOME_FRAME = M.MAV_FRAME_GLOBAL
+
+
+def execution_order(items: Sequence[MissionItem], skip_home: bool = True) -> list[MissionItem]:
+    """Navigation items in the order the autopilot flies them, DO_JUMPs unrolled."""
+    by_seq = {it.seq: it for it in items}
+    if not by_seq:
+        return []
+    seqs = sorted(by_seq)
+    start = 1 if skip_home and seqs[0] == 0 and len(seqs) > 1 else seqs[0]
+    jumps_left: dict[int, int] = {}
+    out: list[MissionItem] = []
+    i = start
+    steps = 0
+    while i in by_seq and steps < 100000:
+        steps += 1
+        it = by_seq[i]
+        if it.command == M.MAV_CMD_DO_JUMP:
+            if it.seq not in jumps_left:
+                repeat = int(it.param2)
+                jumps_left[it.seq] = MAX_JUMP_UNROLL if repeat < 0 else repeat
+            if jumps_left[it.seq] > 0:
+                jumps_left[it.seq] -= 1
+                i = int(it.param1)
+                continue
+        elif it.command in NAV_POINTS or it.command in NAV_LOITERS:
+            out.append(it)
+            if it.command == M.MAV_CMD_NAV_LOITER_UNLIM:
+                break
+        i += 1
+    return out
+
+
+@dataclass(frozen=True)
+class LocalMission:
+    """The path in the local frame, and for each segment the mission item it ends at."""
+
+    mission: Mission
+    item_seq: tuple[int, ...]
+    frame: LocalFrame
+
+
+def items_to_mission(
+    items: Sequence[MissionItem], frame: LocalFrame, default_loiter_radius_m: float = 80.0,
+    start_ne: tuple[float, float] | None = None, origin: str = "mission",
+) -> LocalMission:
+    nav = execution_order(items)
+    if not nav:
+        raise InputError(f"{origin}: no navigation items (waypoints or loiters)")
+    segs: list[Segment] = []
+    seqs: list[int] = []
+    prev: tuple[float, float] | None = start_ne
+    for it in nav:
+        n, e, _ = frame.to_ned(it.lat_deg, it.lon_deg, frame.alt0_m)
+        if it.command in NAV_LOITERS:
+            r = it.param3 if it.command != M.MAV_CMD_NAV_LOITER_TO_ALT else it.param2
+            radius = abs(r) if r != 0 else default_loiter_radius_m
+            if prev is not None and math.hypot(n - prev[0], e - prev[1]) > radius:
+                # fly to the circle's edge on the way in, as ArduPilot heads for the loiter point
+                d = math.hypot(n - prev[0], e - prev[1])
+                segs.append(Line(prev[0], prev[1], n - (n - prev[0]) * radius / d,
+                                 e - (e - prev[1]) * radius / d))
+                seqs.append(it.seq)
+            segs.append(Orbit(n, e, radius, clockwise=r >= 0))
+            seqs.append(it.seq)
+            break  # an orbit holds the vehicle: nothing after it is reached
+        if prev is not None and math.hypot(n - prev[0], e - prev[1]) > 1e-3:
+            segs.append(Line(prev[0], prev[1], n, e))
+            seqs.append(it.seq)
+        prev = (n, e)
+    if not segs:
+        raise InputError(f"{origin}: the mission needs at least two distinct waypoints or a loiter")
+    return LocalMission(Mission(tuple(segs)), tuple(seqs), frame)
+
+
+def home_of(items: Sequence[MissionItem]) -> MissionItem | None:
+    for it in items:
+        if it.seq == 0:
+            return it
+    return None
+
+
+# ---- files ---------------------------------------------------------------------------------
+
+def read_mission_file(path: str | Path) -> list[MissionItem]:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise InputError(f"{p}: no such file") from None
+    except (UnicodeDecodeError, IsADirectoryError):
+        raise InputError(f"{p}: not a mission file (.plan or QGC WPL 110)") from None
+    if text.lstrip().startswith("QGC WPL"):
+        return _read_wpl(text, str(p))
+    if text.lstrip().startswith("{"):
+        return _read_plan(text, str(p))
+    raise InputError(f"{p}: not a mission file (.plan JSON or 'QGC WPL 110' text)")
+
+
+def _read_wpl(text: str, origin: str) -> list[MissionItem]:
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if not lines[0].strip().startswith("QGC WPL 110"):
+        raise InputError(f"{origin}: line 1: expected 'QGC WPL 110', got {lines[0].strip()!r}")
+    items = []
+    for n, ln in enumerate(lines[1:], start=2):
+        f = ln.split("\t") if "\t" in ln else ln.split()
+        if len(f) != 12:
+            raise InputError(f"{origin}: line {n}: expected 12 fields, found {len(f)}")
+        try:
+            seq, cur, frame, cmd = (int(x) for x in f[:4])
+            p = [float(x) for x in f[4:11]]
+            auto = int(float(f[11]))
+        except ValueError:
+            raise InputError(f"{origin}: line {n}: a field is not a number") from None
+        if not all(math.isfinite(v) for v in p):
+            raise InputError(f"{origin}: line {n}: a field is not finite")
+        items.append(MissionItem(seq, frame, cmd, cur, auto, p[0], p[1], p[2], p[3], p[4], p[5],
+                                 p[6]))
+    return items
+
+
+def _read_plan(text: str, origin: str) -> list[MissionItem]:
+    try:
+        doc = json.loads(text)
+        mission = doc["mission"]
+        raw_items = mission["items"]
+        home = mission.get("plannedHomePosition") or [0.0, 0.0, 0.0]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise InputError(f"{origin}: not a QGroundControl plan ({exc.__class__.__name__}: "
+                         f"{str(exc).splitlines()[0]})") from None
+    items = [MissionItem(0, HOME_FRAME, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
+                         float(home[0]), float(home[1]), float(home[2]))]
+    for k, raw in enumerate(raw_items):
+        if not isinstance(raw, dict) or raw.get("type") != "SimpleItem":
+            raise InputError(f"{origin}: mission.items[{k}]: only SimpleItem is supported")
+        try:
+            params = [0.0 if v is None else float(v) for v in raw["params"]]
+            if len(params) != 7:
+                raise ValueError("params must hold 7 values")
+            items.append(MissionItem(len(items), int(raw["frame"]), int(raw["command"]), 0,
+                                     1 if raw.get("autoContinue", True) else 0, *params))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"{origin}: mission.items[{k}]: {exc}") from None
+    return items
+
+
+def write_mission_file(path: str | Path, items: Sequence[MissionItem]) -> None:
+    p = Path(path)
+    if p.suffix == ".plan":
+        p.write_text(json.dumps(_plan_doc(items), indent=2) + "\n")
+    else:
+        rows = ["QGC WPL 110"]
+        for it in items:
+            vals = [it.param1, it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.alt_m]
+            rows.append("\t".join([str(it.seq), str(it.current), str(it.frame), str(it.command)]
+                                  + [repr(float(v)) for v in vals] + [str(it.autocontinue)]))
+        p.write_text("\n".join(rows) + "\n")
+
+
+def _plan_doc(items: Sequence[MissionItem]) -> dict[str, Any]:
+    home = home_of(items)
+    rest = [it for it in items if it.seq != 0] if home else list(items)
+    return {
+        "fileType": "Plan", "version": 1, "groundStation": "guidance-companion",
+        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "rallyPoints": {"points": [], "version": 2},
+        "mission": {
+            "version": 2, "firmwareType": 3, "vehicleType": 1, "cruiseSpeed": 25,
+            "hoverSpeed": 5,
+            "plannedHomePosition": [home.lat_deg, home.lon_deg, home.alt_m] if home else
+            [rest[0].lat_deg, rest[0].lon_deg, 0.0],
+            "items": [
+                {"type": "SimpleItem", "autoContinue": bool(it.autocontinue),
+                 "command": it.command, "doJumpId": k + 1, "frame": it.frame,
+                 "params": [it.param1, it.param2, it.param3, it.param4, it.lat_deg,
+                            it.lon_deg, it.alt_m]}
+                for k, it in enumerate(rest)
+            ],
+        },
+    }
+
+
+def waypoint(seq: int, lat_deg: float, lon_deg: float, alt_m: float,
+             command: int = M.MAV_CMD_NAV_WAYPOINT, param3: float = 0.0) -> MissionItem:
+    return MissionItem(seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, command, 0, 1, 0.0, 0.0, param3,
+                       0.0, lat_deg, lon_deg, alt_m)

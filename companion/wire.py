@@ -1,0 +1,336 @@
+"""MAVLink wire encoding and decoding: the only module that knows wire units.
+
+Everything outside speaks SI, radians and local conventions; here degE7, mm, cm/s, cdeg and
+quaternions are turned into and out of small typed records. The dialect is imported
+explicitly: ``pymavlink.dialects.v20.ardupilotmega`` (a superset of ``common``, so it decodes
+both ArduPilot and PX4 traffic).
+
+Units on the wire (MAVLink common.xml): GLOBAL_POSITION_INT lat/lon degE7, alt and
+relative_alt mm, vx/vy/vz cm/s (NED), hdg cdeg (UINT16_MAX = unknown); ATTITUDE rad;
+VFR_HUD m/s, deg, % and m; NAV_CONTROLLER_OUTPUT nav_roll/nav_pitch deg, bearings deg,
+wp_dist m, xtrack_error m; MISSION_ITEM_INT x/y degE7 (frame-dependent), z m;
+MISSION_ITEM x/y deg; POSITION_TARGET_GLOBAL_INT lat_int/lon_int degE7, alt m.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+M = mavlink2  # the dialect, for callers that need its constants
+
+UINT16_MAX = 65535
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    vehicle_type: int
+    autopilot: int
+    base_mode: int
+    custom_mode: int
+    system_status: int
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+@dataclass(frozen=True, slots=True)
+class GlobalPosition:
+    """Position fix. Velocities NED in m/s; heading_rad None when the autopilot does not know."""
+
+    time_boot_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    relative_alt_m: float
+    v_n_m_s: float
+    v_e_m_s: float
+    v_d_m_s: float
+    heading_rad: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Attitude:
+    time_boot_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class VfrHud:
+    airspeed_m_s: float
+    groundspeed_m_s: float
+    heading_rad: float
+    throttle_frac: float
+    alt_m: float
+    climb_m_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class NavOutput:
+    """NAV_CONTROLLER_OUTPUT. xtrack_error_m is the autopilot's own sign (ArduPilot: + left of
+    the leg, d - R on loiters); see companion.path for ours."""
+
+    nav_roll_rad: float
+    nav_pitch_rad: float
+    nav_bearing_rad: float
+    target_bearing_rad: float
+    wp_dist_m: float
+    alt_error_m: float
+    xtrack_error_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class MissionCurrent:
+    seq: int
+    total: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class PositionTarget:
+    time_boot_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class MissionItem:
+    """One mission item, in degrees and metres as the mission file formats hold them."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeSetpoint:
+    """SET_ATTITUDE_TARGET decoded: Euler angles (rad) from the quaternion, thrust 0..1."""
+
+    time_boot_s: float
+    target_system: int
+    target_component: int
+    type_mask: int
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    thrust: float
+
+
+def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
+    """ZYX (yaw, pitch, roll) Euler angles -> quaternion [w, x, y, z], MAVLink's order."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+
+
+def quaternion_to_euler(q: Any) -> tuple[float, float, float]:
+    """[w, x, y, z] -> (roll, pitch, yaw) rad, ZYX."""
+    w, x, y, z = (float(v) for v in q)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    s = 2.0 * (w * y - z * x)
+    pitch = math.asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+# ---- decoding ---------------------------------------------------------------------------
+
+def decode(msg: Any) -> Any:
+    """A pymavlink message -> one of the records above, or None for the rest."""
+    fn = _DECODERS.get(msg.get_msgId())
+    return fn(msg) if fn else None
+
+
+def _heartbeat(m: Any) -> Heartbeat:
+    return Heartbeat(m.type, m.autopilot, m.base_mode, m.custom_mode, m.system_status)
+
+
+def _global_position(m: Any) -> GlobalPosition:
+    hdg = None if m.hdg == UINT16_MAX else m.hdg * 0.01 * DEG
+    return GlobalPosition(m.time_boot_ms * 1e-3, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3,
+                          m.relative_alt * 1e-3, m.vx * 0.01, m.vy * 0.01, m.vz * 0.01, hdg)
+
+
+def _attitude(m: Any) -> Attitude:
+    return Attitude(m.time_boot_ms * 1e-3, m.roll, m.pitch, m.yaw)
+
+
+def _vfr_hud(m: Any) -> VfrHud:
+    return VfrHud(m.airspeed, m.groundspeed, m.heading * DEG, m.throttle * 0.01, m.alt, m.climb)
+
+
+def _nav_output(m: Any) -> NavOutput:
+    return NavOutput(m.nav_roll * DEG, m.nav_pitch * DEG, m.nav_bearing * DEG,
+                     m.target_bearing * DEG, float(m.wp_dist), m.alt_error, m.xtrack_error)
+
+
+def _mission_current(m: Any) -> MissionCurrent:
+    total = getattr(m, "total", None)
+    return MissionCurrent(m.seq, None if total in (None, UINT16_MAX, 0) else total)
+
+
+def _position_target(m: Any) -> PositionTarget:
+    return PositionTarget(m.time_boot_ms * 1e-3, m.lat_int * 1e-7, m.lon_int * 1e-7, m.alt)
+
+
+def _is_global_frame(frame: int) -> bool:
+    return frame in (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                     M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT) or frame in (
+        M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT)
+
+
+def _mission_item_int(m: Any) -> MissionItem:
+    scale = 1e-7 if _is_global_frame(m.frame) else 1.0
+    return MissionItem(m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1, m.param2,
+                       m.param3, m.param4, m.x * scale, m.y * scale, m.z)
+
+
+def _mission_item(m: Any) -> MissionItem:
+    return MissionItem(m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1, m.param2,
+                       m.param3, m.param4, m.x, m.y, m.z)
+
+
+def _attitude_target(m: Any) -> AttitudeSetpoint:
+    roll, pitch, yaw = quaternion_to_euler(m.q)
+    return AttitudeSetpoint(m.time_boot_ms * 1e-3, m.target_system, m.target_component,
+                            m.type_mask, roll, pitch, yaw, m.thrust)
+
+
+_DECODERS = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: _heartbeat,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _global_position,
+    M.MAVLINK_MSG_ID_ATTITUDE: _attitude,
+    M.MAVLINK_MSG_ID_VFR_HUD: _vfr_hud,
+    M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: _nav_output,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: _mission_current,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: _position_target,
+    M.MAVLINK_MSG_ID_MISSION_ITEM_INT: _mission_item_int,
+    M.MAVLINK_MSG_ID_MISSION_ITEM: _mission_item,
+    M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _attitude_target,
+}
+
+
+# ---- encoding ---------------------------------------------------------------------------
+
+def _ms(t_s: float) -> int:
+    return int(t_s * 1000.0) & 0xFFFFFFFF
+
+
+def _i32(v: float) -> int:
+    return max(-(2**31), min(2**31 - 1, int(round(v))))
+
+
+def _i16(v: float) -> int:
+    return max(-32768, min(32767, int(round(v))))
+
+
+def heartbeat(vehicle_type: int, autopilot: int, base_mode: int, custom_mode: int,
+              system_status: int) -> Any:
+    return M.MAVLink_heartbeat_message(vehicle_type, autopilot, base_mode, custom_mode,
+                                       system_status, 3)
+
+
+def global_position_int(time_boot_s: float, lat_deg: float, lon_deg: float, alt_m: float,
+                        relative_alt_m: float, v_n_m_s: float, v_e_m_s: float, v_d_m_s: float,
+                        heading_rad: float | None) -> Any:
+    hdg = UINT16_MAX if heading_rad is None else int(round(
+        math.degrees(heading_rad) % 360.0 * 100.0)) % 36000
+    return M.MAVLink_global_position_int_message(
+        _ms(time_boot_s), _i32(lat_deg * 1e7), _i32(lon_deg * 1e7), _i32(alt_m * 1000.0),
+        _i32(relative_alt_m * 1000.0), _i16(v_n_m_s * 100.0), _i16(v_e_m_s * 100.0),
+        _i16(v_d_m_s * 100.0), hdg)
+
+
+def attitude(time_boot_s: float, roll_rad: float, pitch_rad: float, yaw_rad: float,
+             rollspeed: float = 0.0, pitchspeed: float = 0.0, yawspeed: float = 0.0) -> Any:
+    return M.MAVLink_attitude_message(_ms(time_boot_s), roll_rad, pitch_rad, yaw_rad,
+                                      rollspeed, pitchspeed, yawspeed)
+
+
+def vfr_hud(airspeed_m_s: float, groundspeed_m_s: float, heading_rad: float, throttle_frac: float,
+            alt_m: float, climb_m_s: float) -> Any:
+    return M.MAVLink_vfr_hud_message(airspeed_m_s, groundspeed_m_s,
+                                     int(round(math.degrees(heading_rad))) % 360,
+                                     int(round(100 * throttle_frac)), alt_m, climb_m_s)
+
+
+def nav_controller_output(nav_roll_rad: float, nav_pitch_rad: float, nav_bearing_rad: float,
+                          target_bearing_rad: float, wp_dist_m: float, alt_error_m: float,
+                          xtrack_error_m: float) -> Any:
+    return M.MAVLink_nav_controller_output_message(
+        math.degrees(nav_roll_rad), math.degrees(nav_pitch_rad),
+        _i16(math.degrees(nav_bearing_rad)), _i16(math.degrees(target_bearing_rad)),
+        max(0, min(65535, int(wp_dist_m))), alt_error_m, 0.0, xtrack_error_m)
+
+
+def sys_status(voltage_v: float, remaining_pct: int) -> Any:
+    present = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_GPS
+               | M.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE)
+    return M.MAVLink_sys_status_message(present, present, present, 100,
+                                        int(voltage_v * 1000.0), -1, remaining_pct,
+                                        0, 0, 0, 0, 0, 0)
+
+
+def mission_current(seq: int, total: int) -> Any:
+    return M.MAVLink_mission_current_message(seq, total, 0, 0)
+
+
+def position_target_global_int(time_boot_s: float, lat_deg: float, lon_deg: float,
+                               alt_m: float) -> Any:
+    return M.MAVLink_position_target_global_int_message(
+        _ms(time_boot_s), M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0xFF8, _i32(lat_deg * 1e7),
+        _i32(lon_deg * 1e7), alt_m, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def mission_item_int(target_system: int, target_component: int, item: MissionItem) -> Any:
+    scale = 1e7 if _is_global_frame(item.frame) else 1.0
+    return M.MAVLink_mission_item_int_message(
+        target_system, target_component, item.seq, item.frame, item.command, item.current,
+        item.autocontinue, item.param1, item.param2, item.param3, item.param4,
+        _i32(item.lat_deg * scale), _i32(item.lon_deg * scale), item.alt_m, 0)
+
+
+def set_attitude_target(time_boot_s: float, target_system: int, target_component: int,
+                        type_mask: int, roll_rad: float, pitch_rad: float, yaw_rad: float,
+                        thrust: float) -> Any:
+    return M.MAVLink_set_attitude_target_message(
+        _ms(time_boot_s), target_system, target_component, type_mask,
+        euler_to_quaternion(roll_rad, pitch_rad, yaw_rad), 0.0, 0.0, 0.0, thrust)
+
+
+def command_long(target_system: int, target_component: int, command: int, confirmation: int,
+                 *params: float) -> Any:
+    p = list(params) + [0.0] * (7 - len(params))
+    return M.MAVLink_command_long_message(target_system, target_component, command,
+                                          confirmation, *p[:7])
+
+
+def command_ack(command: int, result: int, target_system: int = 0,
+                target_component: int = 0) -> Any:
+    return M.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component)
+
+
+def statustext(severity: int, text: str) -> Any:
+    return M.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
