@@ -49,6 +49,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
+    p = cmd("run", "fly beside an autopilot over MAVLink",
+            "  companion run --connect udpin:127.0.0.1:14550\n"
+            "  companion run --config configs/arduplane.toml --connect tcp:127.0.0.1:5760\n"
+            "  companion run --config configs/px4.toml --engage")
+    p.add_argument("--config", metavar="FILE", help="companion config (TOML)")
+    p.add_argument("--connect", metavar="CONN",
+                   help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or /dev/ttyX:BAUD")
+    p.add_argument("--engage", action="store_true", help="ask for GUIDED / OFFBOARD itself")
+    p.add_argument("--law", choices=LAW_NAMES, help="override the config's law")
+    p.add_argument("--mission", metavar="FILE", help="fly this .plan / .waypoints file")
+    p.add_argument("--tlog", metavar="PATH", help="record the link here (default logs/...)")
+    p.add_argument("--no-tlog", action="store_true", help="do not record")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--speedup", type=float, default=1.0,
+                   help="timers N times faster (only against sitl-mock --speedup N)")
+
+    p = cmd("demo", "fly the built-in mock over loopback UDP: a leg and the 600 m orbit in wind",
+            "  companion demo\n  companion demo --realtime\n  companion demo --out out/demo_px4 "
+            "--flavour px4")
+    p.add_argument("--out", default="out/demo", metavar="DIR", help="output directory")
+    p.add_argument("--speedup", type=float, default=8.0, help="simulated seconds per second")
+    p.add_argument("--realtime", action="store_true", help="fly at real time (--speedup 1)")
+    p.add_argument("--duration", type=float, default=400.0, metavar="S",
+                   help="simulated seconds to fly (400)")
+    p.add_argument("--flavour", choices=("arduplane", "px4"), default="arduplane")
+    p.add_argument("--law", choices=LAW_NAMES, help="guidance law (lqr)")
+    p.add_argument("--config", metavar="FILE", help="companion config (TOML)")
+
     p = cmd("reproduce-paper", "run every paper scenario with all four laws; write the report",
             "  companion reproduce-paper --out out/paper")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -85,7 +113,46 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from companion.runconfig import load_run_config
+    from companion.runner import run_companion
+
+    cfg = load_run_config(args.config, {
+        "connect": args.connect, "engage": args.engage, "law": args.law,
+        "mission_file": args.mission, "tlog": args.tlog})
+    if args.no_tlog:
+        from dataclasses import replace
+
+        cfg = replace(cfg, record=False)
+    if not args.speedup > 0:
+        raise InputError("--speedup must be > 0")
+    try:
+        out = asyncio.run(run_companion(cfg, speedup=args.speedup, duration_s=args.duration,
+                                        quiet=args.quiet))
+    except ConnectionError as exc:
+        print(f"companion: error: {exc}", file=sys.stderr)
+        return 1
+    c = out.core.counters
+    if not args.quiet:
+        print(f"companion: {out.sim_duration_s:.1f} s, {c.fixes} fixes, {c.setpoints_sent} "
+              f"setpoints, {c.engagements} engagements"
+              + (f", tlog {out.tlog_path}" if out.tlog_path else ""), file=sys.stderr)
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from companion.demo import demo_command
+
+    demo_command(args.out, args.speedup, args.realtime, args.duration, args.flavour, args.law,
+                 args.quiet, args.config)
+    return 0
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "run": _run,
+    "demo": _demo,
     "simulate": _simulate,
     "reproduce-paper": _reproduce,
 }

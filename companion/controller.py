@@ -183,7 +183,9 @@ class CompanionCore:
                          gcs=False)
         if ev.command == M.MAV_CMD_DO_SET_MODE and self._engage_state == "asked":
             if ev.result == M.MAV_RESULT_ACCEPTED:
-                self._engage_state = "done"
+                # the mode shows in the next HEARTBEAT; PX4 needs the stream until then
+                self._engage_state = "accepted"
+                self._engage_t0 = now_s
             else:
                 self._notice(f"guided mode refused (result {ev.result}); asking again", gcs=False)
                 self._engage_state = "idle"
@@ -286,7 +288,8 @@ class CompanionCore:
         self.trace.append(TraceRow(now_s, n, e, res.error.ys_m, res.error.v_ys_m_s, self.leg,
                                    res.bank_cmd_rad, self.bank_rad, self.commanding,
                                    self.guided))
-        if self.commanding and now_s - self.last_setpoint_s >= 0.9 / self.cfg.setpoint_rate_hz:
+        # A fix sends at once unless the last setpoint is very recent; the timer fills gaps.
+        if self.commanding and now_s - self.last_setpoint_s >= 0.6 / self.cfg.setpoint_rate_hz:
             self._send_setpoint(now_s)
 
     # ---- the decision -------------------------------------------------------------------
@@ -353,10 +356,12 @@ class CompanionCore:
                 self._send_setpoint(now_s, prestream=True)
             if now_s - self._engage_t0 >= self.cfg.prestream_s:
                 self._ask_guided(now_s)
-        elif self._engage_state == "asked" and self.flavour.needs_prestream:
-            # keep the stream alive until PX4 answers
+        elif self._engage_state in ("asked", "accepted") and self.flavour.needs_prestream:
+            # keep the stream alive until the heartbeat shows OFFBOARD
             if now_s - self.last_setpoint_s >= 1.0 / self.cfg.setpoint_rate_hz:
                 self._send_setpoint(now_s, prestream=True)
+        if self._engage_state == "accepted" and now_s - self._engage_t0 > 3.0:
+            self._engage_state = "idle"  # accepted but never shown: ask again
 
     def _ask_guided(self, now_s: float) -> None:
         assert self.flavour is not None

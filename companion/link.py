@@ -159,6 +159,8 @@ class MavlinkSession:
         self._next_heartbeat_s = 0.0
         self._commands: dict[int, _PendingCommand] = {}
         self._mission: _MissionDownload | None = None
+        self.rx_raw: list[bytes] = []  # every whole packet parsed, for the shell's tlog
+        self.record_raw = False
 
     # -- bytes in -------------------------------------------------------------------------
 
@@ -188,6 +190,8 @@ class MavlinkSession:
         if msg_type == "BAD_DATA":
             self.stats.bad_frames += 1
             return
+        if self.record_raw:
+            self.rx_raw.append(bytes(msg.get_msgbuf()))
         src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
         msg_id = msg.get_msgId()
         if self.target_sysid == 0:

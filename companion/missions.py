@@ -90,7 +90,7 @@ def items_to_mission(
         if it.command in NAV_LOITERS:
             r = it.param3 if it.command != M.MAV_CMD_NAV_LOITER_TO_ALT else it.param2
             radius = abs(r) if r != 0 else default_loiter_radius_m
-            if prev is not None and math.hypot(n - prev[0], e - prev[1]) > radius:
+            if prev is not None and math.hypot(n - prev[0], e - prev[1]) > radius + 1.0:
                 # fly to the circle's edge on the way in, as ArduPilot heads for the loiter point
                 d = math.hypot(n - prev[0], e - prev[1])
                 segs.append(Line(prev[0], prev[1], n - (n - prev[0]) * radius / d,

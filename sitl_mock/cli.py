@@ -1,14 +1,121 @@
-"""The ``sitl-mock`` command line (the MAVLink mock autopilot)."""
+"""``sitl-mock``: a mock ArduPlane or PX4 fixed-wing autopilot serving MAVLink.
+
+Exit codes: 0 ok, 2 bad input, 1 other failures."""
 
 from __future__ import annotations
 
+import argparse
+import asyncio
+import math
 import sys
 from collections.abc import Sequence
 
+from companion import __version__
+from companion.errors import InputError
+from companion.missions import read_mission_file
+from companion.transport import parse_endpoint
+from sitl_mock.dynamics import AirframeParams, WindParams
+from sitl_mock.vehicle import MockAutopilot, MockConfig
+
+EXAMPLES = """examples:
+  sitl-mock                                   # ArduPlane, sends to udp 14550 (like SITL --out)
+  sitl-mock --tcp tcpin:127.0.0.1:5760        # also ArduPilot SITL's TCP port
+  sitl-mock --flavour px4                     # PX4: binds 14580, sends to 14540
+  sitl-mock --mission configs/missions/demo.waypoints --wind-speed 5 --speedup 10
+
+exit codes: 0 ok, 2 bad input, 1 failure"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="sitl-mock", description=__doc__.splitlines()[0],
+                                 epilog=EXAMPLES,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=f"sitl-mock {__version__}")
+    ap.add_argument("--flavour", choices=("arduplane", "px4"), default="arduplane")
+    ap.add_argument("--out", action="append", default=[], metavar="udpout:HOST:PORT",
+                    help="send to this UDP address (repeatable; default per flavour)")
+    ap.add_argument("--listen", action="append", default=[], metavar="udpin:HOST:PORT",
+                    help="listen on this UDP address (repeatable)")
+    ap.add_argument("--tcp", action="append", default=[], metavar="tcpin:HOST:PORT",
+                    help="accept TCP clients here, e.g. tcpin:127.0.0.1:5760")
+    ap.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per second")
+    ap.add_argument("--duration", type=float, metavar="S", help="stop after S simulated s")
+    ap.add_argument("--mission", metavar="FILE", help="start with this .plan / .waypoints")
+    ap.add_argument("--mode", default="AUTO", choices=("AUTO", "LOITER", "GUIDED", "RTL"))
+    ap.add_argument("--disarmed", action="store_true", help="start disarmed")
+    ap.add_argument("--lat", type=float, default=-35.363261, help="home latitude (deg)")
+    ap.add_argument("--lon", type=float, default=149.165230, help="home longitude (deg)")
+    ap.add_argument("--start-north", type=float, default=0.0, metavar="M")
+    ap.add_argument("--start-east", type=float, default=0.0, metavar="M")
+    ap.add_argument("--alt", type=float, default=100.0, metavar="M", help="above home")
+    ap.add_argument("--heading", type=float, default=0.0, metavar="DEG")
+    ap.add_argument("--airspeed", type=float, default=25.0, metavar="M_S")
+    ap.add_argument("--wind-speed", type=float, default=0.0, metavar="M_S")
+    ap.add_argument("--wind-from", type=float, default=0.0, metavar="DEG")
+    ap.add_argument("--gust-sigma", type=float, default=0.0, metavar="M_S")
+    ap.add_argument("--pos-noise", type=float, default=0.0, metavar="M")
+    ap.add_argument("--vel-noise", type=float, default=0.0, metavar="M_S")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sysid", type=int, default=1)
+    ap.add_argument("--replay", metavar="LOG.tlog", help="serve a recorded flight instead")
+    ap.add_argument("--speed", type=float, default=1.0, help="replay speed factor")
+    ap.add_argument("--quiet", action="store_true")
+    return ap
+
+
+def mock_config_from_args(args: argparse.Namespace) -> MockConfig:
+    for name in ("speedup", "airspeed"):
+        if not getattr(args, name) > 0:
+            raise InputError(f"--{name} must be > 0")
+    mission = tuple(read_mission_file(args.mission)) if args.mission else ()
+    return MockConfig(
+        flavour=args.flavour, sysid=args.sysid, lat_deg=args.lat, lon_deg=args.lon,
+        start_north_m=args.start_north, start_east_m=args.start_east, alt_m=args.alt,
+        heading_rad=math.radians(args.heading), mode=args.mode, armed=not args.disarmed,
+        airframe=AirframeParams(trim_airspeed_m_s=args.airspeed),
+        wind=WindParams(args.wind_speed, math.radians(args.wind_from), args.gust_sigma),
+        pos_sigma_m=args.pos_noise, vel_sigma_m_s=args.vel_noise, seed=args.seed,
+        mission=mission)
+
+
+def endpoints_from_args(args: argparse.Namespace) -> list:
+    eps = [parse_endpoint(s) for s in args.out + args.listen + args.tcp]
+    for s, want in [(s, "udpout") for s in args.out] + [(s, "udpin") for s in args.listen] + [
+            (s, "tcpin") for s in args.tcp]:
+        if parse_endpoint(s).kind != want:
+            raise InputError(f"{s!r}: expected {want}:HOST:PORT")
+    if not args.out and not args.listen:
+        eps.insert(0, parse_endpoint("udpout:127.0.0.1:14550" if args.flavour == "arduplane"
+                                     else "udpout:127.0.0.1:14540"))
+    return eps
+
 
 def main(argv: Sequence[str] | None = None) -> int:
-    print("sitl-mock: the MAVLink server is not built yet", file=sys.stderr)
-    return 1
+    args = build_parser().parse_args(argv)
+    try:
+        if args.replay:
+            from sitl_mock.replay import serve_replay
+
+            eps = endpoints_from_args(args)
+            return asyncio.run(serve_replay(args.replay, eps, args.speed, quiet=args.quiet))
+        cfg = mock_config_from_args(args)
+        eps = endpoints_from_args(args)
+        mock = MockAutopilot(cfg)
+        if not args.quiet:
+            print(f"sitl-mock: {cfg.flavour} sysid {cfg.sysid} on "
+                  f"{', '.join(str(e) for e in eps)} at x{args.speedup:g}", file=sys.stderr)
+        from sitl_mock.server import serve
+
+        asyncio.run(serve(mock, eps, args.speedup, args.duration))
+        return 0
+    except InputError as exc:
+        print(f"sitl-mock: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"sitl-mock: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
 
 
 if __name__ == "__main__":

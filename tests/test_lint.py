@@ -21,7 +21,7 @@ def test_mypy_clean() -> None:
 
 def test_flying_process_imports_no_plotting_or_test_packages() -> None:
     code = (
-        "import sys, companion.cli, companion.guidance, companion.config;"
+        "import sys, companion.cli, companion.runner, companion.runconfig, companion.controller;"
         "bad = [m for m in sys.modules if m.split('.')[0] in "
         "('matplotlib', 'pytest', 'hypothesis', 'scipy')];"
         "print(','.join(bad)); sys.exit(1 if bad else 0)"

@@ -1,0 +1,151 @@
+"""The companion's config file (TOML) for ``companion run`` and ``companion demo``.
+
+Sections and keys (units in the names; degrees only here):
+
+[connection]  connect (str, "udpin:127.0.0.1:14550"), sysid (1), compid (191),
+              target_sysid (0 = the first autopilot heard), target_compid (0 = any)
+[companion]   setpoint_rate_hz (25), stale_after_s (0.5), engage (false),
+              cruise_airspeed_m_s (25), cruise_alt_m (-1 = hold the altitude at engage),
+              default_loiter_radius_m (80), prestream_s (1.0), link_timeout_s (3.0)
+[telemetry]   position_hz (25), attitude_hz (10), vfr_hud_hz (4), mission_current_hz (1),
+              nav_controller_hz (0 = leave as is)
+[mission]     source ("autopilot" | "file" | "config"), file (path, .plan or .waypoints),
+              origin_lat_deg / origin_lon_deg / origin_alt_m (the local frame of [[path]];
+              default: the first position fix)
+[[path]]      with source = "config": lines and orbits in local NED metres (see
+              companion.config)
+[guidance]    law, bank_limit_deg, bank_slew_deg_s   [lqr] [l1] [linear] as in scenarios
+[log]         tlog (path; "" = logs/companion-DATE.tlog), record (true)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from companion.config import GUIDANCE_SCHEMA, build_bank_limits, build_law, build_mission
+from companion.controller import CompanionConfig
+from companion.errors import InputError
+from companion.link import SessionConfig
+from companion.missions import read_mission_file
+from companion.schema import Field, Schema, check_keys, load_toml, validate
+from companion.transport import Endpoint, parse_endpoint
+from companion.wire import M
+
+CONNECTION_SCHEMA: Schema = {
+    "connect": Field("str", "udpin:127.0.0.1:14550"),
+    "sysid": Field("int", 1, 1, 255),
+    "compid": Field("int", 191, 1, 255),
+    "target_sysid": Field("int", 0, 0, 255),
+    "target_compid": Field("int", 0, 0, 255),
+}
+COMPANION_SCHEMA: Schema = {
+    "setpoint_rate_hz": Field("float", 25.0, 2.0, 100.0),
+    "stale_after_s": Field("float", 0.5, 0.05, 10.0),
+    "engage": Field("bool", False),
+    "cruise_airspeed_m_s": Field("float", 25.0, 5.0, 100.0),
+    "cruise_alt_m": Field("float", -1.0, -1.0, 10000.0),
+    "default_loiter_radius_m": Field("float", 80.0, 10.0, 10000.0),
+    "prestream_s": Field("float", 1.0, 0.2, 10.0),
+    "link_timeout_s": Field("float", 3.0, 0.5, 60.0),
+}
+TELEMETRY_SCHEMA: Schema = {
+    "position_hz": Field("float", 25.0, 1.0, 100.0),
+    "attitude_hz": Field("float", 10.0, 0.0, 100.0),
+    "vfr_hud_hz": Field("float", 4.0, 0.0, 50.0),
+    "mission_current_hz": Field("float", 1.0, 0.0, 10.0),
+    "nav_controller_hz": Field("float", 0.0, 0.0, 50.0),
+}
+MISSION_SCHEMA: Schema = {
+    "source": Field("str", "autopilot", choices=("autopilot", "file", "config")),
+    "file": Field("str", ""),
+    "origin_lat_deg": Field("float", -999.0, -999.0, 90.0),
+    "origin_lon_deg": Field("float", -999.0, -999.0, 180.0),
+    "origin_alt_m": Field("float", 0.0, -1000.0, 10000.0),
+}
+LOG_SCHEMA: Schema = {
+    "tlog": Field("str", ""),
+    "record": Field("bool", True),
+}
+SECTIONS = {"connection", "companion", "telemetry", "mission", "path", "guidance", "lqr", "l1",
+            "linear", "log"}
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    endpoint: Endpoint
+    session: SessionConfig
+    companion: CompanionConfig
+    tlog: str
+    record: bool
+    origin: str = "defaults"
+    raw: dict[str, Any] = field(default_factory=dict)
+
+
+def load_run_config(path: str | None, overrides: dict[str, Any] | None = None) -> RunConfig:
+    raw = load_toml(path) if path else {}
+    return parse_run_config(raw, path or "defaults", overrides or {})
+
+
+def parse_run_config(raw: dict[str, Any], origin: str, ov: dict[str, Any]) -> RunConfig:
+    check_keys(raw, SECTIONS, "", origin)
+    con = validate(raw.get("connection"), CONNECTION_SCHEMA, "connection.", origin)
+    comp = validate(raw.get("companion"), COMPANION_SCHEMA, "companion.", origin)
+    tel = validate(raw.get("telemetry"), TELEMETRY_SCHEMA, "telemetry.", origin)
+    mis = validate(raw.get("mission"), MISSION_SCHEMA, "mission.", origin)
+    guid = validate(raw.get("guidance"), GUIDANCE_SCHEMA, "guidance.", origin)
+    log = validate(raw.get("log"), LOG_SCHEMA, "log.", origin)
+    if ov.get("connect"):
+        con["connect"] = ov["connect"]
+    if ov.get("engage"):
+        comp["engage"] = True
+    if ov.get("law"):
+        guid["law"] = ov["law"]
+    if ov.get("mission_file"):
+        mis["source"], mis["file"] = "file", ov["mission_file"]
+    if ov.get("tlog") is not None:
+        log["tlog"] = ov["tlog"]
+    endpoint = parse_endpoint(con["connect"])
+    bank = build_bank_limits(guid)
+    law = build_law(guid["law"], {k: raw.get(k, {}) for k in ("lqr", "l1", "linear")}, origin,
+                    bank)
+    rates = {
+        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: tel["position_hz"],
+        M.MAVLINK_MSG_ID_ATTITUDE: tel["attitude_hz"],
+        M.MAVLINK_MSG_ID_VFR_HUD: tel["vfr_hud_hz"],
+        M.MAVLINK_MSG_ID_MISSION_CURRENT: tel["mission_current_hz"],
+    }
+    if tel["nav_controller_hz"] > 0:
+        rates[M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT] = tel["nav_controller_hz"]
+    items: tuple[Any, ...] = ()
+    local_mission = None
+    path_origin = None
+    source = {"autopilot": "autopilot", "file": "items", "config": "mission"}[mis["source"]]
+    if mis["source"] == "file":
+        if not mis["file"]:
+            raise InputError(f"{origin}: mission.source = \"file\" needs mission.file")
+        mfile = Path(mis["file"])
+        if not mfile.is_absolute() and origin != "defaults" and not mfile.exists():
+            mfile = Path(origin).parent / mfile
+        items = tuple(read_mission_file(mfile))
+    elif mis["source"] == "config":
+        if "path" not in raw:
+            raise InputError(f"{origin}: mission.source = \"config\" needs [[path]]")
+        local_mission = build_mission(raw["path"], origin)
+        if mis["origin_lat_deg"] > -999 and mis["origin_lon_deg"] > -999:
+            path_origin = (mis["origin_lat_deg"], mis["origin_lon_deg"], mis["origin_alt_m"])
+    elif "path" in raw:
+        raise InputError(f"{origin}: [[path]] is only used with mission.source = \"config\"")
+    companion = CompanionConfig(
+        law=law, bank=bank, setpoint_rate_hz=comp["setpoint_rate_hz"],
+        stale_after_s=comp["stale_after_s"], telemetry_hz=rates, path_source=source,
+        mission_items=items, local_mission=local_mission, origin=path_origin,
+        default_loiter_radius_m=comp["default_loiter_radius_m"], engage=comp["engage"],
+        prestream_s=comp["prestream_s"], cruise_airspeed_m_s=comp["cruise_airspeed_m_s"],
+        cruise_alt_m=None if comp["cruise_alt_m"] < 0 else comp["cruise_alt_m"],
+    )
+    session = SessionConfig(own_sysid=con["sysid"], own_compid=con["compid"],
+                            target_sysid=con["target_sysid"], target_compid=con["target_compid"],
+                            link_timeout_s=comp["link_timeout_s"])
+    return RunConfig(endpoint, session, companion, log["tlog"], log["record"], origin, raw)

@@ -1,0 +1,141 @@
+"""The asyncio shell of ``companion run``: moves bytes between a link and the sans-IO session,
+drives the timers from the clock, records the tlog and refreshes the status line. Everything
+that decides anything lives in :mod:`companion.controller` and :mod:`companion.link`."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from typing import TextIO
+
+from companion.clock import ScaledClock
+from companion.controller import CompanionCore
+from companion.link import MavlinkSession
+from companion.runconfig import RunConfig
+from companion.tlog import TlogWriter, default_tlog_path
+from companion.transport import make_link
+
+log = logging.getLogger("companion.run")
+
+
+@dataclass
+class RunOutcome:
+    core: CompanionCore
+    session: MavlinkSession
+    tlog_path: str | None
+    sim_duration_s: float
+    wall_duration_s: float
+
+
+class StatusLine:
+    """One line, redrawn in place on a terminal; a line every few seconds otherwise."""
+
+    def __init__(self, stream: TextIO, enabled: bool) -> None:
+        self.stream = stream
+        self.enabled = enabled
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self._last = 0.0
+
+    def show(self, text: str) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        period = 0.25 if self.tty else 5.0
+        if now - self._last < period:
+            return
+        self._last = now
+        if self.tty:
+            self.stream.write("\r\x1b[2K" + text[:160])
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def say(self, text: str) -> None:
+        if not self.enabled:
+            return
+        if self.tty:
+            self.stream.write("\r\x1b[2K")
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def end(self) -> None:
+        if self.enabled and self.tty:
+            self.stream.write("\n")
+
+
+async def run_companion(
+    cfg: RunConfig,
+    *,
+    speedup: float = 1.0,
+    duration_s: float | None = None,
+    quiet: bool = False,
+    stop: asyncio.Event | None = None,
+    tlog_dir: str = "logs",
+) -> RunOutcome:
+    clock = ScaledClock(speedup)
+    session = MavlinkSession(cfg.session)
+    core = CompanionCore(cfg.companion, session)
+    stop = stop or asyncio.Event()
+    tlog: TlogWriter | None = None
+    if cfg.record:
+        path = cfg.tlog or str(default_tlog_path(tlog_dir))
+        tlog = TlogWriter(path)
+        session.record_raw = True
+    status = StatusLine(sys.stderr, not quiet)
+
+    def flush() -> None:
+        for frame in session.outgoing():
+            if tlog is not None:
+                tlog.write(clock.epoch(clock.now()), frame)
+            link.send(frame)
+
+    def on_data(data: bytes) -> None:
+        now = clock.now()
+        events = session.receive(data, now)
+        if tlog is not None and session.rx_raw:
+            t = clock.epoch(now)
+            for pkt in session.rx_raw:
+                tlog.write(t, pkt)
+            session.rx_raw.clear()
+        core.handle(events, now)
+        flush()
+
+    link = make_link(cfg.endpoint, on_data)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, stop.set)
+    wall0 = time.monotonic()
+    tick_wall = max(0.001, min(0.01, 0.25 / (cfg.companion.setpoint_rate_hz * speedup)))
+    try:
+        await link.start()
+        status.say(f"companion: {cfg.endpoint} (law {cfg.companion.law.name}"
+                   f"{', engage' if cfg.companion.engage else ''})")
+        while not stop.is_set():
+            now = clock.now()
+            core.handle(session.poll(now), now)
+            core.tick(now)
+            flush()
+            for n in core.take_notices():
+                log.info(n)
+                status.say(f"[{now:8.2f} s] {n}")
+            status.show(core.status_line(now))
+            if duration_s is not None and now >= duration_s:
+                break
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), tick_wall)
+    finally:
+        status.end()
+        await link.close()
+        if tlog is not None:
+            tlog.close()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.remove_signal_handler(sig)
+    return RunOutcome(core, session, str(tlog.path) if tlog else None, clock.now(),
+                      time.monotonic() - wall0)

@@ -1,0 +1,44 @@
+"""`companion demo` as the README runs it (shorter output dir), checked on its own outputs."""
+
+import json
+import subprocess
+import sys
+from collections import Counter
+
+import pytest
+from conftest import ROOT
+from pymavlink import mavutil
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    r = subprocess.run([sys.executable, "-m", "companion", "demo", "--out", str(out),
+                        "--speedup", "10", "--quiet"], cwd=ROOT, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out, json.loads((out / "metrics.json").read_text())
+
+
+def test_demo_must_reach(demo) -> None:
+    _, m = demo
+    orbit = m["segments"][-1]
+    assert orbit["steady_max_abs_ys_m"] <= 1.0
+    assert m["steady_max_abs_ys_m"] <= 1.0  # the steady window (last half) is on the orbit
+    assert m["setpoint_rate_hz"] >= 20.0
+    assert m["setpoints_outside_guided"] == 0
+    for k in ("law", "scenario", "duration_s", "max_abs_ys_m", "settle_time_s",
+              "steady_mean_ys_m", "steady_rms_ys_m", "overshoot_m", "max_abs_bank_deg"):
+        assert k in m
+
+
+def test_demo_tlog_opens_with_pymavlink_and_holds_both_directions(demo) -> None:
+    out, _ = demo
+    log = mavutil.mavlink_connection(str(out / "flight.tlog"))
+    counts: Counter[str] = Counter()
+    while (msg := log.recv_match()) is not None:
+        counts[msg.get_type()] += 1
+    assert counts["SET_ATTITUDE_TARGET"] > 5000
+    assert counts["GLOBAL_POSITION_INT"] > 5000 and counts["HEARTBEAT"] > 300
+    for png in ("track.png", "ys.png", "bank.png"):
+        assert (out / png).stat().st_size > 1000

@@ -1,0 +1,130 @@
+import random
+
+from companion import wire
+from companion.link import (
+    AutopilotFound,
+    CommandAcked,
+    CommandTimedOut,
+    HeartbeatReceived,
+    LinkLost,
+    LinkRestored,
+    MavlinkSession,
+    TelemetryUpdated,
+)
+from companion.wire import M
+
+
+def autopilot(sysid: int = 1, compid: int = 1) -> "M.MAVLink":
+    out = []
+
+    class Sink:
+        def write(self, b: bytes) -> None:
+            out.append(bytes(b))
+
+    mav = M.MAVLink(Sink(), sysid, compid)
+    mav.out = out  # type: ignore[attr-defined]
+    return mav
+
+
+def frame(mav, msg) -> bytes:
+    mav.send(msg)
+    return mav.out.pop()
+
+
+def hb(mav, custom_mode=10, armed=True, autopilot_id=M.MAV_AUTOPILOT_ARDUPILOTMEGA) -> bytes:
+    base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    return frame(mav, wire.heartbeat(M.MAV_TYPE_FIXED_WING, autopilot_id, base, custom_mode, 4))
+
+
+def test_heartbeat_at_1_hz_as_an_onboard_controller() -> None:
+    s = MavlinkSession()
+    sent = []
+    for k in range(1000):
+        s.poll(k * 0.01)
+        sent += s.outgoing()
+    assert len(sent) == 10
+    parser = M.MAVLink(None)
+    msg = parser.parse_char(sent[0])
+    assert msg.get_type() == "HEARTBEAT" and msg.type == M.MAV_TYPE_ONBOARD_CONTROLLER
+    assert msg.get_srcComponent() == 191
+    seqs = [M.MAVLink(None).parse_char(f).get_seq() for f in sent]
+    assert seqs == list(range(10))
+
+
+def test_locks_on_the_autopilot_and_drops_foreign_frames() -> None:
+    s = MavlinkSession()
+    ap, gcs, other = autopilot(1, 1), autopilot(255, 190), autopilot(7, 1)
+    gcs_hb = frame(gcs, wire.heartbeat(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4))
+    assert s.receive(gcs_hb, 0.0) == []
+    ev = s.receive(hb(ap), 0.1)
+    assert isinstance(ev[0], AutopilotFound) and ev[0].flavour.name == "arduplane"
+    assert isinstance(ev[1], HeartbeatReceived) and ev[1].mode_name == "AUTO"
+    pos = wire.global_position_int(1.0, -35.0, 149.0, 600, 100, 20, 0, 0, 0.0)
+    assert s.receive(frame(other, pos), 0.2) == []
+    assert s.receive(hb(other), 0.2) == []
+    got = s.receive(frame(ap, pos), 0.3)
+    assert isinstance(got[0], TelemetryUpdated) and got[0].record.v_n_m_s == 20.0
+    assert s.stats.foreign_frames == 3
+
+
+def test_mode_and_arming_changes_are_flagged() -> None:
+    s = MavlinkSession()
+    ap = autopilot()
+    s.receive(hb(ap, 10), 0.0)
+    e = s.receive(hb(ap, 15), 1.0)[0]
+    assert e.mode_changed and e.mode_name == "GUIDED" and not e.armed_changed
+    e = s.receive(hb(ap, 15, armed=False), 2.0)[0]
+    assert e.armed_changed and not e.mode_changed
+
+
+def test_command_retries_then_times_out_and_acks_are_matched() -> None:
+    s = MavlinkSession()
+    ap = autopilot()
+    s.receive(hb(ap), 0.0)
+    s.outgoing()
+    s.command(M.MAV_CMD_DO_SET_MODE, (1.0, 15.0), 0.0)
+    sent = len(s.outgoing())
+    events = []
+    t = 0.0
+    while t < 6.0:
+        t += 0.05
+        events += s.poll(t)
+        sent += sum(1 for f in s.outgoing() if M.MAVLink(None).parse_char(f).get_type()
+                    == "COMMAND_LONG")
+    assert sent == 1 + 3
+    assert any(isinstance(e, CommandTimedOut) for e in events)
+    s.command(M.MAV_CMD_DO_SET_MODE, (1.0, 15.0), 10.0)
+    ack = s.receive(frame(ap, wire.command_ack(M.MAV_CMD_DO_SET_MODE, 0)), 10.1)
+    assert ack == [CommandAcked(M.MAV_CMD_DO_SET_MODE, 0)]
+    assert not s.command_pending(M.MAV_CMD_DO_SET_MODE)
+
+
+def test_link_lost_and_restored() -> None:
+    s = MavlinkSession()
+    ap = autopilot()
+    s.receive(hb(ap), 0.0)
+    assert s.poll(2.9) == [] or all(not isinstance(e, LinkLost) for e in s.poll(2.9))
+    assert any(isinstance(e, LinkLost) for e in s.poll(3.2))
+    assert not s.link_up
+    assert any(isinstance(e, LinkRestored) for e in s.receive(hb(ap), 5.0))
+
+
+def test_malformed_input_never_raises() -> None:
+    rng = random.Random(1)
+    s = MavlinkSession()
+    ap = autopilot()
+    good = [hb(ap), frame(ap, wire.global_position_int(1, -35, 149, 600, 100, 1, 2, 3, 0))]
+    for _ in range(3000):
+        f = bytearray(rng.choice(good))
+        op = rng.randrange(4)
+        if op == 0:
+            f = f[: rng.randrange(len(f))]
+        elif op == 1:
+            f[rng.randrange(len(f))] ^= 1 << rng.randrange(8)
+        elif op == 2:
+            f = bytearray(rng.randbytes(rng.randrange(1, 300)))
+        else:
+            f[1] = rng.randrange(256)
+        s.receive(bytes(f), 0.0)
+    assert s.stats.bad_frames > 0
+    assert isinstance(s.receive(hb(ap), 1.0)[-1], HeartbeatReceived)
