@@ -525,5 +525,19 @@ class MockAutopilot:
         if mid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
             seq = self._mission_seqs[self.nav_leg] if self._mission_seqs else 0
             return wire.mission_current(seq, len(self.items))
-        lat, lon, _ = self.frame.to_geodetic(s.north_m, s.east_m, s.down_m)
+        tn, te = self._nav_target()
+        lat, lon, _ = self.frame.to_geodetic(tn, te, 0.0)
         return wire.position_target_global_int(now_s, lat, lon, cfg.alt_m)
+
+    def _nav_target(self) -> tuple[float, float]:
+        """Where the autopilot's navigation is heading: the end of the active leg, or the
+        centre of the orbit it holds (what POSITION_TARGET_GLOBAL_INT reports)."""
+        kind = self._nav_kind()
+        if kind == "mission" and self._mission is not None:
+            seg = self._mission.segments[min(self.nav_leg, len(self._mission.segments) - 1)]
+            if isinstance(seg, Orbit):
+                return seg.centre_n_m, seg.centre_e_m
+            return seg.n2_m, seg.e2_m
+        if self._loiter is not None:
+            return self._loiter.centre_n_m, self._loiter.centre_e_m
+        return self.state.north_m, self.state.east_m
