@@ -28,9 +28,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+from test_missions import wp  # noqa: E402
+
 from companion.wire import M  # noqa: E402
 from sitl_mock.vehicle import MockAutopilot, MockConfig  # noqa: E402
-from test_missions import wp  # noqa: E402
 
 MISSION = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 30000, 0))
 
@@ -44,7 +45,6 @@ def msg_id(frame: bytes) -> int:
 def one_run(position_hz: float, seconds: float) -> dict[str, float]:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
-    port_us = sock.getsockname()[1]
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     probe.bind(("127.0.0.1", 0))
     port_comp = probe.getsockname()[1]

@@ -77,6 +77,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--law", choices=LAW_NAMES, help="guidance law (lqr)")
     p.add_argument("--config", metavar="FILE", help="companion config (TOML)")
 
+    p = cmd("replay", "replay a recorded flight (.tlog) through the guidance code, offline",
+            "  companion replay ../shared/tlogs/plane_sitl_cuav_mission_2018-08-05.tlog "
+            "--out out/cuav\n"
+            "  companion replay out/demo/flight.tlog --out out/demo_replay --law lqr --law l1\n"
+            "  companion replay flight.tlog --out out/r --mission mission.plan --sysid 1")
+    p.add_argument("log", help="the .tlog file")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--mission", metavar="FILE", help="the path when the log holds no mission")
+    p.add_argument("--law", action="append", choices=LAW_NAMES,
+                   help="law(s) whose bank to compute at every fix (repeatable; lqr)")
+    p.add_argument("--sysid", type=int, help="the vehicle, when the log holds several")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+
     p = cmd("reproduce-paper", "run every paper scenario with all four laws; write the report",
             "  companion reproduce-paper --out out/paper")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -142,6 +155,32 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from companion.plotworker import PlotWorker
+    from companion.replay import replay, write_outputs
+
+    # forked after the imports above, so the worker only adds matplotlib's own
+    worker = None if args.no_plots else PlotWorker()
+    try:
+        res = replay(args.log, mission_file=args.mission, laws=args.law, sysid=args.sysid,
+                     progress=not args.quiet)
+    except BaseException:
+        if worker is not None:
+            worker.cancel()
+        raise
+    write_outputs(Path(args.out), res, args.log, worker=worker)
+    m = res.metrics
+    if not args.quiet:
+        med = m["xtrack_median_abs_diff_m"]
+        print(f"{args.log}: {m['messages']} messages, {m['bad_frames']} bad frames, "
+              f"{m['duration_s']:.0f} s, modes {m['mode_time_s']}, path from {m['path_source']}"
+              + (f", |ys - autopilot| median {med:.3f} m" if med is not None else "")
+              + f" -> {args.out}")
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from companion.demo import demo_command
 
@@ -153,6 +192,7 @@ def _demo(args: argparse.Namespace) -> int:
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "run": _run,
     "demo": _demo,
+    "replay": _replay,
     "simulate": _simulate,
     "reproduce-paper": _reproduce,
 }

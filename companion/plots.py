@@ -6,13 +6,30 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from companion.path import Line, Mission, Orbit
 
-from companion.path import Line, Mission, Orbit  # noqa: E402
+# Figure + Agg canvas directly, without pyplot: no GUI backend probing and a faster import
+# (replay's end-to-end time counts it).
+MAX_POINTS = 4000
+
+
+def _figure(w: float, h: float) -> tuple[Figure, Axes]:
+    fig = Figure(figsize=(w, h))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(111)
+    return fig, ax
+
+
+def _thin(*arrays: np.ndarray) -> list[np.ndarray]:
+    """Every k-th point so a series has at most MAX_POINTS (plots only)."""
+    n = len(arrays[0])
+    k = max(1, n // MAX_POINTS)
+    return [np.asarray(a)[::k] for a in arrays]
 
 
 def path_polyline(mission: Mission) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -28,7 +45,7 @@ def path_polyline(mission: Mission) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def _draw_path(ax: plt.Axes, mission: Mission) -> None:
+def _draw_path(ax: Axes, mission: Mission) -> None:
     for i, (e, n) in enumerate(path_polyline(mission)):
         ax.plot(e, n, "k--", lw=1.0, label="path" if i == 0 else None)
 
@@ -38,9 +55,10 @@ def ground_track(
     title: str, zoom_to_tracks: bool = False,
 ) -> None:
     """tracks: (label, north_m, east_m)."""
-    fig, ax = plt.subplots(figsize=(7, 6))
+    fig, ax = _figure(7, 6)
     _draw_path(ax, mission)
     for label, n, e in tracks:
+        n, e = _thin(n, e)
         ax.plot(e, n, lw=1.2, label=label)
         ax.plot(e[:1], n[:1], "o", ms=4, color=ax.lines[-1].get_color())
     if zoom_to_tracks and tracks:
@@ -55,9 +73,8 @@ def ground_track(
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    fig.subplots_adjust(left=0.1, right=0.97, top=0.92, bottom=0.12)
+    fig.savefig(path, dpi=100)
 
 
 def time_series(
@@ -65,8 +82,9 @@ def time_series(
     ylim: tuple[float, float] | None = None, band: float | None = None,
 ) -> None:
     """series: (label, t_s, values)."""
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = _figure(8, 4)
     for label, t, y in series:
+        t, y = _thin(t, y)
         ax.plot(t, y, lw=1.1, label=label)
     if band is not None:
         ax.axhspan(-band, band, color="g", alpha=0.08, label=f"+/-{band:g} m")
@@ -77,6 +95,5 @@ def time_series(
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    fig.subplots_adjust(left=0.1, right=0.97, top=0.92, bottom=0.12)
+    fig.savefig(path, dpi=100)

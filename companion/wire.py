@@ -334,3 +334,63 @@ def command_ack(command: int, result: int, target_system: int = 0,
 
 def statustext(severity: int, text: str) -> Any:
     return M.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
+
+
+# ---- fast payload decoding (log replay) ------------------------------------------------
+
+class _Fields:
+    """Attribute access over a payload tuple, enough for the record decoders above."""
+
+    __slots__ = ("__dict__", "_msgid")
+
+    def __init__(self, msgid: int, names: Any, values: Any) -> None:
+        self.__dict__.update(zip(names, values, strict=True))
+        self._msgid = msgid
+
+    def get_msgId(self) -> int:  # noqa: N802 - pymavlink's name
+        return self._msgid
+
+
+def _simple_layouts() -> dict[int, Any]:
+    out = {}
+    for mid, cls in M.mavlink_map.items():
+        if all(n <= 1 for n in cls.array_lengths) and mid in _DECODERS | {0: None}:
+            out[mid] = cls
+    return out
+
+
+_SIMPLE = _simple_layouts()
+
+
+def decode_payload(msgid: int, payload: bytes) -> Any:
+    """A raw payload (as in a tlog) -> the record :func:`decode` would give, through the
+    dialect's own struct layout (zero-padded as MAVLink 2 truncation requires). None for
+    messages without a record here."""
+    cls = _SIMPLE.get(msgid)
+    if cls is None:
+        return None
+    size = cls.unpacker.size
+    if len(payload) < size:
+        payload = payload + bytes(size - len(payload))
+    values = cls.unpacker.unpack(payload[:size])
+    f = _Fields(msgid, cls.ordered_fieldnames, values)
+    if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
+        return _heartbeat(f)
+    return _DECODERS[msgid](f)
+
+
+def decode_param_value(payload: bytes) -> tuple[str, float]:
+    """PARAM_VALUE payload -> (name, value)."""
+    cls = M.mavlink_map[M.MAVLINK_MSG_ID_PARAM_VALUE]
+    size = cls.unpacker.size
+    vals = cls.unpacker.unpack(payload.ljust(size, b"\0")[:size])
+    f = dict(zip(cls.ordered_fieldnames, vals, strict=True))
+    name = f["param_id"].split(b"\0", 1)[0].decode(errors="replace")
+    return name, float(f["param_value"])
+
+
+def attitude_target_system(payload: bytes) -> int:
+    """target_system of a SET_ATTITUDE_TARGET payload (0 when truncated away)."""
+    cls = M.mavlink_map[M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET]
+    off = cls.unpacker.size - 3 - (12 if "thrust_body" in cls.fieldnames else 0)
+    return payload[off] if len(payload) > off else 0

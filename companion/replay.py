@@ -1,0 +1,530 @@
+"""``companion replay LOG.tlog --out DIR``: a recorded flight through the same guidance code.
+
+Offline, as fast as the machine allows: the scan (:mod:`companion.tlogscan`) finds and checks
+every frame; only the vehicle's HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE, NAV_CONTROLLER_OUTPUT,
+MISSION_CURRENT, POSITION_TARGET_GLOBAL_INT and mission items are decoded.
+
+The path, in order of preference: the mission items seen in the log (MISSION_ITEM and
+MISSION_ITEM_INT from the vehicle), else ``--mission FILE``, else legs rebuilt from the
+autopilot's own targets (POSITION_TARGET_GLOBAL_INT, one waypoint per MISSION_CURRENT seq).
+
+The active leg: in AUTO, as the autopilot flew it, from MISSION_CURRENT: a change from seq a to
+seq b makes the leg a -> b (so DO_JUMP loops are followed as flown); as ArduPlane's
+``set_next_WP`` does, the leg starts at the vehicle instead when the vehicle is already past
+the new leg's finish line, and at a TAKEOFF. Loiter items are orbits (radius param3, + cw). In
+GUIDED the leg is the companion's: the mission tracked by :func:`companion.path.track_mission`.
+
+The autopilot's own figure: ArduPilot's NAV_CONTROLLER_OUTPUT.xtrack_error is
+``A_air % AB`` on legs (+ left of the leg, AP_L1_Control) and d - R on loiters; here it is turned
+into our convention (+ right of the path): -xtrack on legs, and on orbits +xtrack when
+counter-clockwise, -xtrack when clockwise. Each fix is paired with the autopilot's value
+interpolated to the fix time (NAV_CONTROLLER_OUTPUT comes in its own stream).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion import wire
+from companion.autopilots import Flavour, flavour_from_heartbeat
+from companion.config import build_law
+from companion.errors import InputError
+from companion.geo import LocalFrame
+from companion.guidance import BankLimits, guidance_update
+from companion.laws import Law
+from companion.metrics import tracking_metrics
+from companion.missions import NAV_LOITERS, NAV_POINTS, items_to_mission, read_mission_file
+from companion.path import Line, Mission, Orbit, Segment, leg_complete, segment_error
+from companion.plotworker import PlotWorker
+from companion.progress import Progress
+from companion.tlogscan import Scan, scan_tlog
+from companion.wire import M, MissionItem
+
+WANTED = np.array([M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                   M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT,
+                   M.MAVLINK_MSG_ID_MISSION_CURRENT, M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT,
+                   M.MAVLINK_MSG_ID_MISSION_ITEM, M.MAVLINK_MSG_ID_MISSION_ITEM_INT])
+NOT_VEHICLES = {M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_TYPE_ANTENNA_TRACKER,
+                M.MAV_TYPE_GIMBAL, M.MAV_TYPE_ADSB, M.MAV_TYPE_CAMERA, M.MAV_TYPE_GENERIC}
+FIXED_WING_TYPES = {M.MAV_TYPE_FIXED_WING} | {
+    getattr(M, n) for n in dir(M) if n.startswith("MAV_TYPE_VTOL")}
+DEFAULT_LOITER_RADIUS_M = 60.0  # ArduPlane WP_LOITER_RAD default
+COMPARE_MODES = {"AUTO", "GUIDED", "AUTO_MISSION", "OFFBOARD"}
+
+
+@dataclass
+class Timeline:
+    """The vehicle's messages, decoded, in time order (seconds since the first message)."""
+
+    t0_us: int
+    flavour: Flavour | None
+    sysid: int
+    compid: int
+    modes: list[tuple[float, str, bool]] = field(default_factory=list)  # t, mode, armed
+    fixes: list[tuple[float, wire.GlobalPosition]] = field(default_factory=list)
+    attitude: list[tuple[float, float]] = field(default_factory=list)  # t, roll
+    nav: list[tuple[float, wire.NavOutput]] = field(default_factory=list)
+    mission_current: list[tuple[float, int]] = field(default_factory=list)
+    targets: list[tuple[float, wire.PositionTarget]] = field(default_factory=list)
+    items: dict[int, MissionItem] = field(default_factory=dict)
+    params: dict[str, float] = field(default_factory=dict)
+    companion_setpoints: int = 0
+
+
+def pick_vehicle(scan: Scan, sysid: int | None) -> tuple[int, int, Flavour | None]:
+    hb_idx = np.nonzero(scan.msgid == M.MAVLINK_MSG_ID_HEARTBEAT)[0]
+    stats: dict[tuple[int, int], list[Any]] = {}
+    for i in hb_idx.tolist():
+        key = (int(scan.sysid[i]), int(scan.compid[i]))
+        if key in stats:
+            stats[key][0] += 1
+            continue
+        hb = wire.decode_payload(0, scan.payload(i))
+        stats[key] = [1, hb]
+    candidates = [(k, v) for k, v in stats.items()
+                  if v[1].autopilot != M.MAV_AUTOPILOT_INVALID
+                  and v[1].vehicle_type not in NOT_VEHICLES]
+    if sysid is not None:
+        candidates = [(k, v) for k, v in candidates if k[0] == sysid] or [
+            (k, v) for k, v in stats.items() if k[0] == sysid]
+        if not candidates:
+            present = sorted({k[0] for k in stats})
+            raise InputError(f"--sysid {sysid}: no heartbeat from that system in the log "
+                             f"(systems seen: {present})")
+    if not candidates:
+        raise InputError("no vehicle heartbeat in the log")
+    candidates.sort(key=lambda kv: (kv[1][1].vehicle_type in FIXED_WING_TYPES, kv[1][0]),
+                    reverse=True)
+    (sid, cid), (_, hb) = candidates[0]
+    return sid, cid, flavour_from_heartbeat(hb.autopilot)
+
+
+def build_timeline(scan: Scan, sysid: int, compid: int, flavour: Flavour | None) -> Timeline:
+    sel = (scan.sysid == sysid) & np.isin(scan.msgid, WANTED)
+    # the autopilot's own component only, except mission items which may come from any
+    sel &= (scan.compid == compid) | np.isin(scan.msgid, WANTED[-2:])
+    idx = np.nonzero(sel)[0]
+    t0 = int(scan.t_us[0]) if scan.t_us.size else 0
+    tl = Timeline(t0, flavour, sysid, compid)
+    params = np.nonzero((scan.msgid == M.MAVLINK_MSG_ID_PARAM_VALUE) & (scan.sysid == sysid))[0]
+    for j in params.tolist():
+        name, value = wire.decode_param_value(scan.payload(j))
+        tl.params[name] = value
+    # a companion in the log: attitude setpoints sent to this vehicle by another component
+    sp = np.nonzero(scan.msgid == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET)[0]
+    tl.companion_setpoints = sum(
+        1 for j in sp[:50].tolist() if wire.attitude_target_system(scan.payload(j)) in (0, sysid))
+    t_s = (scan.t_us[idx] - t0) * 1e-6
+    mids = scan.msgid[idx]
+    last_mode = None
+    for k, i in enumerate(idx.tolist()):
+        mid = int(mids[k])
+        rec = wire.decode_payload(mid, scan.payload(i))
+        t = float(t_s[k])
+        if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            tl.fixes.append((t, rec))
+        elif mid == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT:
+            tl.nav.append((t, rec))
+        elif mid == M.MAVLINK_MSG_ID_ATTITUDE:
+            tl.attitude.append((t, rec.roll_rad))
+        elif mid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+            tl.mission_current.append((t, rec.seq))
+        elif mid == M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT:
+            tl.targets.append((t, rec))
+        elif mid in (M.MAVLINK_MSG_ID_MISSION_ITEM, M.MAVLINK_MSG_ID_MISSION_ITEM_INT):
+            if getattr(rec, "frame", None) is not None:
+                tl.items[rec.seq] = rec
+        elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+            fl = flavour or flavour_from_heartbeat(rec.autopilot)
+            name = fl.mode_name(rec.custom_mode) if fl else str(rec.custom_mode)
+            state = (name, rec.armed)
+            if state != last_mode:
+                tl.modes.append((t, name, rec.armed))
+                last_mode = state
+    return tl
+
+
+def _mode_at(modes: list[tuple[float, str, bool]], times: np.ndarray) -> list[str]:
+    if not modes:
+        return ["?"] * len(times)
+    mt = np.array([m[0] for m in modes])
+    pos = np.searchsorted(mt, times, side="right") - 1
+    return [modes[p][1] if p >= 0 else modes[0][1] for p in pos]
+
+
+def mode_durations(modes: list[tuple[float, str, bool]], t_end: float) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for k, (t, name, _) in enumerate(modes):
+        t_next = modes[k + 1][0] if k + 1 < len(modes) else t_end
+        out[name] = out.get(name, 0.0) + max(0.0, t_next - t)
+    return {k: round(v, 3) for k, v in out.items()}
+
+
+def _seq_at(mc: list[tuple[float, int]], times: np.ndarray) -> np.ndarray:
+    if not mc:
+        return np.full(times.size, -1)
+    mt = np.array([m[0] for m in mc])
+    ms = np.array([m[1] for m in mc])
+    pos = np.searchsorted(mt, times, side="right") - 1
+    return np.where(pos >= 0, ms[np.maximum(pos, 0)], ms[0])
+
+
+def _pair_nav(nav: list[tuple[float, wire.NavOutput]], mc: list[tuple[float, int]],
+              times: np.ndarray, fix_seq: np.ndarray, attr: str,
+              max_gap_s: float = 0.5) -> np.ndarray:
+    """The autopilot's value at each fix: interpolated between the NAV_CONTROLLER_OUTPUTs on
+    either side when both were sent on the fix's own leg (MISSION_CURRENT seq), else the one
+    that was, within max_gap_s; NaN otherwise. This keeps a value computed against the old
+    leg from being paired with a fix on the new one."""
+    out = np.full(times.size, np.nan)
+    if not nav:
+        return out
+    nt = np.array([n[0] for n in nav])
+    nv = np.array([getattr(n[1], attr) for n in nav])
+    ns = _seq_at(mc, nt) if mc else np.full(nt.size, -1)
+    hi = np.clip(np.searchsorted(nt, times), 0, nt.size - 1)
+    lo = np.clip(hi - 1, 0, nt.size - 1)
+    for k in range(times.size):
+        a, b, t = lo[k], hi[k], times[k]
+        ok_a = (ns[a] == fix_seq[k] or fix_seq[k] < 0) and abs(t - nt[a]) <= max_gap_s
+        ok_b = (ns[b] == fix_seq[k] or fix_seq[k] < 0) and abs(nt[b] - t) <= max_gap_s
+        if ok_a and ok_b and nt[b] > nt[a]:
+            out[k] = nv[a] + (nv[b] - nv[a]) * (t - nt[a]) / (nt[b] - nt[a])
+        elif ok_a or ok_b:
+            out[k] = nv[a] if (ok_a and (not ok_b or t - nt[a] <= nt[b] - t)) else nv[b]
+    return out
+
+
+@dataclass
+class ReplayResult:
+    metrics: dict[str, Any]
+    rows: dict[str, np.ndarray]
+    mission: Mission | None
+    modes: list[tuple[float, str, bool]]
+
+
+class _AutoLegs:
+    """AUTO: the leg as the autopilot flew it, from MISSION_CURRENT changes."""
+
+    def __init__(self, items: dict[int, MissionItem], frame: LocalFrame,
+                 mc: list[tuple[float, int]],
+                 targets: list[tuple[float, wire.PositionTarget]]) -> None:
+        self.items = items
+        self.frame = frame
+        self.mc = mc
+        self.mc_t = np.array([m[0] for m in mc]) if mc else np.array([])
+        self.targets = targets
+        self.tt = np.array([t[0] for t in targets]) if targets else np.array([])
+        self.seq: int | None = None
+        self.seg: Segment | None = None
+        self.direct_to: tuple[float, float] | None = None
+        self.prev_point: tuple[float, float] | None = None
+        self.point_of_seq: dict[int, tuple[float, float]] = {}
+        # None: the log starts mid-mission; False: a mission (re)started in this log
+        self.crosstrack_next: bool | None = None
+
+    def restart(self) -> None:
+        """Entering AUTO: ArduPlane's Mode::enter clears next_wp_crosstrack."""
+        self.seq = None
+        self.crosstrack_next = False
+
+    def _successors(self, seq: int) -> set[int]:
+        """The nav items the mission can go to after ``seq``: the next nav item, through any
+        DO_JUMP in between (to its target, or past it once its repeats run out)."""
+        out: set[int] = set()
+        i = seq + 1
+        for _ in range(len(self.items) + 2):
+            it = self.items.get(i)
+            if it is None:
+                break
+            if it.command == M.MAV_CMD_DO_JUMP:
+                out.add(int(it.param1))
+                if it.param2 < 0:
+                    break  # repeats forever: the mission never goes past it by itself
+                i += 1
+                continue
+            if it.command in NAV_POINTS or it.command in NAV_LOITERS:
+                out.add(i)
+                break
+            i += 1
+        return out
+
+    def refine_from_targets(self) -> int:
+        """MISSION_ITEM carries float32 degrees (about 1.4 m of longitude resolution here);
+        POSITION_TARGET_GLOBAL_INT carries the autopilot's own degE7 target. Where the target
+        reported on a seq lies within 3 m of that item, use it. Returns how many were."""
+        if not self.targets or not self.mc:
+            return 0
+        tt = self.tt
+        seq_at_t = _seq_at(self.mc, tt)
+        refined = 0
+        self.precise: dict[int, tuple[float, float]] = {}
+        for seq, it in self.items.items():
+            sel = seq_at_t == seq
+            if sel.sum() < 3 or not (it.command in NAV_POINTS or it.command in NAV_LOITERS):
+                continue
+            lat = np.median([self.targets[i][1].lat_deg for i in np.nonzero(sel)[0][1:]])
+            lon = np.median([self.targets[i][1].lon_deg for i in np.nonzero(sel)[0][1:]])
+            n, e, _ = self.frame.to_ned(float(lat), float(lon), self.frame.alt0_m)
+            n0, e0, _ = self.frame.to_ned(it.lat_deg, it.lon_deg, self.frame.alt0_m)
+            if math.hypot(n - n0, e - e0) < 3.0:
+                self.precise[seq] = (n, e)
+                refined += 1
+        return refined
+
+    def _point(self, seq: int, t: float) -> tuple[float, float] | None:
+        precise = getattr(self, "precise", {})
+        if seq in precise:
+            return precise[seq]
+        it = self.items.get(seq)
+        if it is not None and (it.command in NAV_POINTS or it.command in NAV_LOITERS):
+            if it.lat_deg == 0.0 and it.lon_deg == 0.0:
+                return None
+            n, e, _ = self.frame.to_ned(it.lat_deg, it.lon_deg, self.frame.alt0_m)
+            return n, e
+        if not self.items and self.targets:  # legs rebuilt from the autopilot's targets
+            k = int(np.searchsorted(self.tt, t, side="right")) - 1
+            # the target reported a little after the switch belongs to the new seq
+            k = min(max(k + 1, 0), len(self.targets) - 1)
+            tg = self.targets[k][1]
+            n, e, _ = self.frame.to_ned(tg.lat_deg, tg.lon_deg, self.frame.alt0_m)
+            return n, e
+        return None
+
+    def segment(self, t: float, n: float, e: float) -> tuple[Segment | None, int]:
+        if not self.mc:
+            return None, -1
+        k = int(np.searchsorted(self.mc_t, t, side="right")) - 1
+        seq = self.mc[max(k, 0)][1]
+        if seq == self.seq and self.direct_to is not None:
+            # no cross-track: ArduPlane re-anchors the leg at the vehicle every cycle
+            return Line(n, e, *self.direct_to), seq
+        if seq != self.seq:
+            self.direct_to = None
+            old = self.seq
+            self.seq = seq
+            pt = self._point(seq, t)
+            if pt is None:
+                self.seg = None
+                return None, seq
+            it = self.items.get(seq)
+            if it is not None and it.command in NAV_LOITERS:
+                r = it.param3 if it.param3 != 0 else DEFAULT_LOITER_RADIUS_M
+                self.seg = Orbit(pt[0], pt[1], abs(r), clockwise=r >= 0)
+            else:
+                start: tuple[float, float] | None = None
+                if old is not None and (seq in self._successors(old) or not self.items):
+                    start = self.point_of_seq.get(old)  # the mission's own flow: cross-track
+                elif old is None and self.crosstrack_next is None:
+                    start = self._point(seq - 1, t)  # the log starts mid-leg
+                # else: entering AUTO, or a jump the mission did not make (set-current,
+                # landing sequence, go-around): ArduPlane clears auto_state.crosstrack and
+                # flies straight at the waypoint from wherever it is (update_waypoint from
+                # current_loc), so the leg moves with the vehicle
+                if start is None or (it is not None and it.command == M.MAV_CMD_NAV_TAKEOFF):
+                    self.direct_to = pt
+                    self.point_of_seq[seq] = pt
+                    self.seg = Line(n, e, pt[0], pt[1])
+                    return self.seg, seq
+                leg = Line(start[0], start[1], pt[0], pt[1])
+                if leg.length_m > 1.0 and leg_complete(leg, n, e):
+                    leg = Line(n, e, pt[0], pt[1])  # ArduPlane: already past, start here
+                self.seg = leg
+            self.point_of_seq[seq] = pt
+        return self.seg, seq
+
+
+def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None = None,
+           sysid: int | None = None, progress: bool = True,
+           bank_limit_deg: float = 35.0) -> ReplayResult:
+    scan = scan_tlog(path)
+    sid, cid, flavour = pick_vehicle(scan, sysid)
+    tl = build_timeline(scan, sid, cid, flavour)
+    t_end = float((scan.t_us[-1] - tl.t0_us) * 1e-6) if scan.t_us.size else 0.0
+    items = dict(tl.items)
+    path_source = "log mission"
+    if not items and mission_file:
+        items = {it.seq: it for it in read_mission_file(mission_file)}
+        path_source = "mission file"
+    if not items:
+        path_source = "autopilot targets" if tl.targets and tl.mission_current else "none"
+    if not tl.fixes:
+        raise InputError(f"{path}: no GLOBAL_POSITION_INT from the vehicle (sysid {sid})")
+    home = items.get(0)
+    f0 = tl.fixes[0][1]
+    frame = (LocalFrame(home.lat_deg, home.lon_deg, home.alt_m) if home is not None else
+             LocalFrame(f0.lat_deg, f0.lon_deg, f0.alt_m - f0.relative_alt_m))
+    t_fix = np.array([f[0] for f in tl.fixes])
+    lat = np.array([f[1].lat_deg for f in tl.fixes])
+    lon = np.array([f[1].lon_deg for f in tl.fixes])
+    alt = np.array([f[1].alt_m for f in tl.fixes])
+    vn = np.array([f[1].v_n_m_s for f in tl.fixes])
+    ve = np.array([f[1].v_e_m_s for f in tl.fixes])
+    north, east, _ = frame.to_ned_arrays(lat, lon, alt)
+    modes = _mode_at(tl.modes, t_fix)
+    guided_mission: Mission | None = None
+    if items:
+        try:
+            guided_mission = items_to_mission(list(items.values()), frame,
+                                              DEFAULT_LOITER_RADIUS_M).mission
+        except InputError:
+            guided_mission = None
+    auto = _AutoLegs(items, frame, tl.mission_current, tl.targets)
+    refined = auto.refine_from_targets() if items else 0
+    bank = BankLimits(math.radians(bank_limit_deg), math.radians(60.0))
+    law_objs: list[Law] = [build_law(n, {}, "replay", bank) for n in (laws or ["lqr"])]
+    n_fix = t_fix.size
+    ys = np.full(n_fix, np.nan)
+    vys = np.full(n_fix, np.nan)
+    seqs = np.full(n_fix, -1)
+    ap_sign = np.full(n_fix, np.nan)
+    fix_seq_ap = _seq_at(tl.mission_current, t_fix)
+    banks = {law.name: np.full(n_fix, np.nan) for law in law_objs}
+    law_state = {law.name: (0.0, 0.0) for law in law_objs}  # memory, previous bank
+    guided_leg = 0
+    prev_mode = modes[0] if modes else "?"
+    bar = Progress(n_fix, "replay", enabled=progress and n_fix > 20000)
+    for k in range(n_fix):
+        t, n, e = float(t_fix[k]), float(north[k]), float(east[k])
+        seg: Segment | None = None
+        if modes[k] != prev_mode:
+            if modes[k] in ("AUTO", "AUTO_MISSION"):
+                auto.restart()
+            prev_mode = modes[k]
+        if modes[k] in ("GUIDED", "OFFBOARD") and guided_mission is None or (
+                modes[k] == "GUIDED" and not tl.companion_setpoints):
+            # the autopilot's own GUIDED: a loiter at its target point (WP_LOITER_RAD)
+            if modes[k] == "GUIDED" and tl.targets:
+                tk = max(int(np.searchsorted(auto.tt, t, side="right")) - 1, 0)
+                tg = tl.targets[tk][1]
+                tn, te, _ = frame.to_ned(tg.lat_deg, tg.lon_deg, frame.alt0_m)
+                r = tl.params.get("WP_LOITER_RAD", DEFAULT_LOITER_RADIUS_M) or 60.0
+                seg = Orbit(tn, te, abs(r), clockwise=r >= 0)
+        elif modes[k] in ("GUIDED", "OFFBOARD") and guided_mission is not None:
+            from companion.path import track_mission
+
+            err0 = track_mission(guided_mission, guided_leg, n, e, float(vn[k]), float(ve[k]))
+            guided_leg = err0.leg_index
+            seg = guided_mission.segments[guided_leg]
+            seqs[k] = guided_leg
+        elif path_source != "none":
+            seg, seqs[k] = auto.segment(t, n, e)
+        if seg is None:
+            continue
+        err = segment_error(seg, n, e, float(vn[k]), float(ve[k]), int(seqs[k]))
+        ys[k], vys[k] = err.ys_m, err.v_ys_m_s
+        sign = -1.0 if isinstance(seg, Line) or seg.clockwise else 1.0
+        ap_sign[k] = sign
+        dt = float(t_fix[k] - t_fix[k - 1]) if k else 0.0
+        one = Mission((seg,))
+        for law in law_objs:
+            mem, prev = law_state[law.name]
+            res = guidance_update(one, 0, n, e, float(vn[k]), float(ve[k]), law, mem, prev, dt,
+                                  bank)
+            law_state[law.name] = (res.memory, res.bank_cmd_rad)
+            banks[law.name][k] = res.bank_cmd_rad
+        if k % 5000 == 0:
+            bar.update(min(5000, n_fix - k))
+    ap_xtrack = _pair_nav(tl.nav, tl.mission_current, t_fix, fix_seq_ap, "xtrack_error_m")
+    nav_roll = _pair_nav(tl.nav, tl.mission_current, t_fix, fix_seq_ap, "nav_roll_rad")
+    ap_ours = ap_sign * ap_xtrack
+    roll = (np.interp(t_fix, [a[0] for a in tl.attitude], [a[1] for a in tl.attitude])
+            if tl.attitude else np.full(n_fix, np.nan))
+    rows = {"t_s": t_fix, "lat_deg": lat, "lon_deg": lon, "north_m": north, "east_m": east,
+            "seq": seqs, "ys_m": ys, "v_ys_m_s": vys, "autopilot_ys_m": ap_ours,
+            "autopilot_xtrack_m": ap_xtrack, "nav_roll_deg": np.degrees(nav_roll),
+            "roll_deg": np.degrees(roll)}
+    for name, b in banks.items():
+        rows[f"bank_{name}_deg"] = np.degrees(b)
+    rows["mode"] = np.array(modes, dtype=object)
+    metrics = _replay_metrics(scan, tl, rows, t_end, path_source, len(items), sid, cid,
+                              [law.name for law in law_objs])
+    metrics["items_refined_from_targets"] = refined
+    mission_for_plot = guided_mission
+    return ReplayResult(metrics, rows, mission_for_plot, tl.modes)
+
+
+def _replay_metrics(scan: Scan, tl: Timeline, rows: dict[str, np.ndarray], t_end: float,
+                    path_source: str, n_items: int, sid: int, cid: int,
+                    laws: list[str]) -> dict[str, Any]:
+    in_cmp = np.array([m in COMPARE_MODES for m in rows["mode"]], dtype=bool)
+    ys, ap = rows["ys_m"], rows["autopilot_ys_m"]
+    both = in_cmp & np.isfinite(ys) & np.isfinite(ap)
+    diff = np.abs(ys[both] - ap[both])
+    m: dict[str, Any] = {
+        "log": "",
+        "messages": scan.messages,
+        "bad_frames": scan.bad_frames,
+        "bogus_timestamps": scan.bogus_timestamps,
+        "read_with_pymavlink": scan.used_pymavlink,
+        "duration_s": round(t_end, 3),
+        "vehicle": {"sysid": sid, "compid": cid,
+                    "flavour": tl.flavour.name if tl.flavour else None},
+        "mode_time_s": mode_durations(tl.modes, t_end),
+        "path_source": path_source,
+        "mission_items": n_items,
+        "fixes": int(rows["t_s"].size),
+        "compared_fixes": int(both.sum()),
+        "xtrack_median_abs_diff_m": float(np.median(diff)) if diff.size else None,
+        "xtrack_p95_abs_diff_m": float(np.percentile(diff, 95)) if diff.size else None,
+        "autopilot_median_abs_xtrack_m": float(np.median(np.abs(ap[both]))) if diff.size else None,
+        "laws": laws,
+        "xtrack_sign": "ours: + right of the path; ArduPilot xtrack_error: + left on legs, "
+                       "d - R on loiters (converted)",
+    }
+    sel = in_cmp & np.isfinite(ys)
+    if sel.sum() > 1:
+        t = rows["t_s"][sel]
+        track = tracking_metrics(t, ys[sel], np.radians(rows["roll_deg"][sel]), 1.0,
+                                 float(t[0] + 0.5 * (t[-1] - t[0])))
+    else:
+        track = tracking_metrics(np.array([]), np.array([]), np.array([]), 1.0, 0.0)
+    m["tracking"] = track
+    m.update({k: v for k, v in track.items() if k != "duration_s"})
+    return m
+
+
+def write_outputs(out: Path, res: ReplayResult, log_path: str, plots: bool = True,
+                  worker: PlotWorker | None = None) -> None:
+    """metrics.json, replay.csv and the plots (drawn by ``worker`` when given)."""
+    out.mkdir(parents=True, exist_ok=True)
+    if worker is not None:
+        worker.submit(_plots, out, res)
+    res.metrics["log"] = str(log_path)
+    (out / "metrics.json").write_text(json.dumps(res.metrics, indent=2) + "\n")
+    cols = list(res.rows)
+    with (out / "replay.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        arrays = [res.rows[c] for c in cols]
+        for i in range(len(arrays[0])):
+            w.writerow([a[i] if isinstance(a[i], str) else f"{a[i]:.7g}" for a in arrays])
+    if worker is not None:
+        worker.finish()
+    elif plots:
+        _plots(out, res)
+
+
+def _plots(out: Path, res: ReplayResult) -> None:
+    from companion import plots
+
+    r = res.rows
+    names = sorted(set(r["mode"].tolist()))
+    tracks = []
+    for name in names:
+        sel = r["mode"] == name
+        n = np.where(sel, r["north_m"], np.nan)
+        e = np.where(sel, r["east_m"], np.nan)
+        tracks.append((name, n, e))
+    mission = res.mission or Mission((Line(0.0, 0.0, 0.0, 0.0),))
+    plots.ground_track(out / "track.png", mission, tracks, "replay: ground track by flight mode")
+    plots.time_series(out / "ys.png", [
+        ("ours", r["t_s"], r["ys_m"]), ("autopilot (our sign)", r["t_s"], r["autopilot_ys_m"])],
+        "ys (m, + right)", "replay: cross-track error, ours beside the autopilot's")
