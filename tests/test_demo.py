@@ -42,3 +42,15 @@ def test_demo_tlog_opens_with_pymavlink_and_holds_both_directions(demo) -> None:
     assert counts["GLOBAL_POSITION_INT"] > 5000 and counts["HEARTBEAT"] > 300
     for png in ("track.png", "ys.png", "bank.png"):
         assert (out / png).stat().st_size > 1000
+
+
+def test_demo_tlog_replays_to_the_demos_own_metrics(demo) -> None:
+    from companion.replay import replay
+
+    out, m = demo
+    r = replay(str(out / "flight.tlog"), progress=False)
+    rm = r.metrics
+    assert rm["path_source"] == "log mission"
+    for k in ("max_abs_ys_m", "steady_max_abs_ys_m", "steady_mean_ys_m", "steady_rms_ys_m",
+              "overshoot_m"):
+        assert rm[k] == pytest.approx(m[k], abs=0.1), k
