@@ -159,10 +159,12 @@ def _replay(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from companion.plotworker import PlotWorker
+
+    # forked before the heavy imports: the child imports matplotlib while this process
+    # imports the codec and scans
+    worker = None if args.no_plots else PlotWorker()
     from companion.replay import replay, write_outputs
 
-    # forked after the imports above, so the worker only adds matplotlib's own
-    worker = None if args.no_plots else PlotWorker()
     try:
         res = replay(args.log, mission_file=args.mission, laws=args.law, sysid=args.sysid,
                      progress=not args.quiet)
@@ -170,7 +172,7 @@ def _replay(args: argparse.Namespace) -> int:
         if worker is not None:
             worker.cancel()
         raise
-    write_outputs(Path(args.out), res, args.log, worker=worker)
+    write_outputs(Path(args.out), res, args.log, plots=not args.no_plots, worker=worker)
     m = res.metrics
     if not args.quiet:
         med = m["xtrack_median_abs_diff_m"]

@@ -72,7 +72,7 @@ def ground_track(
     ax.set_ylabel("north (m)")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper right")  # "best" scans every point: slow
     fig.subplots_adjust(left=0.1, right=0.97, top=0.92, bottom=0.12)
     fig.savefig(path, dpi=100)
 
@@ -94,6 +94,22 @@ def time_series(
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper right")  # "best" scans every point: slow
     fig.subplots_adjust(left=0.1, right=0.97, top=0.92, bottom=0.12)
     fig.savefig(path, dpi=100)
+
+
+def replay_figures(out: Path, rows: dict[str, np.ndarray], mission: Mission | None) -> None:
+    """``companion replay``: the ground track coloured by flight mode, on the mission; our ys
+    beside the autopilot's over time."""
+    modes = rows["mode"]
+    tracks = []
+    for name in sorted(set(modes.tolist())):
+        sel = modes == name
+        tracks.append((name, np.where(sel, rows["north_m"], np.nan),
+                       np.where(sel, rows["east_m"], np.nan)))
+    ground_track(out / "track.png", mission or Mission((Line(0.0, 0.0, 0.0, 0.0),)), tracks,
+                 "replay: ground track by flight mode")
+    time_series(out / "ys.png", [("ours", rows["t_s"], rows["ys_m"]),
+                                 ("autopilot (our sign)", rows["t_s"], rows["autopilot_ys_m"])],
+                "ys (m, + right)", "replay: cross-track error, ours beside the autopilot's")

@@ -1,37 +1,53 @@
 """Draw plots in a forked process, so the half second that importing matplotlib takes
-overlaps the real work (replay's end-to-end time counts it). Fork it once the parent's own
-imports are done: the child inherits them and only adds matplotlib."""
+overlaps the real work (replay's end-to-end time counts it). Jobs are plain data (arrays,
+path segments) handed to functions of :mod:`companion.plots`."""
 
 from __future__ import annotations
 
 import multiprocessing as mp
-from collections.abc import Callable
 from typing import Any
 
 
 def _main(conn: Any) -> None:
+    import importlib
+
     import companion.plots  # noqa: F401  (the slow import, while the parent works)
 
-    job = conn.recv()
-    if job is not None:
-        fn, args = job
-        fn(*args)
+    while (job := conn.recv()) is not None:
+        name, args = job
+        module, _, func = name.partition(":")
+        getattr(importlib.import_module(module), func)(*args)
 
 
 class PlotWorker:
-    def __init__(self) -> None:
-        ctx = mp.get_context("fork")
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_main, args=(child,), daemon=True)
-        self._proc.start()
+    """``workers`` forked processes, one job (one figure) each."""
 
-    def submit(self, fn: Callable[..., None], *args: Any) -> None:
-        self._conn.send((fn, args))
+    def __init__(self, workers: int = 1) -> None:
+        ctx = mp.get_context("fork")
+        self._conns = []
+        self._procs = []
+        for _ in range(workers):
+            conn, child = ctx.Pipe()
+            proc = ctx.Process(target=_main, args=(child,), daemon=True)
+            proc.start()
+            self._conns.append(conn)
+            self._procs.append(proc)
+        self._next = 0
+
+    def submit(self, fn: str, *args: Any) -> None:
+        """fn: "module:function", resolved in the worker (so the caller need not import it)."""
+        self._conns[self._next % len(self._conns)].send((fn, args))
+        self._next += 1
 
     def finish(self, timeout_s: float = 120.0) -> bool:
-        self._proc.join(timeout_s)
-        return self._proc.exitcode == 0
+        for conn in self._conns:
+            conn.send(None)
+        for proc in self._procs:
+            proc.join(timeout_s)
+        return all(p.exitcode == 0 for p in self._procs)
 
     def cancel(self) -> None:
-        self._conn.send(None)
-        self._proc.join(5)
+        for conn in self._conns:
+            conn.send(None)
+        for proc in self._procs:
+            proc.join(5)

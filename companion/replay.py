@@ -496,7 +496,8 @@ def write_outputs(out: Path, res: ReplayResult, log_path: str, plots: bool = Tru
     """metrics.json, replay.csv and the plots (drawn by ``worker`` when given)."""
     out.mkdir(parents=True, exist_ok=True)
     if worker is not None:
-        worker.submit(_plots, out, res)
+        # by name: importing companion.plots here would load matplotlib in this process
+        worker.submit("companion.plots:replay_figures", *_plot_args(out, res))
     res.metrics["log"] = str(log_path)
     (out / "metrics.json").write_text(json.dumps(res.metrics, indent=2) + "\n")
     cols = list(res.rows)
@@ -512,19 +513,13 @@ def write_outputs(out: Path, res: ReplayResult, log_path: str, plots: bool = Tru
         _plots(out, res)
 
 
+def _plot_args(out: Path, res: ReplayResult) -> tuple[Any, ...]:
+    r = res.rows
+    keep = ("t_s", "north_m", "east_m", "ys_m", "autopilot_ys_m", "mode")
+    return out, {k: r[k] for k in keep}, res.mission
+
+
 def _plots(out: Path, res: ReplayResult) -> None:
     from companion import plots
 
-    r = res.rows
-    names = sorted(set(r["mode"].tolist()))
-    tracks = []
-    for name in names:
-        sel = r["mode"] == name
-        n = np.where(sel, r["north_m"], np.nan)
-        e = np.where(sel, r["east_m"], np.nan)
-        tracks.append((name, n, e))
-    mission = res.mission or Mission((Line(0.0, 0.0, 0.0, 0.0),))
-    plots.ground_track(out / "track.png", mission, tracks, "replay: ground track by flight mode")
-    plots.time_series(out / "ys.png", [
-        ("ours", r["t_s"], r["ys_m"]), ("autopilot (our sign)", r["t_s"], r["autopilot_ys_m"])],
-        "ys (m, + right)", "replay: cross-track error, ours beside the autopilot's")
+    plots.replay_figures(*_plot_args(out, res))

@@ -5,12 +5,12 @@ import subprocess
 import sys
 
 import pytest
+from conftest import ROOT, SHARED_TLOGS
 from pymavlink import mavutil
 
 from companion.cli import main
 from companion.replay import replay
 from companion.tlogscan import scan_tlog
-from conftest import ROOT, SHARED_TLOGS
 
 LOGS = sorted(SHARED_TLOGS.glob("*.tlog"))
 CUAV = SHARED_TLOGS / "plane_sitl_cuav_mission_2018-08-05.tlog"
