@@ -64,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--speedup", type=float, default=1.0,
                    help="timers N times faster (only against sitl-mock --speedup N)")
+    p.add_argument("--signing-passphrase", metavar="TEXT",
+                   help="MAVLink 2 signing key = sha256(TEXT), as MAVProxy")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file")
 
     p = cmd("demo", "fly the built-in mock over loopback UDP: a leg and the 600 m orbit in wind",
             "  companion demo\n  companion demo --realtime\n  companion demo --out out/demo_px4 "
@@ -76,6 +79,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flavour", choices=("arduplane", "px4"), default="arduplane")
     p.add_argument("--law", choices=LAW_NAMES, help="guidance law (lqr)")
     p.add_argument("--config", metavar="FILE", help="companion config (TOML)")
+    p.add_argument("--faults", type=float, default=0.0, metavar="P",
+                   help="put the seeded fault proxy on the link: loss, duplication and "
+                        "reordering each with probability P (e.g. 0.2)")
+    p.add_argument("--signing-passphrase", metavar="TEXT",
+                   help="sign the link both ways (companion and mock)")
+
+    p = cmd("proxy", "a seeded loss/duplication/reordering/delay proxy for UDP MAVLink",
+            "  sitl-mock --out udpout:127.0.0.1:14560 &\n"
+            "  companion proxy --listen 127.0.0.1:14560 --to 127.0.0.1:14550 --loss 0.2 &\n"
+            "  companion run --connect udpin:127.0.0.1:14550")
+    p.add_argument("--listen", required=True, metavar="HOST:PORT",
+                   help="where the autopilot side sends")
+    p.add_argument("--to", required=True, metavar="HOST:PORT",
+                   help="the companion's udpin address")
+    for name in ("loss", "duplicate", "reorder"):
+        p.add_argument(f"--{name}", type=float, default=0.0, metavar="P")
+    p.add_argument("--delay-ms", type=float, default=0.0)
+    p.add_argument("--jitter-ms", type=float, default=0.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
 
     p = cmd("replay", "replay a recorded flight (.tlog) through the guidance code, offline",
             "  companion replay ../shared/tlogs/plane_sitl_cuav_mission_2018-08-05.tlog "
@@ -134,7 +157,8 @@ def _run(args: argparse.Namespace) -> int:
 
     cfg = load_run_config(args.config, {
         "connect": args.connect, "engage": args.engage, "law": args.law,
-        "mission_file": args.mission, "tlog": args.tlog})
+        "mission_file": args.mission, "tlog": args.tlog,
+        "signing_passphrase": args.signing_passphrase, "signing_key_file": args.signing_key})
     if args.no_tlog:
         from dataclasses import replace
 
@@ -186,8 +210,50 @@ def _replay(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     from companion.demo import demo_command
 
-    demo_command(args.out, args.speedup, args.realtime, args.duration, args.flavour, args.law,
-                 args.quiet, args.config)
+    m = demo_command(args.out, args.speedup, args.realtime, args.duration, args.flavour,
+                     args.law, args.quiet, args.config, args.faults, args.signing_passphrase)
+    if not m.get("autopilot_found"):
+        print("companion: error: no autopilot heard (signing key mismatch?"
+              f" forged/unsigned frames refused: {m['link']['forged_frames']}"
+              f"/{m['link']['unsigned_refused']})", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _proxy(args: argparse.Namespace) -> int:
+    import asyncio
+    import contextlib
+
+    from companion.faults import FaultSpec, run_proxy
+
+    def hostport(text: str, opt: str) -> tuple[str, int]:
+        host, _, port = text.rpartition(":")
+        if not port.isdigit():
+            raise InputError(f"{opt} {text!r}: expected HOST:PORT")
+        return host or "127.0.0.1", int(port)
+
+    for name in ("loss", "duplicate", "reorder"):
+        if not 0.0 <= getattr(args, name) < 1.0:
+            raise InputError(f"--{name} must be a probability in [0, 1)")
+    spec = FaultSpec(args.loss, args.duplicate, args.reorder, args.delay_ms / 1e3,
+                     args.jitter_ms / 1e3, args.seed)
+
+    async def go() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        import signal
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, stop.set)
+        if args.duration:
+            loop.call_later(args.duration, stop.set)
+        down, up = await run_proxy(hostport(args.listen, "--listen"), hostport(args.to, "--to"),
+                                   spec, stop)
+        if not args.quiet:
+            print(f"proxy: to companion {vars(down)}; to autopilot {vars(up)}", file=sys.stderr)
+
+    asyncio.run(go())
     return 0
 
 
@@ -195,6 +261,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "run": _run,
     "demo": _demo,
     "replay": _replay,
+    "proxy": _proxy,
     "simulate": _simulate,
     "reproduce-paper": _reproduce,
 }

@@ -35,6 +35,7 @@ from companion.link import (
     TelemetryUpdated,
 )
 from companion.missions import LocalMission, items_to_mission
+from companion.trace import TraceBuffer
 from companion.wire import M, MissionItem
 from sitl_mock.tecs import HoldGains, altitude_airspeed_hold
 
@@ -62,6 +63,31 @@ class CompanionConfig:
     prestream_s: float = 1.0
     cruise_airspeed_m_s: float = 25.0
     cruise_alt_m: float | None = None  # PX4 hold; None: the relative altitude at engage
+    failsafe: FailsafeConfig = field(default_factory=lambda: FailsafeConfig())
+    trace_capacity: int = 40_000  # fixes kept for the flight's metrics (27 min at 25 Hz)
+
+
+@dataclass(frozen=True)
+class FailsafeConfig:
+    """What the companion does when something goes wrong; each is announced (status line,
+    log, STATUSTEXT to the GCS).
+
+    stale_action: "stop" (let the autopilot's own timeout act: ArduPlane GUIDED_TIMEOUT,
+      PX4 COM_OF_LOSS_T), "wings_level" (roll 0 setpoints for wings_level_s, then stop), or
+      "mode" (ask for stale_mode: LOITER or RTL).
+    abort_xtrack_m: a cross-track error beyond this hands the vehicle back (0 = never):
+      stop commanding and ask for abort_mode (LOITER, RTL, AUTO; "none" = just stop).
+    max_ground_speed_m_s, max_jump_m: a fix faster than this, or further from the last one
+      than the speed limit explains plus max_jump_m, is implausible: ignored and counted.
+    """
+
+    stale_action: str = "stop"
+    stale_mode: str = "LOITER"
+    wings_level_s: float = 5.0
+    abort_xtrack_m: float = 1000.0
+    abort_mode: str = "LOITER"
+    max_ground_speed_m_s: float = 80.0
+    max_jump_m: float = 100.0
 
 
 @dataclass
@@ -71,20 +97,11 @@ class CompanionCounters:
     prestream_setpoints: int = 0
     fixes: int = 0
     engagements: int = 0
-
-
-@dataclass(frozen=True, slots=True)
-class TraceRow:
-    t_s: float
-    north_m: float
-    east_m: float
-    ys_m: float
-    v_ys_m_s: float
-    leg: int
-    bank_cmd_rad: float
-    bank_rad: float
-    commanding: bool
-    guided: bool
+    rejected_fixes: int = 0
+    stale_events: int = 0
+    aborts: int = 0
+    wings_level_setpoints: int = 0
+    commanded_s: float = 0.0  # time spent commanding
 
 
 class CompanionCore:
@@ -93,7 +110,7 @@ class CompanionCore:
         self.session = session
         self.counters = CompanionCounters()
         self.notices: list[str] = []
-        self.trace: list[TraceRow] = []
+        self.trace = TraceBuffer(config.trace_capacity)
         self.flavour: Flavour | None = None
         self.mode_name = "?"
         self.guided = False
@@ -122,6 +139,11 @@ class CompanionCore:
         self._setpoint_times: deque[float] = deque(maxlen=64)
         self._fix_times: deque[float] = deque(maxlen=64)
         self.hold_gains = HoldGains()
+        self.aborted = False  # latched until the autopilot leaves the guided mode
+        self.last_fix_ne: tuple[float, float, float] | None = None  # lat, lon, t of last fix
+        self._rejected_in_a_row = 0
+        self._wings_level_until = -math.inf
+        self._last_tick_s: float | None = None
         if config.path_source == "mission" and config.origin is not None:
             self._set_frame(*config.origin)
 
@@ -201,6 +223,8 @@ class CompanionCore:
         self.armed = hb.armed
         if ev.mode_changed:
             self._notice(f"mode {ev.mode_name}", gcs=False)
+            if not self.guided and self.aborted:
+                self.aborted = False  # a fresh entry into the guided mode may fly again
             if was_guided and not self.guided and self._engage_state == "done":
                 self._engage_state = "off"  # the pilot took it: do not take it back
 
@@ -235,6 +259,16 @@ class CompanionCore:
             self._notice(f"{what} not flyable: {exc}", gcs=False)
             self.mission = None
             return
+        from companion.config import check_mission_flyable
+        from companion.errors import InputError
+
+        try:
+            check_mission_flyable(self.mission.mission, self.cfg.cruise_airspeed_m_s,
+                                  self.cfg.bank.limit_rad, what)
+        except InputError as exc:
+            self._notice(f"refusing the path: {exc}")
+            self.mission = None
+            return
         self.leg = 0
         self.memory = 0.0
         self._notice(f"{what}: {len(items)} items, {len(self.mission.mission.segments)} "
@@ -256,11 +290,46 @@ class CompanionCore:
                 self.mission_total = rec.total
                 self.session.start_mission_download(now_s)
 
+    def _plausible(self, fix: wire.GlobalPosition, now_s: float) -> str | None:
+        """Why a fix is not believable, or None."""
+        vals = (fix.lat_deg, fix.lon_deg, fix.alt_m, fix.v_n_m_s, fix.v_e_m_s, fix.v_d_m_s)
+        if not all(math.isfinite(v) for v in vals):
+            return "non-finite"
+        if abs(fix.lat_deg) > 90.0 or abs(fix.lon_deg) > 180.0 or (
+                fix.lat_deg == 0.0 and fix.lon_deg == 0.0):
+            return "no position"
+        fs = self.cfg.failsafe
+        if math.hypot(fix.v_n_m_s, fix.v_e_m_s) > fs.max_ground_speed_m_s:
+            return "ground speed beyond the airframe's"
+        if self.last_fix_ne is not None and self.frame is not None:
+            lat0, lon0, t0 = self.last_fix_ne
+            n0, e0, _ = self.frame.to_ned(lat0, lon0, 0.0)
+            n1, e1, _ = self.frame.to_ned(fix.lat_deg, fix.lon_deg, 0.0)
+            allowed = fs.max_ground_speed_m_s * max(now_s - t0, 0.0) + fs.max_jump_m
+            if math.hypot(n1 - n0, e1 - e0) > allowed:
+                return f"a jump of {math.hypot(n1 - n0, e1 - e0):.0f} m"
+        return None
+
     def _on_fix(self, fix: wire.GlobalPosition, now_s: float) -> None:
-        if not all(math.isfinite(v) for v in (fix.lat_deg, fix.lon_deg, fix.v_n_m_s, fix.v_e_m_s)):
+        why = self._plausible(fix, now_s)
+        if why is not None:
+            self.counters.rejected_fixes += 1
+            self._rejected_in_a_row += 1
+            if self._rejected_in_a_row == 1:
+                self._notice(f"ignoring implausible telemetry: {why}")
+            if self._rejected_in_a_row >= 25 and why.startswith("a jump"):
+                # 25 fixes in a row agree with each other, not with the old one: re-anchor
+                self._notice("position re-anchored after a sustained jump")
+                self.last_fix_ne = None
+                self._rejected_in_a_row = 0
             return
-        if self.last_fix_time_boot is not None and fix.time_boot_s == self.last_fix_time_boot:
-            return  # a duplicate of the last fix
+        self._rejected_in_a_row = 0
+        self.last_fix_ne = (fix.lat_deg, fix.lon_deg, now_s)
+        if self.last_fix_time_boot is not None and fix.time_boot_s <= self.last_fix_time_boot:
+            # a duplicate, or an older fix overtaken on the link; an autopilot reboot (boot
+            # time far behind) is taken as a new start
+            if self.last_fix_time_boot - fix.time_boot_s < 10.0:
+                return
         self.counters.fixes += 1
         self._fix_times.append(now_s)
         dt = 0.0 if self.last_fix_s is None else now_s - self.last_fix_s
@@ -284,10 +353,17 @@ class CompanionCore:
         self.leg = res.error.leg_index
         self.memory = res.memory
         self.result = res
+        fs = self.cfg.failsafe
+        if (self.commanding and fs.abort_xtrack_m > 0 and abs(res.error.ys_m) > fs.abort_xtrack_m
+                and not self.aborted):
+            self.aborted = True
+            self.counters.aborts += 1
+            self._notice(f"abort: cross-track {res.error.ys_m:+.0f} m beyond "
+                         f"{fs.abort_xtrack_m:.0f} m, handing back")
+            self._ask_mode(fs.abort_mode, now_s)
         self._update_commanding(now_s)
-        self.trace.append(TraceRow(now_s, n, e, res.error.ys_m, res.error.v_ys_m_s, self.leg,
-                                   res.bank_cmd_rad, self.bank_rad, self.commanding,
-                                   self.guided))
+        self.trace.append(now_s, n, e, res.error.ys_m, res.error.v_ys_m_s, self.leg,
+                          res.bank_cmd_rad, self.bank_rad, self.commanding, self.guided)
         # A fix sends at once unless the last setpoint is very recent; the timer fills gaps.
         if self.commanding and now_s - self.last_setpoint_s >= 0.6 / self.cfg.setpoint_rate_hz:
             self._send_setpoint(now_s)
@@ -310,6 +386,8 @@ class CompanionCore:
             return "disarmed"
         if not self.guided:
             return f"not in guided mode ({self.mode_name})"
+        if self.aborted:
+            return "aborted (cross-track beyond the abort distance)"
         if self.result is None:
             return "no guidance yet"
         return None
@@ -324,14 +402,44 @@ class CompanionCore:
             self._notice(f"commanding: {self.mode_name}, armed, leg {self.leg}")
         elif self.commanding and not now_commanding:
             self._notice(f"stopped commanding: {reason}")
+            if reason == "telemetry stale":
+                self._on_stale(now_s)
         self.commanding = now_commanding
         self.stop_reason = reason or ""
 
+    def _on_stale(self, now_s: float) -> None:
+        fs = self.cfg.failsafe
+        self.counters.stale_events += 1
+        if fs.stale_action == "wings_level":
+            self._wings_level_until = now_s + fs.wings_level_s
+            self._notice(f"telemetry stale: wings level for {fs.wings_level_s:.0f} s")
+        elif fs.stale_action == "mode":
+            self._ask_mode(fs.stale_mode, now_s)
+        else:
+            self._notice("telemetry stale: leaving it to the autopilot's own timeout",
+                         gcs=False)
+
+    def _ask_mode(self, name: str, now_s: float) -> None:
+        if name == "none" or self.flavour is None:
+            return
+        custom = self.flavour.fallback_mode(name)
+        self._notice(f"asking for {self.flavour.mode_name(custom)}")
+        self.session.command(M.MAV_CMD_DO_SET_MODE, self.flavour.set_mode_params(custom), now_s)
+
     def tick(self, now_s: float) -> None:
         """Timers: staleness, the setpoint stream, engaging."""
+        if self.commanding and self._last_tick_s is not None:
+            self.counters.commanded_s += now_s - self._last_tick_s
+        self._last_tick_s = now_s
         self._update_commanding(now_s)
         if self.commanding and now_s - self.last_setpoint_s >= 1.0 / self.cfg.setpoint_rate_hz:
             self._send_setpoint(now_s)
+        elif (not self.commanding and now_s < self._wings_level_until and self.guided
+              and self.armed and self.link_up
+              and now_s - self.last_setpoint_s >= 1.0 / self.cfg.setpoint_rate_hz):
+            self._send_setpoint(now_s, wings_level=True)
+        if self.commanding:
+            self._wings_level_until = -math.inf
         self._engage_step(now_s)
 
     def _engage_step(self, now_s: float) -> None:
@@ -371,10 +479,11 @@ class CompanionCore:
         self.session.command(M.MAV_CMD_DO_SET_MODE,
                              self.flavour.set_mode_params(self.flavour.guided_custom_mode), now_s)
 
-    def _send_setpoint(self, now_s: float, prestream: bool = False) -> None:
+    def _send_setpoint(self, now_s: float, prestream: bool = False,
+                       wings_level: bool = False) -> None:
         if self.result is None or self.flavour is None:
             return
-        bank = self.result.bank_cmd_rad
+        bank = 0.0 if wings_level else self.result.bank_cmd_rad
         pitch, thrust = 0.0, 0.0
         if self.flavour.needs_pitch_thrust:
             target_alt = self.hold_alt_m if self.hold_alt_m is not None else self.rel_alt_m
@@ -387,6 +496,8 @@ class CompanionCore:
         self.last_setpoint_s = now_s
         self._setpoint_times.append(now_s)
         self.counters.setpoints_sent += 1
+        if wings_level:
+            self.counters.wings_level_setpoints += 1
         if prestream:
             self.counters.prestream_setpoints += 1
         elif not self.guided:

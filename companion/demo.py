@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.controller import CompanionCore, TraceRow
+from companion.controller import CompanionCore
 from companion.geo import LocalFrame
 from companion.metrics import tracking_metrics
 from companion.missions import waypoint, write_mission_file
@@ -60,52 +60,53 @@ def free_udp_port() -> int:
 
 def flight_metrics(core: CompanionCore, law_name: str) -> dict[str, Any]:
     """The first issue's metrics over the commanded flight (steady window: its last half),
-    plus one block per segment, the setpoint rate and the setpoints sent outside guided."""
-    rows = [r for r in core.trace if r.commanding]
-    out: dict[str, Any] = {"law": law_name, "scenario": "demo"}
-    if len(rows) < 2:
+    plus one block per segment, the setpoint rate and the setpoints sent outside guided.
+    A flight longer than the trace buffer is measured over the fixes the buffer kept."""
+    c = core.trace.columns()
+    sel = c["commanding"] > 0.5
+    out: dict[str, Any] = {"law": law_name, "scenario": "demo",
+                           "trace_wrapped": core.trace.wrapped}
+    if sel.sum() < 2:
         out.update(tracking_metrics(np.array([]), np.array([]), np.array([]), 1.0, 0.0))
         out.update(setpoint_rate_hz=0.0,
                    setpoints_outside_guided=core.counters.setpoints_outside_guided)
         return out
-    out.update(_metrics(rows))
+    t, ys, bank, leg = c["t_s"][sel], c["ys_m"][sel], c["bank_rad"][sel], c["leg"][sel]
+    out.update(_metrics(t, ys, bank))
     out["segments"] = []
-    for leg in sorted({r.leg for r in rows}):
-        seg = [r for r in rows if r.leg == leg]
-        if len(seg) > 2:
-            out["segments"].append({"leg": leg, **_metrics(seg)})
-    span = rows[-1].t_s - rows[0].t_s
+    for k in np.unique(leg):
+        m = leg == k
+        if m.sum() > 2:
+            out["segments"].append({"leg": int(k), **_metrics(t[m], ys[m], bank[m])})
     sent = core.counters.setpoints_sent - core.counters.prestream_setpoints
-    out["setpoint_rate_hz"] = sent / span if span > 0 else 0.0
+    cs = core.counters.commanded_s
+    out["setpoint_rate_hz"] = sent / cs if cs > 0 else 0.0
     out["setpoints_outside_guided"] = core.counters.setpoints_outside_guided
     out["prestream_setpoints"] = core.counters.prestream_setpoints
     out["fixes"] = core.counters.fixes
+    out["rejected_fixes"] = core.counters.rejected_fixes
     return out
 
 
-def _metrics(rows: list[TraceRow]) -> dict[str, Any]:
-    t = np.array([r.t_s for r in rows])
-    return tracking_metrics(t, np.array([r.ys_m for r in rows]),
-                            np.array([r.bank_rad for r in rows]), 1.0,
-                            float(t[0] + 0.5 * (t[-1] - t[0])))
+def _metrics(t: np.ndarray, ys: np.ndarray, bank: np.ndarray) -> dict[str, Any]:
+    return tracking_metrics(t, ys, bank, 1.0, float(t[0] + 0.5 * (t[-1] - t[0])))
 
 
 def write_plots(out: Path, core: CompanionCore) -> None:
     from companion import plots
 
-    rows = core.trace
-    if not rows or core.mission is None:
+    c = core.trace.columns()
+    if not len(core.trace) or core.mission is None:
         return
-    t = np.array([r.t_s for r in rows])
+    t = c["t_s"]
     plots.ground_track(out / "track.png", core.mission.mission,
-                       [("companion (lqr)", np.array([r.north_m for r in rows]),
-                         np.array([r.east_m for r in rows]))],
+                       [("companion (lqr)", c["north_m"], c["east_m"])],
                        "demo: ground track over the real UDP loop, 5 m/s wind")
-    plots.time_series(out / "ys.png", [("ys", t, np.array([r.ys_m for r in rows]))],
+    plots.time_series(out / "ys.png", [("ys", t, c["ys_m"])],
                       "ys (m, + right)", "demo: cross-track error", band=1.0)
     plots.time_series(out / "bank.png", [
-        ("bank command", t, np.degrees([r.bank_cmd_rad for r in rows])),
-        ("bank", t, np.degrees([r.bank_rad for r in rows]))], "bank (deg)", "demo: bank")
+        ("bank command", t, np.degrees(c["bank_cmd_rad"])),
+        ("bank", t, np.degrees(c["bank_rad"]))], "bank (deg)", "demo: bank")
 
 
 def summary_table(m: dict[str, Any]) -> str:
@@ -124,31 +125,59 @@ def summary_table(m: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def resource_summary(samples: list[dict[str, float]], warmup_s: float) -> dict[str, Any]:
+    """Memory, tasks and descriptors at the start, after warm-up and at the end."""
+    after = [s for s in samples if s["t_s"] >= warmup_s] or samples[-1:]
+    warm, end = after[0], samples[-1]
+    return {"start": samples[0], "after_warmup": warm, "end": end,
+            "rss_growth_after_warmup_mb": round(end["rss_mb"] - warm["rss_mb"], 2),
+            "task_growth_after_warmup": end["tasks"] - warm["tasks"],
+            "fd_growth_after_warmup": end["fds"] - warm["fds"], "warmup_s": warmup_s}
+
+
 async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
                    duration_s: float = DEFAULT_DURATION_S, flavour: str = "arduplane",
                    law: str | None = None, quiet: bool = False, config: str | None = None,
+                   faults: float = 0.0, fault_seed: int = 1, passphrase: str | None = None,
+                   mock_passphrase: str | None = None,
                    extra_mock_args: tuple[str, ...] = ()) -> dict[str, Any]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     mission_file = out / "mission.waypoints"
     write_mission_file(mission_file, demo_mission())
     port = free_udp_port()
-    cfg = load_run_config(config, {"law": law, "tlog": str(out / "flight.tlog")})
+    mock_port = free_udp_port() if faults > 0 else port
+    cfg = load_run_config(config, {"law": law, "tlog": str(out / "flight.tlog"),
+                                   "signing_passphrase": passphrase})
     cfg = replace(cfg, endpoint=parse_endpoint(f"udpin:127.0.0.1:{port}"),
                   companion=replace(cfg.companion, engage=True, path_source="autopilot"),
                   record=True)
     mock_cmd = [
         sys.executable, "-m", "sitl_mock", "--flavour", flavour,
-        "--out", f"udpout:127.0.0.1:{port}", "--speedup", str(speedup),
+        "--out", f"udpout:127.0.0.1:{mock_port}", "--speedup", str(speedup),
         "--mission", str(mission_file), "--wind-speed", str(WIND_M_S),
         "--wind-from", str(WIND_FROM_DEG), "--start-north", str(START_NORTH_M),
         "--start-east", str(START_EAST_M), "--heading", "0", "--mode", "AUTO",
         "--duration", str(duration_s + 60.0), "--quiet", *extra_mock_args,
     ]
+    mock_key = mock_passphrase if mock_passphrase is not None else passphrase
+    if mock_key:
+        mock_cmd += ["--signing-passphrase", mock_key]
+    stop_proxy = asyncio.Event()
+    proxy = None
+    if faults > 0:
+        from companion.faults import FaultSpec, run_proxy
+
+        spec = FaultSpec(loss=faults, duplicate=faults, reorder=faults, seed=fault_seed)
+        ready = asyncio.Event()
+        proxy = asyncio.create_task(run_proxy(("127.0.0.1", mock_port), ("127.0.0.1", port),
+                                              spec, stop_proxy, ready))
+        await asyncio.wait_for(ready.wait(), 5)
     mock = subprocess.Popen(mock_cmd, stdin=subprocess.DEVNULL)
     try:
         outcome = await run_companion(cfg, speedup=speedup, duration_s=duration_s, quiet=quiet)
     finally:
+        stop_proxy.set()
         mock.terminate()
         with contextlib.suppress(subprocess.TimeoutExpired):
             mock.wait(timeout=5)
@@ -159,25 +188,47 @@ async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
     metrics["speedup"] = speedup
     metrics["wall_s"] = outcome.wall_duration_s
     metrics["tlog"] = outcome.tlog_path
+    metrics["link"] = {"bad_frames": outcome.session.stats.bad_frames,
+                       "foreign_frames": outcome.session.stats.foreign_frames,
+                       "forged_frames": outcome.session.stats.forged_frames,
+                       "unsigned_refused": outcome.session.stats.unsigned_refused,
+                       "faults": faults}
+    if proxy is not None:
+        down, up = await proxy
+        metrics["link"]["proxy_to_companion"] = vars(down)
+        metrics["link"]["proxy_to_autopilot"] = vars(up)
+    metrics["autopilot_found"] = outcome.core.flavour is not None
+    metrics["resources"] = resource_summary(outcome.resources, min(600.0, 0.25 * duration_s))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     write_plots(out, outcome.core)
     if not quiet:
         print(summary_table(metrics))
+        r = metrics["resources"]
+        print(f"resources: RSS {r['start']['rss_mb']:.1f} MB at start, "
+              f"{r['after_warmup']['rss_mb']:.1f} MB after {r['warmup_s']:.0f} s warm-up, "
+              f"{r['end']['rss_mb']:.1f} MB at the end ({r['rss_growth_after_warmup_mb']:+.2f} "
+              f"MB); tasks {r['after_warmup']['tasks']:.0f} -> {r['end']['tasks']:.0f}; "
+              f"open files {r['after_warmup']['fds']:.0f} -> {r['end']['fds']:.0f}")
         print(f"-> {out}/metrics.json, {out}/flight.tlog, {out}/track.png")
     return metrics
 
 
 def demo_command(out_dir: str, speedup: float, realtime: bool, duration_s: float,
-                 flavour: str, law: str | None, quiet: bool,
-                 config: str | None) -> dict[str, Any]:
+                 flavour: str, law: str | None, quiet: bool, config: str | None,
+                 faults: float = 0.0, passphrase: str | None = None) -> dict[str, Any]:
     if realtime:
         speedup = 1.0
     if not (speedup > 0 and math.isfinite(speedup)):
         from companion.errors import InputError
 
         raise InputError("--speedup must be a positive number")
+    if not 0.0 <= faults < 1.0:
+        from companion.errors import InputError
+
+        raise InputError("--faults must be a probability in [0, 1)")
     return asyncio.run(run_demo(out_dir, speedup=speedup, duration_s=duration_s,
-                                flavour=flavour, law=law, quiet=quiet, config=config))
+                                flavour=flavour, law=law, quiet=quiet, config=config,
+                                faults=faults, passphrase=passphrase))
 
 
 __all__ = ["RunConfig", "demo_command", "run_demo"]

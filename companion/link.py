@@ -104,6 +104,9 @@ class SessionConfig:
     command_retries: int = 3
     mission_timeout_s: float = 1.0
     mission_retries: int = 5
+    signing_key: bytes | None = None  # MAVLink 2 signing: sign everything we send
+    require_signing: bool = True  # with a key: refuse unsigned frames (forged ones always)
+    signing_unix_time_s: float = 0.0  # the signing clock's start, handed in by the shell
 
 
 @dataclass
@@ -114,6 +117,9 @@ class LinkStats:
     foreign_frames: int = 0
     tx_packets: int = 0
     rx_by_type: dict[str, int] = field(default_factory=dict)
+    forged_frames: int = 0  # signed with another key, or a bad signature
+    unsigned_refused: int = 0
+    unsigned_accepted: int = 0
 
 
 class _Outbox:
@@ -149,6 +155,17 @@ class MavlinkSession:
         self._outbox = _Outbox()
         self.mav = M.MAVLink(self._outbox, self.config.own_sysid, self.config.own_compid)
         self.mav.robust_parsing = True
+        self._plain: Any = None  # an unsigned parser for unsigned frames we may accept
+        if self.config.signing_key is not None:
+            from companion.signing import enable_signing
+
+            # refuse everything unsigned in the codec; _handle decides on unsigned frames, so
+            # that a frame with a bad signature is never let through as "unsigned"
+            enable_signing(self.mav, self.config.signing_key, self.config.signing_unix_time_s,
+                           accept_unsigned=False)
+            if not self.config.require_signing:
+                self._plain = M.MAVLink(None)
+                self._plain.robust_parsing = True
         self.stats = LinkStats()
         self.target_sysid = self.config.target_sysid
         self.target_compid = self.config.target_compid
@@ -188,6 +205,20 @@ class MavlinkSession:
     def _handle(self, msg: Any, now_s: float, events: list[Event]) -> None:
         msg_type = msg.get_type()
         if msg_type == "BAD_DATA":
+            if self.config.signing_key is not None and "signature" in str(msg.reason):
+                data = bytes(msg.data)
+                signed = data[:1] == b"\xfd" and len(data) > 2 and data[2] & 1
+                if signed:
+                    self.stats.forged_frames += 1
+                    return
+                if self._plain is None:
+                    self.stats.unsigned_refused += 1
+                    return
+                plain = self._plain.parse_buffer(data) or []
+                if plain and plain[0].get_type() != "BAD_DATA":
+                    self.stats.unsigned_accepted += 1
+                    self._handle(plain[0], now_s, events)
+                    return
             self.stats.bad_frames += 1
             return
         if self.record_raw:

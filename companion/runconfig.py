@@ -15,21 +15,35 @@ Sections and keys (units in the names; degrees only here):
 [[path]]      with source = "config": lines and orbits in local NED metres (see
               companion.config)
 [guidance]    law, bank_limit_deg, bank_slew_deg_s   [lqr] [l1] [linear] as in scenarios
+[failsafe]    stale_action ("stop" | "wings_level" | "mode"), stale_mode ("LOITER" | "RTL"),
+              wings_level_s (5), abort_xtrack_m (1000; 0 = never), abort_mode ("LOITER" |
+              "RTL" | "AUTO" | "none"), max_ground_speed_m_s (80), max_jump_m (100)
+[signing]     key_file (path: 32 bytes or 64 hex digits), passphrase (sha256 of it, as
+              MAVProxy), require (true: refuse unsigned frames; forged ones always)
 [log]         tlog (path; "" = logs/companion-DATE.tlog), record (true)
 """
 
 from __future__ import annotations
 
+import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from companion.config import GUIDANCE_SCHEMA, build_bank_limits, build_law, build_mission
-from companion.controller import CompanionConfig
+from companion.config import (
+    GUIDANCE_SCHEMA,
+    build_bank_limits,
+    build_law,
+    build_mission,
+    check_mission_flyable,
+)
+from companion.controller import CompanionConfig, FailsafeConfig
 from companion.errors import InputError
 from companion.link import SessionConfig
 from companion.missions import read_mission_file
 from companion.schema import Field, Schema, check_keys, load_toml, validate
+from companion.signing import key_from_passphrase, load_key_file
 from companion.transport import Endpoint, parse_endpoint
 from companion.wire import M
 
@@ -64,12 +78,26 @@ MISSION_SCHEMA: Schema = {
     "origin_lon_deg": Field("float", -999.0, -999.0, 180.0),
     "origin_alt_m": Field("float", 0.0, -1000.0, 10000.0),
 }
+FAILSAFE_SCHEMA: Schema = {
+    "stale_action": Field("str", "stop", choices=("stop", "wings_level", "mode")),
+    "stale_mode": Field("str", "LOITER", choices=("LOITER", "RTL")),
+    "wings_level_s": Field("float", 5.0, 0.5, 60.0),
+    "abort_xtrack_m": Field("float", 1000.0, 0.0, 100000.0),
+    "abort_mode": Field("str", "LOITER", choices=("LOITER", "RTL", "AUTO", "none")),
+    "max_ground_speed_m_s": Field("float", 80.0, 5.0, 500.0),
+    "max_jump_m": Field("float", 100.0, 1.0, 100000.0),
+}
+SIGNING_SCHEMA: Schema = {
+    "key_file": Field("str", ""),
+    "passphrase": Field("str", ""),
+    "require": Field("bool", True),
+}
 LOG_SCHEMA: Schema = {
     "tlog": Field("str", ""),
     "record": Field("bool", True),
 }
 SECTIONS = {"connection", "companion", "telemetry", "mission", "path", "guidance", "lqr", "l1",
-            "linear", "log"}
+            "linear", "log", "failsafe", "signing"}
 
 
 @dataclass(frozen=True)
@@ -96,6 +124,19 @@ def parse_run_config(raw: dict[str, Any], origin: str, ov: dict[str, Any]) -> Ru
     mis = validate(raw.get("mission"), MISSION_SCHEMA, "mission.", origin)
     guid = validate(raw.get("guidance"), GUIDANCE_SCHEMA, "guidance.", origin)
     log = validate(raw.get("log"), LOG_SCHEMA, "log.", origin)
+    fs = validate(raw.get("failsafe"), FAILSAFE_SCHEMA, "failsafe.", origin)
+    sig = validate(raw.get("signing"), SIGNING_SCHEMA, "signing.", origin)
+    if ov.get("signing_passphrase"):
+        sig["passphrase"] = ov["signing_passphrase"]
+    if ov.get("signing_key_file"):
+        sig["key_file"] = ov["signing_key_file"]
+    key = None
+    if sig["key_file"] and sig["passphrase"]:
+        raise InputError(f"{origin}: signing: give key_file or passphrase, not both")
+    if sig["key_file"]:
+        key = load_key_file(sig["key_file"])
+    elif sig["passphrase"]:
+        key = key_from_passphrase(sig["passphrase"])
     if ov.get("connect"):
         con["connect"] = ov["connect"]
     if ov.get("engage"):
@@ -129,6 +170,15 @@ def parse_run_config(raw: dict[str, Any], origin: str, ov: dict[str, Any]) -> Ru
         if not mfile.is_absolute() and origin != "defaults" and not mfile.exists():
             mfile = Path(origin).parent / mfile
         items = tuple(read_mission_file(mfile))
+        from companion.geo import LocalFrame
+        from companion.missions import items_to_mission
+
+        if items:
+            home = items[0]
+            lm = items_to_mission(items, LocalFrame(home.lat_deg, home.lon_deg, home.alt_m),
+                                  comp["default_loiter_radius_m"], origin=str(mfile))
+            check_mission_flyable(lm.mission, comp["cruise_airspeed_m_s"],
+                                  math.radians(guid["bank_limit_deg"]), str(mfile))
     elif mis["source"] == "config":
         if "path" not in raw:
             raise InputError(f"{origin}: mission.source = \"config\" needs [[path]]")
@@ -144,8 +194,12 @@ def parse_run_config(raw: dict[str, Any], origin: str, ov: dict[str, Any]) -> Ru
         default_loiter_radius_m=comp["default_loiter_radius_m"], engage=comp["engage"],
         prestream_s=comp["prestream_s"], cruise_airspeed_m_s=comp["cruise_airspeed_m_s"],
         cruise_alt_m=None if comp["cruise_alt_m"] < 0 else comp["cruise_alt_m"],
+        failsafe=FailsafeConfig(**fs),
     )
+    if local_mission is not None:
+        check_mission_flyable(local_mission, comp["cruise_airspeed_m_s"], bank.limit_rad, origin)
     session = SessionConfig(own_sysid=con["sysid"], own_compid=con["compid"],
                             target_sysid=con["target_sysid"], target_compid=con["target_compid"],
-                            link_timeout_s=comp["link_timeout_s"])
+                            link_timeout_s=comp["link_timeout_s"], signing_key=key,
+                            require_signing=sig["require"], signing_unix_time_s=time.time())
     return RunConfig(endpoint, session, companion, log["tlog"], log["record"], origin, raw)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import signal
 import sys
 import time
@@ -30,6 +31,21 @@ class RunOutcome:
     tlog_path: str | None
     sim_duration_s: float
     wall_duration_s: float
+    resources: list[dict[str, float]]  # samples: t_s, rss_mb, tasks, fds
+
+
+def resource_sample(t_s: float) -> dict[str, float]:
+    """Resident memory (MB), asyncio tasks and open file descriptors of this process (Linux
+    /proc; -1 where unavailable)."""
+    rss = fds = -1.0
+    try:
+        with open("/proc/self/statm") as f:
+            rss = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+        fds = float(len(os.listdir("/proc/self/fd")))
+    except OSError:
+        pass
+    return {"t_s": round(t_s, 1), "rss_mb": round(rss, 2),
+            "tasks": float(len(asyncio.all_tasks())), "fds": fds}
 
 
 class StatusLine:
@@ -111,6 +127,8 @@ async def run_companion(
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
     wall0 = time.monotonic()
+    resources = [resource_sample(0.0)]
+    next_sample = 60.0
     tick_wall = max(0.001, min(0.01, 0.25 / (cfg.companion.setpoint_rate_hz * speedup)))
     try:
         await link.start()
@@ -125,6 +143,9 @@ async def run_companion(
                 log.info(n)
                 status.say(f"[{now:8.2f} s] {n}")
             status.show(core.status_line(now))
+            if now >= next_sample:
+                resources.append(resource_sample(now))
+                next_sample += 60.0
             if duration_s is not None and now >= duration_s:
                 break
             with contextlib.suppress(TimeoutError):
@@ -137,5 +158,6 @@ async def run_companion(
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.remove_signal_handler(sig)
+    resources.append(resource_sample(clock.now()))
     return RunOutcome(core, session, str(tlog.path) if tlog else None, clock.now(),
-                      time.monotonic() - wall0)
+                      time.monotonic() - wall0, resources)

@@ -8,11 +8,13 @@ import argparse
 import asyncio
 import math
 import sys
+import time
 from collections.abc import Sequence
 
 from companion import __version__
 from companion.errors import InputError
 from companion.missions import read_mission_file
+from companion.signing import key_from_passphrase, load_key_file
 from companion.transport import parse_endpoint
 from sitl_mock.dynamics import AirframeParams, WindParams
 from sitl_mock.vehicle import MockAutopilot, MockConfig
@@ -59,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--sysid", type=int, default=1)
     ap.add_argument("--replay", metavar="LOG.tlog", help="serve a recorded flight instead")
     ap.add_argument("--speed", type=float, default=1.0, help="replay speed factor")
+    ap.add_argument("--signing-passphrase", metavar="TEXT",
+                    help="sign with sha256(TEXT) and refuse unsigned frames, as ArduPilot")
+    ap.add_argument("--signing-key", metavar="FILE", help="signing key file (32 bytes / hex)")
     ap.add_argument("--quiet", action="store_true")
     return ap
 
@@ -68,6 +73,11 @@ def mock_config_from_args(args: argparse.Namespace) -> MockConfig:
         if not getattr(args, name) > 0:
             raise InputError(f"--{name} must be > 0")
     mission = tuple(read_mission_file(args.mission)) if args.mission else ()
+    key = None
+    if args.signing_passphrase:
+        key = key_from_passphrase(args.signing_passphrase)
+    elif args.signing_key:
+        key = load_key_file(args.signing_key)
     return MockConfig(
         flavour=args.flavour, sysid=args.sysid, lat_deg=args.lat, lon_deg=args.lon,
         start_north_m=args.start_north, start_east_m=args.start_east, alt_m=args.alt,
@@ -75,7 +85,7 @@ def mock_config_from_args(args: argparse.Namespace) -> MockConfig:
         airframe=AirframeParams(trim_airspeed_m_s=args.airspeed),
         wind=WindParams(args.wind_speed, math.radians(args.wind_from), args.gust_sigma),
         pos_sigma_m=args.pos_noise, vel_sigma_m_s=args.vel_noise, seed=args.seed,
-        mission=mission)
+        mission=mission, signing_key=key, signing_unix_time_s=time.time())
 
 
 def endpoints_from_args(args: argparse.Namespace) -> list:

@@ -104,6 +104,8 @@ class MockConfig:
     offboard_min_rate_hz: float = 2.0  # PX4's required prior setpoint stream
     roll_limit_rad: float = math.radians(45.0)  # ArduPlane ROLL_LIMIT_DEG / PX4 FW_R_LIM
     mission: tuple[MissionItem, ...] = ()
+    signing_key: bytes | None = None  # as ArduPilot with a key: refuse unsigned frames
+    signing_unix_time_s: float = 0.0
 
 
 @dataclass
@@ -114,6 +116,7 @@ class MockStats:
     commands: int = 0
     bad_frames: int = 0
     foreign_frames: int = 0
+    refused_unsigned_or_forged: int = 0
 
 
 class _Outbox:
@@ -131,6 +134,11 @@ class MockAutopilot:
         self._outbox = _Outbox()
         self.mav = M.MAVLink(self._outbox, cfg.sysid, cfg.compid)
         self.mav.robust_parsing = True
+        if cfg.signing_key is not None:
+            from companion.signing import enable_signing
+
+            enable_signing(self.mav, cfg.signing_key, cfg.signing_unix_time_s,
+                           accept_unsigned=False)
         self.frame = LocalFrame(cfg.lat_deg, cfg.lon_deg, cfg.home_alt_m)
         self.state: VehicleState = start_state(cfg.start_north_m, cfg.start_east_m, cfg.alt_m,
                                                cfg.heading_rad, cfg.airframe)
@@ -250,7 +258,10 @@ class MockAutopilot:
     def handle(self, msg: Any, now_s: float) -> None:
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
-            self.stats.bad_frames += 1
+            if "signature" in str(getattr(msg, "reason", "")):
+                self.stats.refused_unsigned_or_forged += 1
+            else:
+                self.stats.bad_frames += 1
             return
         target = getattr(msg, "target_system", None)
         if target is not None and target not in (0, self.cfg.sysid):
