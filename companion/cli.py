@@ -279,6 +279,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as exc:
         print(f"companion: error: {exc}", file=sys.stderr)
         return 2
+    except ModuleNotFoundError as exc:
+        if exc.name != "matplotlib":
+            raise
+        print("companion: error: this command draws plots and needs matplotlib: "
+              "python3 -m pip install -e '.[plots]' (or pass --no-plots)", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("companion: interrupted", file=sys.stderr)
         return 130

@@ -93,7 +93,12 @@ def _metrics(t: np.ndarray, ys: np.ndarray, bank: np.ndarray) -> dict[str, Any]:
 
 
 def write_plots(out: Path, core: CompanionCore) -> None:
-    from companion import plots
+    try:
+        from companion import plots
+    except ImportError:
+        print("companion: plots skipped: matplotlib is not installed "
+              "(python3 -m pip install -e '.[plots]')", file=sys.stderr)
+        return
 
     c = core.trace.columns()
     if not len(core.trace) or core.mission is None:

@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="sign with sha256(TEXT) and refuse unsigned frames, as ArduPilot")
     ap.add_argument("--signing-key", metavar="FILE", help="signing key file (32 bytes / hex)")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--log-level", default="warning",
+                    choices=("debug", "info", "warning", "error"), help="log level (warning)")
+    ap.add_argument("--log-file", metavar="PATH", help="also write the log to this file")
     return ap
 
 
@@ -102,6 +105,13 @@ def endpoints_from_args(args: argparse.Namespace) -> list:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    import logging
+
+    handlers: list[logging.Handler] = [logging.StreamHandler(sys.stderr)]
+    if args.log_file:
+        handlers.append(logging.FileHandler(args.log_file))
+    logging.basicConfig(level=getattr(logging, args.log_level.upper()), handlers=handlers,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         if args.replay:
             from sitl_mock.replay import serve_replay

@@ -3,6 +3,9 @@
 import random
 
 import pytest
+from harness import Loop
+from test_loop import MISSION, engaged_loop
+from test_missions import wp
 
 from companion import wire
 from companion.cli import main
@@ -10,10 +13,7 @@ from companion.controller import CompanionConfig, FailsafeConfig
 from companion.link import MavlinkSession, SessionConfig
 from companion.signing import key_from_passphrase
 from companion.wire import M
-from harness import Loop
 from sitl_mock.vehicle import MockConfig
-from test_loop import MISSION, engaged_loop
-from test_missions import wp
 
 KEY = key_from_passphrase("correct horse")
 OTHER = key_from_passphrase("battery staple")

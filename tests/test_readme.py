@@ -1,0 +1,64 @@
+"""The README's commands: every one parses with its command's own parser, and the fast ones
+run as shown (the quick start's install and test lines are what .ci/run runs)."""
+
+import re
+import shlex
+import subprocess
+import sys
+
+import pytest
+from conftest import ROOT
+
+from companion.cli import build_parser
+from sitl_mock.cli import build_parser as mock_parser
+
+README = (ROOT / "README.md").read_text()
+DOCS = (ROOT / "docs" / "real-autopilots.md").read_text()
+
+
+def commands(text: str) -> list[str]:
+    out = []
+    for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S):
+        for line in block.splitlines():
+            line = line.split(" #")[0].strip()
+            for part in line.split("&&"):
+                part = part.strip()
+                if part.startswith(("companion ", "sitl-mock")):
+                    out.append(part)
+    return out
+
+
+ALL = commands(README) + commands(DOCS)
+FAST = [c for c in commands(README) if c.split()[1] in ("--version", "simulate", "replay")]
+
+
+def test_the_readme_shows_the_quick_start_and_ci_runs_it() -> None:
+    assert "python3 -m pip install -e '.[plots]' && companion demo" in README
+    test_cmd = "python3 -m pip install -e '.[test]' && python3 -m pytest"
+    assert test_cmd in README
+    assert test_cmd in (ROOT / ".ci" / "run").read_text()
+
+
+@pytest.mark.parametrize("cmd", ALL)
+def test_every_documented_command_parses(cmd) -> None:
+    argv = shlex.split(cmd)
+    parser = build_parser() if argv[0] == "companion" else mock_parser()
+    if argv[1:] == ["--version"]:
+        return
+    parser.parse_args(argv[1:])
+
+
+@pytest.mark.parametrize("cmd", FAST)
+def test_fast_readme_commands_run_as_shown(cmd) -> None:
+    argv = shlex.split(cmd)
+    r = subprocess.run([sys.executable, "-m", argv[0].replace("-", "_"), *argv[1:]], cwd=ROOT,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-1500:]
+
+
+@pytest.mark.parametrize("sub", ["run", "demo", "simulate", "replay", "reproduce-paper",
+                                 "proxy"])
+def test_help_has_examples(sub) -> None:
+    r = subprocess.run([sys.executable, "-m", "companion", sub, "--help"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "examples:" in r.stdout and "exit codes" in r.stdout
