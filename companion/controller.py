@@ -144,6 +144,7 @@ class CompanionCore:
         self._rejected_in_a_row = 0
         self._wings_level_until = -math.inf
         self._last_tick_s: float | None = None
+        self._signing_warned = False
         if config.path_source == "mission" and config.origin is not None:
             self._set_frame(*config.origin)
 
@@ -426,8 +427,21 @@ class CompanionCore:
         self._notice(f"asking for {self.flavour.mode_name(custom)}")
         self.session.command(M.MAV_CMD_DO_SET_MODE, self.flavour.set_mode_params(custom), now_s)
 
+    def _signing_problems(self) -> None:
+        st = self.session.stats
+        if self.flavour is None and not self._signing_warned and (
+                st.forged_frames or st.unsigned_refused):
+            self._signing_warned = True
+            if st.forged_frames:
+                self._notice(f"refusing frames signed with another key ({st.forged_frames} so "
+                             "far): check [signing]; not flying", gcs=False)
+            else:
+                self._notice(f"refusing unsigned frames ({st.unsigned_refused} so far): the "
+                             "autopilot does not sign; not flying", gcs=False)
+
     def tick(self, now_s: float) -> None:
         """Timers: staleness, the setpoint stream, engaging."""
+        self._signing_problems()
         if self.commanding and self._last_tick_s is not None:
             self.counters.commanded_s += now_s - self._last_tick_s
         self._last_tick_s = now_s

@@ -54,3 +54,31 @@ def test_demo_tlog_replays_to_the_demos_own_metrics(demo) -> None:
     for k in ("max_abs_ys_m", "steady_max_abs_ys_m", "steady_mean_ys_m", "steady_rms_ys_m",
               "overshoot_m"):
         assert rm[k] == pytest.approx(m[k], abs=0.1), k
+
+
+def test_demo_through_20_percent_loss_duplication_and_reordering(tmp_path) -> None:
+    out = tmp_path / "faults"
+    r = subprocess.run([sys.executable, "-m", "companion", "demo", "--out", str(out),
+                        "--speedup", "10", "--duration", "260", "--faults", "0.2", "--quiet"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["segments"][-1]["steady_max_abs_ys_m"] <= 2.0
+    assert m["setpoints_outside_guided"] == 0
+    assert m["link"]["proxy_to_companion"]["dropped"] > 100
+    assert m["link"]["proxy_to_companion"]["reordered"] > 100
+
+
+def test_demo_with_signing_and_with_mismatched_keys(tmp_path) -> None:
+    import asyncio
+
+    from companion.demo import run_demo
+
+    ok = asyncio.run(run_demo(str(tmp_path / "signed"), speedup=10, duration_s=40,
+                              passphrase="open sesame", quiet=True))
+    assert ok["autopilot_found"] and ok["link"]["forged_frames"] == 0
+    assert ok["setpoints_outside_guided"] == 0 and ok["setpoint_rate_hz"] > 20
+    bad = asyncio.run(run_demo(str(tmp_path / "mismatch"), speedup=10, duration_s=15,
+                               passphrase="open sesame", mock_passphrase="close sesame",
+                               quiet=True))
+    assert not bad["autopilot_found"] and bad["link"]["forged_frames"] > 0

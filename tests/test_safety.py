@@ -57,6 +57,7 @@ def test_mismatched_keys_do_not_fly_and_are_reported() -> None:
     loop.run(5.0)
     assert loop.core.flavour is None and not loop.core.commanding
     assert loop.session.stats.forged_frames > 0
+    assert any("signed with another key" in n for _, n in loop.notices)
     assert loop.mock.stats.refused_unsigned_or_forged > 0
     assert not loop.mock.in_guided
 
@@ -93,8 +94,8 @@ def fuzz_frames(rng: random.Random, n: int) -> list[bytes]:
             good.append((sysid, msg.pack(mav)))
     out = []
     for _ in range(n):
-        sysid, f = rng.choice(good)
-        f = bytearray(f)
+        sysid, orig = rng.choice(good)
+        f = bytearray(orig)
         op = rng.randrange(6)
         if op == 0:
             f = f[: rng.randrange(len(f))]
@@ -107,8 +108,8 @@ def fuzz_frames(rng: random.Random, n: int) -> list[bytes]:
             f[1] = rng.randrange(256)  # wrong length
         elif op == 4:
             f = bytearray(rng.randbytes(rng.randrange(1, 280)))
-        elif sysid == 1:
-            continue  # only foreign systems' frames go in whole
+        if sysid == 1 and bytes(f) == orig:
+            continue  # a mutation that undid itself, or the target's own frame: not fuzz
         out.append(bytes(f))
     return out
 
