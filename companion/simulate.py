@@ -4,12 +4,15 @@ No sockets, no sleeping, no clock: time advances by the integration step. The ve
 integrated at ``integration_hz``; telemetry is sampled (with optional noise) at
 ``telemetry_hz`` and held; guidance runs at ``guidance_hz`` on the latest sample. Height and
 airspeed are held by the mock's TECS stand-in, as ArduPlane does while roll is forced.
-Every random draw comes from ``numpy.random.default_rng(scenario.seed)``.
+Every random draw comes from ``numpy.random.default_rng(scenario.seed)``. The height/airspeed
+hold runs at 10 Hz, the rate of ArduPlane's TECS pitch and throttle update.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from itertools import chain
 from typing import Any
 
 import numpy as np
@@ -35,12 +38,21 @@ TRACE_COLUMNS = (
 )
 
 
+Row = tuple[VehicleState, PathError, float, float]  # state, error, bank command, q1
+
+
 @dataclass(frozen=True)
 class SimResult:
+    """metrics at once; the trace (rows of TRACE_COLUMNS) unpacked on first use."""
+
     scenario: Scenario
     law_name: str
-    trace: np.ndarray  # rows of TRACE_COLUMNS
+    rows: list[Row]
     metrics: dict[str, Any]
+
+    @cached_property
+    def trace(self) -> np.ndarray:
+        return _trace(self.rows)
 
     def column(self, name: str) -> np.ndarray:
         return self.trace[:, TRACE_COLUMNS.index(name)]
@@ -53,11 +65,13 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
     tel_every = max(1, int(round(sc.integration_hz / sc.telemetry_hz)))
     guid_every = max(1, int(round(sc.integration_hz / sc.guidance_hz)))
     guid_dt = guid_every * dt
-    rng = np.random.default_rng(sc.seed)
     gust_on = sc.wind.gust_sigma_m_s > 0.0
     noise_on = sc.pos_sigma_m > 0.0 or sc.vel_sigma_m_s > 0.0
-    gusts = [(a, b) for a, b in rng.standard_normal((n, 2)).tolist()] if gust_on else None
-    noise = rng.standard_normal((n // tel_every + 1, 4)).tolist() if noise_on else None
+    rng = np.random.default_rng(sc.seed) if gust_on or noise_on else None
+    gusts = ([(a, b) for a, b in rng.standard_normal((n, 2)).tolist()]
+             if rng is not None and gust_on else None)
+    noise = (rng.standard_normal((n // tel_every + 1, 4)).tolist()
+             if rng is not None and noise_on else None)
 
     airframe, wind, mission, limits = sc.airframe, sc.wind, sc.mission, sc.bank
     hold = HoldGains(throttle_trim=airframe.throttle_trim)
@@ -65,11 +79,15 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
                         sc.start_heading_rad, airframe)
     target_alt = sc.start_alt_m
     target_speed = airframe.trim_airspeed_m_s
-    meas = measure(state, wind)
+    m_vn, m_ve, v_d = ground_velocity(state, wind)
+    m_n, m_e = state.north_m, state.east_m
     leg, memory, bank_cmd = 0, 0.0, 0.0
     controls = Controls(0.0, 0.0, airframe.throttle_trim)
-    rows: list[tuple[VehicleState, PathError, float, float]] = []
+    rows: list[Row] = []
     zero2 = (0.0, 0.0)
+    hold_every = max(1, int(round(sc.integration_hz / 10.0)))
+    next_hold_k = 0
+    pitch_c, thr = 0.0, airframe.throttle_trim
     for k in range(n):
         fresh = k % tel_every == 0
         if fresh:
@@ -77,53 +95,61 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
                 nz = noise[k // tel_every]
                 meas = measure(state, wind, sc.pos_sigma_m, sc.vel_sigma_m_s,
                                (nz[0], nz[1], nz[2], nz[3]))
-            else:
-                meas = measure(state, wind)
+                m_n, m_e, m_vn, m_ve, v_d = (meas.north_m, meas.east_m, meas.v_n_m_s,
+                                             meas.v_e_m_s, meas.v_d_m_s)
+            else:  # exact telemetry: the state itself, without building a Measurement
+                m_vn, m_ve, v_d = ground_velocity(state, wind)
+                m_n, m_e = state.north_m, state.east_m
         if k % guid_every == 0:
-            res = guidance_update(mission, leg, meas.north_m, meas.east_m, meas.v_n_m_s,
-                                  meas.v_e_m_s, law, memory, bank_cmd, guid_dt, limits)
+            res = guidance_update(mission, leg, m_n, m_e, m_vn, m_ve, law, memory, bank_cmd,
+                                  guid_dt, limits)
             leg, memory, bank_cmd = res.error.leg_index, res.memory, res.bank_cmd_rad
             if fresh and noise is None:
                 true_err = res.error
-                v_d = meas.v_d_m_s
             else:
                 v_n, v_e, v_d = ground_velocity(state, wind)
                 true_err = track_mission(mission, leg, state.north_m, state.east_m, v_n, v_e)
             rows.append((state, true_err, bank_cmd, res.q1))
-            pitch_c, thr = altitude_airspeed_hold(
-                -state.down_m, -v_d, state.airspeed_m_s, target_alt, target_speed,
-                state.bank_rad, hold)
+            if k >= next_hold_k:
+                # the height/airspeed hold at 10 Hz, as ArduPlane's TECS pitch/throttle update
+                pitch_c, thr = altitude_airspeed_hold(
+                    -state.down_m, -v_d, state.airspeed_m_s, target_alt, target_speed,
+                    state.bank_rad, hold)
+                next_hold_k = k + hold_every
             controls = Controls(bank_cmd, pitch_c, thr)
         state = step(state, controls, airframe, wind, dt, gusts[k] if gusts else zero2)
-    return SimResult(sc, law.name, *_trace_and_metrics(sc, law.name, rows))
+    metrics = tracking_metrics(
+        np.fromiter((r[0].t_s for r in rows), float, len(rows)),
+        np.fromiter((r[1].ys_m for r in rows), float, len(rows)),
+        np.fromiter((r[0].bank_rad for r in rows), float, len(rows)),
+        sc.settle_band_m, sc.steady_from_s)
+    return SimResult(sc, law.name, rows, {"law": law.name, "scenario": sc.name, **metrics})
 
 
-def _trace_and_metrics(
-    sc: Scenario, law_name: str, rows: list[tuple[VehicleState, PathError, float, float]]
-) -> tuple[np.ndarray, dict[str, Any]]:
-    """Unpack the recorded (state, error, bank command, q1) rows into the trace, with degrees
-    and altitude-up at this edge, in one vectorised pass after the run."""
-    trace = np.array(
-        [
-            (st.t_s, st.north_m, st.east_m, -st.down_m, er.path_course_rad + er.course_error_rad,
-             er.ys_m, er.v_ys_m_s, er.leg_index, cmd, st.bank_rad, q1)
-            for st, er, cmd, q1 in rows
-        ],
-        float,
-    ).reshape(-1, len(TRACE_COLUMNS))
+def _trace(rows: list[Row]) -> np.ndarray:
+    """Unpack the recorded rows into the trace, with degrees and altitude-up at this edge, in
+    one vectorised pass."""
+    if not rows:
+        return np.empty((0, len(TRACE_COLUMNS)))
+    states, errors, cmds, q1s = zip(*rows, strict=True)
+    n = len(rows)
+    # fromiter over the flattened tuples: ten times faster than np.array on NamedTuples
+    st = np.fromiter(chain.from_iterable(states), float, n * len(VehicleState._fields))
+    st = st.reshape(n, -1)
+    er = np.fromiter(chain.from_iterable(errors), float, n * len(PathError._fields))
+    er = er.reshape(n, -1)
+
+    def s_(name: str) -> np.ndarray:
+        return st[:, VehicleState._fields.index(name)]
+
+    def e_(name: str) -> np.ndarray:
+        return er[:, PathError._fields.index(name)]
+
+    trace = np.column_stack([
+        s_("t_s"), s_("north_m"), s_("east_m"), -s_("down_m"),
+        e_("path_course_rad") + e_("course_error_rad"), e_("ys_m"), e_("v_ys_m_s"),
+        e_("leg_index"), np.asarray(cmds, float), s_("bank_rad"), np.asarray(q1s, float)])
     trace[:, 4] = np.degrees(np.angle(np.exp(1j * trace[:, 4])))
     trace[:, 8] = np.degrees(trace[:, 8])
     trace[:, 9] = np.degrees(trace[:, 9])
-    return trace, scenario_metrics(sc, law_name, trace)
-
-
-def scenario_metrics(sc: Scenario, law_name: str, trace: np.ndarray) -> dict[str, Any]:
-    cols = TRACE_COLUMNS
-    m = tracking_metrics(
-        trace[:, cols.index("t_s")],
-        trace[:, cols.index("ys_m")],
-        np.radians(trace[:, cols.index("bank_deg")]),
-        sc.settle_band_m,
-        sc.steady_from_s,
-    )
-    return {"law": law_name, "scenario": sc.name, **m}
+    return trace
