@@ -145,6 +145,9 @@ class CompanionCore:
         self._wings_level_until = -math.inf
         self._last_tick_s: float | None = None
         self._signing_warned = False
+        self._own_stop = False  # the last stop was ours (stale telemetry, link loss)
+        self._resume_pending = False  # PX4: resume the stream; it returns to OFFBOARD itself
+        self._resume_t0 = -math.inf
         if config.path_source == "mission" and config.origin is not None:
             self._set_frame(*config.origin)
 
@@ -226,8 +229,13 @@ class CompanionCore:
             self._notice(f"mode {ev.mode_name}", gcs=False)
             if not self.guided and self.aborted:
                 self.aborted = False  # a fresh entry into the guided mode may fly again
-            if was_guided and not self.guided and self._engage_state == "done":
-                self._engage_state = "off"  # the pilot took it: do not take it back
+            if was_guided and not self.guided:
+                if self._own_stop and self.flavour.needs_prestream:
+                    # PX4's offboard-loss failsafe, after our own stop: OFFBOARD stays its
+                    # intended mode and it returns by itself once the stream resumes
+                    self._resume_pending = True
+                elif self._engage_state == "done":
+                    self._engage_state = "off"  # the pilot took it: do not take it back
 
     def _set_frame(self, lat: float, lon: float, alt: float) -> None:
         self.frame = LocalFrame(lat, lon, alt)
@@ -398,11 +406,14 @@ class CompanionCore:
         now_commanding = reason is None
         if now_commanding and not self.commanding:
             self.counters.engagements += 1
+            self._own_stop = False
+            self._resume_pending = False
             if self.hold_alt_m is None:
                 self.hold_alt_m = self.rel_alt_m
             self._notice(f"commanding: {self.mode_name}, armed, leg {self.leg}")
         elif self.commanding and not now_commanding:
             self._notice(f"stopped commanding: {reason}")
+            self._own_stop = reason in ("telemetry stale", "link lost")
             if reason == "telemetry stale":
                 self._on_stale(now_s)
         self.commanding = now_commanding
@@ -456,7 +467,31 @@ class CompanionCore:
             self._wings_level_until = -math.inf
         self._engage_step(now_s)
 
+    def _resume_step(self, now_s: float) -> None:
+        """PX4 after its offboard-loss failsafe: stream again for up to 3 s once everything
+        else is back; PX4 returns to OFFBOARD by itself. If it does not, the pilot has the
+        vehicle and the stream stops."""
+        if not self._resume_pending or self.guided:
+            return
+        ready = (self.link_up and self.armed and self.mission is not None and self._fresh(now_s)
+                 and self.result is not None and not self.aborted)
+        if not ready:
+            self._resume_t0 = -math.inf
+            return
+        if self._resume_t0 == -math.inf:
+            self._resume_t0 = now_s
+            self._notice("resuming the setpoint stream for PX4 to return to OFFBOARD",
+                         gcs=False)
+        if now_s - self._resume_t0 > 3.0:
+            self._resume_pending = False
+            self._notice("PX4 did not return to OFFBOARD: leaving the vehicle to the pilot",
+                         gcs=False)
+            return
+        if now_s - self.last_setpoint_s >= 1.0 / self.cfg.setpoint_rate_hz:
+            self._send_setpoint(now_s, prestream=True)
+
     def _engage_step(self, now_s: float) -> None:
+        self._resume_step(now_s)
         st = self._engage_state
         if st in ("off", "done") or self.flavour is None or self.guided:
             if self.guided and st not in ("off",):

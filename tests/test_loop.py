@@ -163,3 +163,23 @@ def test_type_mask_7_would_force_pitch_and_yaw_on_arduplane() -> None:
         loop.mock.receive(f, loop.t)
     assert loop.mock.forced_pitch is not None
     assert loop.mock.forced_throttle is not None
+
+
+@pytest.mark.parametrize("flavour", ["arduplane", "px4"])
+def test_link_loss_and_recovery_without_a_restart(flavour) -> None:
+    loop = engaged_loop(flavour)
+    loop.run(3.0)
+    loop.to_mock = lambda b: False
+    loop.to_companion = lambda b: False
+    loop.run(5.0)  # both ways silent: beyond the 3 s link timeout
+    assert not loop.core.link_up and not loop.core.commanding
+    assert any("link lost" in n for _, n in loop.notices)
+    loop.to_mock = lambda b: True
+    loop.to_companion = lambda b: True
+    t_back = loop.t
+    if flavour == "px4":
+        # PX4 failed safe to Position mode meanwhile; with --engage the companion asks again
+        assert loop.run_until(lambda: loop.core.commanding, 10.0)
+    else:
+        assert loop.run_until(lambda: loop.core.commanding, 3.0)
+    assert loop.t - t_back < 10.0 and loop.core.counters.setpoints_outside_guided == 0
