@@ -122,16 +122,6 @@ class LinkStats:
     unsigned_accepted: int = 0
 
 
-class _Outbox:
-    """The file-like sink pymavlink writes packed frames to."""
-
-    def __init__(self) -> None:
-        self.frames: list[bytes] = []
-
-    def write(self, buf: bytes) -> None:
-        self.frames.append(bytes(buf))
-
-
 @dataclass
 class _PendingCommand:
     msg: Any
@@ -152,7 +142,7 @@ class _MissionDownload:
 class MavlinkSession:
     def __init__(self, config: SessionConfig | None = None) -> None:
         self.config = config or SessionConfig()
-        self._outbox = _Outbox()
+        self._outbox = wire.FrameSink()
         self.mav = M.MAVLink(self._outbox, self.config.own_sysid, self.config.own_compid)
         self.mav.robust_parsing = True
         self._plain: Any = None  # an unsigned parser for unsigned frames we may accept
@@ -184,12 +174,9 @@ class MavlinkSession:
     def receive(self, data: bytes, now_s: float) -> list[Event]:
         """Feed received bytes (a datagram, or any slice of a stream)."""
         self.stats.rx_bytes += len(data)
-        try:
-            msgs = self.mav.parse_buffer(data) or []
-        except Exception:  # pymavlink raises on some malformed input even when robust
+        msgs = wire.parse(self.mav, data)
+        if msgs is None:
             self.stats.bad_frames += 1
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
             return []
         events: list[Event] = []
         for msg in msgs:
@@ -328,8 +315,7 @@ class MavlinkSession:
 
     def outgoing(self) -> list[bytes]:
         """The frames queued since the last call, one MAVLink packet each."""
-        frames, self._outbox.frames = self._outbox.frames, []
-        return frames
+        return self._outbox.take()
 
     # -- requests -------------------------------------------------------------------------
 

@@ -155,6 +155,34 @@ def quaternion_to_euler(q: Any) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+# ---- the codec's byte plumbing -------------------------------------------------------------
+
+class FrameSink:
+    """The file-like object pymavlink's ``MAVLink`` writes packed frames to: frames queue here
+    until the owner takes them (sans-IO: nothing is written to a socket)."""
+
+    def __init__(self) -> None:
+        self.frames: list[bytes] = []
+
+    def write(self, buf: bytes) -> None:
+        self.frames.append(bytes(buf))
+
+    def take(self) -> list[bytes]:
+        frames, self.frames = self.frames, []
+        return frames
+
+
+def parse(mav: Any, data: bytes) -> list[Any] | None:
+    """Feed bytes to a robust-parsing ``MAVLink``; the messages (BAD_DATA included), or None if
+    pymavlink raised anyway, in which case its buffer is reset so the next bytes start clean."""
+    try:
+        return mav.parse_buffer(data) or []
+    except Exception:  # pymavlink raises on some malformed input even when robust
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        return None
+
+
 # ---- decoding ---------------------------------------------------------------------------
 
 def decode(msg: Any) -> Any:

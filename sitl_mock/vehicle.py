@@ -119,19 +119,11 @@ class MockStats:
     refused_unsigned_or_forged: int = 0
 
 
-class _Outbox:
-    def __init__(self) -> None:
-        self.frames: list[bytes] = []
-
-    def write(self, buf: bytes) -> None:
-        self.frames.append(bytes(buf))
-
-
 class MockAutopilot:
     def __init__(self, cfg: MockConfig) -> None:
         self.cfg = cfg
         self.flavour: Flavour = ARDUPLANE if cfg.flavour == "arduplane" else PX4
-        self._outbox = _Outbox()
+        self._outbox = wire.FrameSink()
         self.mav = M.MAVLink(self._outbox, cfg.sysid, cfg.compid)
         self.mav.robust_parsing = True
         if cfg.signing_key is not None:
@@ -245,12 +237,9 @@ class MockAutopilot:
     # ---- bytes in -----------------------------------------------------------------------
 
     def receive(self, data: bytes, now_s: float) -> None:
-        try:
-            msgs = self.mav.parse_buffer(data) or []
-        except Exception:
+        msgs = wire.parse(self.mav, data)
+        if msgs is None:
             self.stats.bad_frames += 1
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
             return
         for msg in msgs:
             self.handle(msg, now_s)
@@ -485,8 +474,7 @@ class MockAutopilot:
         self.mav.send(msg)
 
     def outgoing(self) -> list[bytes]:
-        frames, self._outbox.frames = self._outbox.frames, []
-        return frames
+        return self._outbox.take()
 
     def _base_mode(self) -> int:
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
