@@ -1,0 +1,35 @@
+"""The documented config lists every key the loader knows, and every shipped config loads."""
+
+import tomllib
+
+import pytest
+
+from companion import config, runconfig
+from companion.runconfig import load_run_config
+from companion.scenario import load_scenario
+from conftest import ROOT
+
+DOC = tomllib.loads((ROOT / "configs" / "companion.toml").read_text())
+SECTIONS = {
+    "connection": runconfig.CONNECTION_SCHEMA, "companion": runconfig.COMPANION_SCHEMA,
+    "telemetry": runconfig.TELEMETRY_SCHEMA, "mission": runconfig.MISSION_SCHEMA,
+    "failsafe": runconfig.FAILSAFE_SCHEMA, "signing": runconfig.SIGNING_SCHEMA,
+    "log": runconfig.LOG_SCHEMA, "guidance": config.GUIDANCE_SCHEMA, "lqr": config.LQR_SCHEMA,
+    "l1": config.L1_SCHEMA, "linear": config.LINEAR_SCHEMA,
+}
+
+
+@pytest.mark.parametrize("section", sorted(SECTIONS))
+def test_documented_config_has_every_key(section) -> None:
+    assert set(DOC[section]) == set(SECTIONS[section])
+
+
+@pytest.mark.parametrize("name", ["companion.toml", "arduplane.toml", "px4.toml"])
+def test_shipped_configs_load(name) -> None:
+    load_run_config(str(ROOT / "configs" / name))
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "configs" / "scenarios").glob("*.toml")),
+                         ids=lambda p: p.name)
+def test_scenarios_load(path) -> None:
+    assert load_scenario(path).paper in ("S1", "S2", "S3")
