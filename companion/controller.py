@@ -457,7 +457,9 @@ class CompanionCore:
             self.counters.commanded_s += now_s - self._last_tick_s
         self._last_tick_s = now_s
         self._update_commanding(now_s)
-        if self.commanding and now_s - self.last_setpoint_s >= 1.0 / self.cfg.setpoint_rate_hz:
+        # The timer only fills gaps (1.25 periods): with telemetry at or above the setpoint
+        # rate every setpoint goes out on a fresh fix, without waiting for the timer.
+        if self.commanding and now_s - self.last_setpoint_s >= 1.25 / self.cfg.setpoint_rate_hz:
             self._send_setpoint(now_s)
         elif (not self.commanding and now_s < self._wings_level_until and self.guided
               and self.armed and self.link_up

@@ -74,7 +74,8 @@ def ground_track(
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")  # "best" scans every point: slow
     fig.subplots_adjust(left=0.1, right=0.97, top=0.92, bottom=0.12)
-    fig.savefig(path, dpi=100)
+    # light zlib compression: a quarter of the drawing time, for files about 1.5x larger
+    fig.savefig(path, dpi=100, pil_kwargs={"compress_level": 1})
 
 
 def time_series(
@@ -96,7 +97,8 @@ def time_series(
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")  # "best" scans every point: slow
     fig.subplots_adjust(left=0.1, right=0.97, top=0.92, bottom=0.12)
-    fig.savefig(path, dpi=100)
+    # light zlib compression: a quarter of the drawing time, for files about 1.5x larger
+    fig.savefig(path, dpi=100, pil_kwargs={"compress_level": 1})
 
 
 def replay_figures(out: Path, rows: dict[str, np.ndarray], mission: Mission | None) -> None:
