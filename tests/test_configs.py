@@ -3,11 +3,11 @@
 import tomllib
 
 import pytest
+from conftest import ROOT
 
 from companion import config, runconfig
 from companion.runconfig import load_run_config
 from companion.scenario import load_scenario
-from conftest import ROOT
 
 DOC = tomllib.loads((ROOT / "configs" / "companion.toml").read_text())
 SECTIONS = {
