@@ -112,6 +112,8 @@ def replay_figures(out: Path, rows: dict[str, np.ndarray], mission: Mission | No
                        np.where(sel, rows["east_m"], np.nan)))
     ground_track(out / "track.png", mission or Mission((Line(0.0, 0.0, 0.0, 0.0),)), tracks,
                  "replay: ground track by flight mode")
+    if not np.isfinite(rows["ys_m"]).any():
+        return  # no path in this log (no mission, no targets): an ys plot would be empty
     time_series(out / "ys.png", [("ours", rows["t_s"], rows["ys_m"]),
                                  ("autopilot (our sign)", rows["t_s"], rows["autopilot_ys_m"])],
                 "ys (m, + right)", "replay: cross-track error, ours beside the autopilot's")

@@ -447,6 +447,7 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
     metrics = _replay_metrics(scan, tl, rows, t_end, path_source, len(items), sid, cid,
                               [law.name for law in law_objs])
     metrics["items_refined_from_targets"] = refined
+    metrics["plots"] = ["track.png"] + (["ys.png"] if np.isfinite(ys).any() else [])
     mission_for_plot = guided_mission
     return ReplayResult(metrics, rows, mission_for_plot, tl.modes)
 

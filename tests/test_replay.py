@@ -35,7 +35,9 @@ def test_every_shared_log_replays_and_counts_bad_frames_as_pymavlink(log, tmp_pa
     good, bad = pymavlink_counts(log)
     assert m["bad_frames"] == bad and m["messages"] == good
     assert (out / "replay.csv").stat().st_size > 1000
-    assert (out / "track.png").exists() and (out / "ys.png").exists()
+    assert (out / "track.png").exists()
+    assert (out / "ys.png").exists() == ("ys.png" in m["plots"])
+    assert ("ys.png" in m["plots"]) == (m["path_source"] != "none")
     assert sum(m["mode_time_s"].values()) == pytest.approx(m["duration_s"], rel=0.05)
 
 
