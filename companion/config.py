@@ -19,7 +19,7 @@ from typing import Any
 from companion.errors import InputError
 from companion.guidance import BankLimits
 from companion.laws import LAW_NAMES, L1Law, Law, LinearLaw, LqrLaw, PaperLqrLaw
-from companion.path import Line, Mission, Orbit, Segment
+from companion.path import Line, Mission, Orbit, Segment, min_turn_radius_m
 from companion.schema import Field, Schema, validate
 from companion.units import GRAVITY_M_S2
 
@@ -125,8 +125,6 @@ def check_mission_flyable(
 ) -> None:
     """Refuse, with the reason, geometry that cannot be flown: zero-length legs and orbits
     tighter than R_min = V^2 / (g tan(phi_max))."""
-    from companion.path import min_turn_radius_m
-
     r_min = min_turn_radius_m(speed_m_s, bank_limit_rad)
     for i, seg in enumerate(mission.segments):
         if isinstance(seg, Line) and seg.length_m < 1.0:

@@ -17,6 +17,8 @@ from typing import Any
 
 from companion import wire
 from companion.autopilots import Flavour
+from companion.config import check_mission_flyable
+from companion.errors import InputError
 from companion.geo import LocalFrame
 from companion.guidance import BankLimits, GuidanceResult, guidance_update
 from companion.laws import Law, LqrLaw
@@ -268,9 +270,6 @@ class CompanionCore:
             self._notice(f"{what} not flyable: {exc}", gcs=False)
             self.mission = None
             return
-        from companion.config import check_mission_flyable
-        from companion.errors import InputError
-
         try:
             check_mission_flyable(self.mission.mission, self.cfg.cruise_airspeed_m_s,
                                   self.cfg.bank.limit_rad, what)

@@ -41,7 +41,15 @@ from companion.guidance import BankLimits, guidance_update
 from companion.laws import Law
 from companion.metrics import tracking_metrics
 from companion.missions import NAV_LOITERS, NAV_POINTS, items_to_mission, read_mission_file
-from companion.path import Line, Mission, Orbit, Segment, leg_complete, segment_error
+from companion.path import (
+    Line,
+    Mission,
+    Orbit,
+    Segment,
+    leg_complete,
+    segment_error,
+    track_mission,
+)
 from companion.plotworker import PlotWorker
 from companion.progress import Progress
 from companion.tlogscan import Scan, scan_tlog
@@ -408,8 +416,6 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
                 r = tl.params.get("WP_LOITER_RAD", DEFAULT_LOITER_RADIUS_M) or 60.0
                 seg = Orbit(tn, te, abs(r), clockwise=r >= 0)
         elif modes[k] in ("GUIDED", "OFFBOARD") and guided_mission is not None:
-            from companion.path import track_mission
-
             err0 = track_mission(guided_mission, guided_leg, n, e, float(vn[k]), float(ve[k]))
             guided_leg = err0.leg_index
             seg = guided_mission.segments[guided_leg]
