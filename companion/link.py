@@ -117,6 +117,7 @@ class LinkStats:
     foreign_frames: int = 0
     tx_packets: int = 0
     rx_by_type: dict[str, int] = field(default_factory=dict)
+    not_for_us: int = 0  # addressed (target_system/component) to someone else
     forged_frames: int = 0  # signed with another key, or a bad signature
     unsigned_refused: int = 0
     unsigned_accepted: int = 0
@@ -225,6 +226,12 @@ class MavlinkSession:
                 self.target_compid = src_comp
         if src_sys != self.target_sysid or (self.target_compid and src_comp != self.target_compid):
             self.stats.foreign_frames += 1
+            return
+        # acks and mission traffic addressed to a GCS or another component are not ours
+        tsys = getattr(msg, "target_system", 0)
+        tcomp = getattr(msg, "target_component", 0)
+        if (tsys and tsys != self.config.own_sysid) or (tcomp and tcomp != self.config.own_compid):
+            self.stats.not_for_us += 1
             return
         self.stats.rx_packets += 1
         self.stats.rx_by_type[msg_type] = self.stats.rx_by_type.get(msg_type, 0) + 1

@@ -128,3 +128,20 @@ def test_malformed_input_never_raises() -> None:
         s.receive(bytes(f), 0.0)
     assert s.stats.bad_frames > 0
     assert isinstance(s.receive(hb(ap), 1.0)[-1], HeartbeatReceived)
+
+
+def test_acks_and_mission_traffic_for_others_are_ignored() -> None:
+    s = MavlinkSession()
+    ap = autopilot()
+    s.receive(hb(ap), 0.0)
+    s.command(M.MAV_CMD_DO_SET_MODE, (1.0, 15.0), 0.0)
+    # the autopilot answers a GCS's DO_SET_MODE: addressed to 255/190, not to us
+    assert s.receive(frame(ap, wire.command_ack(M.MAV_CMD_DO_SET_MODE, 0, 255, 190)), 0.1) == []
+    assert s.command_pending(M.MAV_CMD_DO_SET_MODE) and s.stats.not_for_us == 1
+    s.start_mission_download(0.2)
+    count_for_gcs = M.MAVLink_mission_count_message(255, 190, 5, 0)
+    s.receive(frame(ap, count_for_gcs), 0.3)
+    assert s.stats.not_for_us == 2
+    # ours, addressed to us
+    assert s.receive(frame(ap, wire.command_ack(M.MAV_CMD_DO_SET_MODE, 0, 1, 191)), 0.4)
+    assert not s.command_pending(M.MAV_CMD_DO_SET_MODE)

@@ -7,7 +7,7 @@ from harness import Loop
 from test_missions import wp
 
 from companion.controller import CompanionConfig
-from companion.link import MavlinkSession
+from companion.link import MavlinkSession, SessionConfig
 from companion.wire import M
 from sitl_mock.vehicle import MockConfig
 
@@ -183,3 +183,30 @@ def test_link_loss_and_recovery_without_a_restart(flavour) -> None:
     else:
         assert loop.run_until(lambda: loop.core.commanding, 3.0)
     assert loop.t - t_back < 10.0 and loop.core.counters.setpoints_outside_guided == 0
+
+
+def test_a_gcs_uploads_a_new_mission_and_the_companion_reads_it_again() -> None:
+    from companion import wire
+
+    loop = engaged_loop("arduplane")
+    loop.run(2.0)
+    first = loop.core.mission
+    gcs = MavlinkSession(SessionConfig(own_sysid=255, own_compid=190, target_sysid=1,
+                                       target_compid=1))
+    gcs.send(M.MAVLink_mission_count_message(1, 1, len(ORBIT_MISSION), 0))
+    acked = False
+    for _ in range(200):  # the upload handshake, frame by frame
+        for f in gcs.outgoing():
+            loop.mock.receive(f, loop.t)
+        for f in loop.mock.outgoing():
+            for m in M.MAVLink(None).parse_buffer(f) or []:
+                if m.get_type() == "MISSION_REQUEST_INT" and m.target_system == 255:
+                    gcs.send(wire.mission_item_int(1, 1, ORBIT_MISSION[m.seq]))
+                elif m.get_type() == "MISSION_ACK" and m.target_system == 255:
+                    acked = m.type == M.MAV_MISSION_ACCEPTED
+            loop.core.handle(loop.session.receive(f, loop.t), loop.t)
+        if acked:
+            break
+    assert acked and len(loop.mock.items) == len(ORBIT_MISSION)
+    assert loop.run_until(lambda: loop.core.mission is not first, 10.0)
+    assert len(loop.core.mission.mission.segments) == 2
