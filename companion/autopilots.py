@@ -129,6 +129,14 @@ ARDUPLANE = Flavour("arduplane", M.MAV_AUTOPILOT_ARDUPILOTMEGA)
 PX4 = Flavour("px4", M.MAV_AUTOPILOT_PX4)
 
 
+def ardupilot_xtrack_sign(curvature_1_m: float) -> float:
+    """ArduPilot's NAV_CONTROLLER_OUTPUT.xtrack_error is ``A_air % AB`` on legs (+ left of the
+    leg, AP_L1_Control) and d - R on loiters. With our ys (+ right, see companion.path) on a
+    segment of this curvature: xtrack = sign * ys and ys = sign * xtrack, where sign is -1 on
+    legs and clockwise orbits, +1 on counter-clockwise ones."""
+    return 1.0 if curvature_1_m < 0.0 else -1.0
+
+
 def flavour_from_heartbeat(autopilot: int) -> Flavour | None:
     if autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA:
         return ARDUPLANE

@@ -142,7 +142,7 @@ class CompanionCore:
         self._fix_times: deque[float] = deque(maxlen=64)
         self.hold_gains = HoldGains()
         self.aborted = False  # latched until the autopilot leaves the guided mode
-        self.last_fix_ne: tuple[float, float, float] | None = None  # lat, lon, t of last fix
+        self.last_fix_ne: tuple[float, float, float] | None = None  # n, e, t of the last fix
         self._rejected_in_a_row = 0
         self._wings_level_until = -math.inf
         self._last_tick_s: float | None = None
@@ -298,8 +298,9 @@ class CompanionCore:
                 self.mission_total = rec.total
                 self.session.start_mission_download(now_s)
 
-    def _plausible(self, fix: wire.GlobalPosition, now_s: float) -> str | None:
-        """Why a fix is not believable, or None."""
+    def _plausible(self, fix: wire.GlobalPosition, ne: tuple[float, float] | None,
+                   now_s: float) -> str | None:
+        """Why a fix is not believable, or None. ne: the fix in the local frame, if any."""
         vals = (fix.lat_deg, fix.lon_deg, fix.alt_m, fix.v_n_m_s, fix.v_e_m_s, fix.v_d_m_s)
         if not all(math.isfinite(v) for v in vals):
             return "non-finite"
@@ -309,17 +310,20 @@ class CompanionCore:
         fs = self.cfg.failsafe
         if math.hypot(fix.v_n_m_s, fix.v_e_m_s) > fs.max_ground_speed_m_s:
             return "ground speed beyond the airframe's"
-        if self.last_fix_ne is not None and self.frame is not None:
-            lat0, lon0, t0 = self.last_fix_ne
-            n0, e0, _ = self.frame.to_ned(lat0, lon0, 0.0)
-            n1, e1, _ = self.frame.to_ned(fix.lat_deg, fix.lon_deg, 0.0)
-            allowed = fs.max_ground_speed_m_s * max(now_s - t0, 0.0) + fs.max_jump_m
-            if math.hypot(n1 - n0, e1 - e0) > allowed:
-                return f"a jump of {math.hypot(n1 - n0, e1 - e0):.0f} m"
+        if self.last_fix_ne is not None and ne is not None:
+            n0, e0, t0 = self.last_fix_ne
+            jump = math.hypot(ne[0] - n0, ne[1] - e0)
+            if jump > fs.max_ground_speed_m_s * max(now_s - t0, 0.0) + fs.max_jump_m:
+                return f"a jump of {jump:.0f} m"
         return None
 
     def _on_fix(self, fix: wire.GlobalPosition, now_s: float) -> None:
-        why = self._plausible(fix, now_s)
+        ne: tuple[float, float] | None = None
+        if self.frame is not None and all(
+                math.isfinite(v) for v in (fix.lat_deg, fix.lon_deg, fix.alt_m)):
+            n, e, _ = self.frame.to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
+            ne = (n, e)
+        why = self._plausible(fix, ne, now_s)
         if why is not None:
             self.counters.rejected_fixes += 1
             self._rejected_in_a_row += 1
@@ -332,7 +336,8 @@ class CompanionCore:
                 self._rejected_in_a_row = 0
             return
         self._rejected_in_a_row = 0
-        self.last_fix_ne = (fix.lat_deg, fix.lon_deg, now_s)
+        if ne is not None:
+            self.last_fix_ne = (ne[0], ne[1], now_s)
         if self.last_fix_time_boot is not None and fix.time_boot_s <= self.last_fix_time_boot:
             # a duplicate, or an older fix overtaken on the link; an autopilot reboot (boot
             # time far behind) is taken as a new start
@@ -350,7 +355,9 @@ class CompanionCore:
             self._load_configured_path()
         if self.mission is None or self.frame is None:
             return
-        n, e, _ = self.frame.to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
+        if ne is None:  # the frame was set from this very fix
+            ne = self.frame.to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)[:2]
+        n, e = ne
         prev_bank = self.result.bank_cmd_rad if self.result is not None else self.bank_rad
         if not self.commanding:
             prev_bank = self.bank_rad  # start from the bank actually flown

@@ -21,7 +21,7 @@ from companion.controller import CompanionCore
 from companion.geo import LocalFrame
 from companion.metrics import tracking_metrics
 from companion.missions import waypoint, write_mission_file
-from companion.runconfig import RunConfig, load_run_config
+from companion.runconfig import load_run_config
 from companion.runner import run_companion
 from companion.transport import parse_endpoint
 from companion.wire import M, MissionItem
@@ -235,5 +235,3 @@ def demo_command(out_dir: str, speedup: float, realtime: bool, duration_s: float
                                 flavour=flavour, law=law, quiet=quiet, config=config,
                                 faults=faults, passphrase=passphrase))
 
-
-__all__ = ["RunConfig", "demo_command", "run_demo"]

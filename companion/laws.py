@@ -264,16 +264,3 @@ class L1Law:
 
 LAW_NAMES = ("lqr", "lqr-paper", "linear", "l1")
 
-
-def make_law(name: str, **params: float | bool) -> Law:
-    """Build a law by name with its parameters (SI units, radians)."""
-    classes: dict[str, type] = {
-        "lqr": LqrLaw,
-        "lqr-paper": PaperLqrLaw,
-        "linear": LinearLaw,
-        "l1": L1Law,
-    }
-    if name not in classes:
-        raise ValueError(f"unknown law {name!r}; choose one of {', '.join(LAW_NAMES)}")
-    law: Law = classes[name](**params)
-    return law

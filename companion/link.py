@@ -184,12 +184,6 @@ class MavlinkSession:
             self._handle(msg, now_s, events)
         return events
 
-    def receive_message(self, msg: Any, now_s: float) -> list[Event]:
-        """Feed an already-decoded pymavlink message (log replay)."""
-        events: list[Event] = []
-        self._handle(msg, now_s, events)
-        return events
-
     def _handle(self, msg: Any, now_s: float, events: list[Event]) -> None:
         msg_type = msg.get_type()
         if msg_type == "BAD_DATA":
@@ -255,7 +249,7 @@ class MavlinkSession:
             events.append(TelemetryUpdated(record, now_s))
 
     def _on_heartbeat(self, msg: Any, now_s: float, events: list[Event]) -> None:
-        hb = wire._heartbeat(msg)
+        hb: wire.Heartbeat = wire.decode(msg)
         if self.flavour is None:
             fl = flavour_from_heartbeat(hb.autopilot)
             if fl is None:

@@ -28,14 +28,6 @@ from companion.units import GRAVITY_M_S2
 _EPS_M = 1e-6
 
 
-def wrap_pi(angle_rad: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
-
-
 @dataclass(frozen=True, slots=True)
 class Line:
     """A straight leg from (n1, e1) to (n2, e2), NED metres."""

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from companion import wire
-from companion.autopilots import Flavour, flavour_from_heartbeat
+from companion.autopilots import Flavour, ardupilot_xtrack_sign, flavour_from_heartbeat
 from companion.config import build_law
 from companion.errors import InputError
 from companion.geo import LocalFrame
@@ -215,7 +215,6 @@ class ReplayResult:
     metrics: dict[str, Any]
     rows: dict[str, np.ndarray]
     mission: Mission | None
-    modes: list[tuple[float, str, bool]]
 
 
 class _AutoLegs:
@@ -426,8 +425,7 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
             continue
         err = segment_error(seg, n, e, float(vn[k]), float(ve[k]), int(seqs[k]))
         ys[k], vys[k] = err.ys_m, err.v_ys_m_s
-        sign = -1.0 if isinstance(seg, Line) or seg.clockwise else 1.0
-        ap_sign[k] = sign
+        ap_sign[k] = ardupilot_xtrack_sign(err.curvature_1_m)
         dt = float(t_fix[k] - t_fix[k - 1]) if k else 0.0
         one = Mission((seg,))
         for law in law_objs:
@@ -455,7 +453,7 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
     metrics["items_refined_from_targets"] = refined
     metrics["plots"] = ["track.png"] + (["ys.png"] if np.isfinite(ys).any() else [])
     mission_for_plot = guided_mission
-    return ReplayResult(metrics, rows, mission_for_plot, tl.modes)
+    return ReplayResult(metrics, rows, mission_for_plot)
 
 
 def _replay_metrics(scan: Scan, tl: Timeline, rows: dict[str, np.ndarray], t_end: float,

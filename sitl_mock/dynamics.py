@@ -219,6 +219,3 @@ def start_state(
     return VehicleState(t_s, north_m, east_m, -alt_m, heading_rad, 0.0, 0.0,
                         params.trim_airspeed_m_s)
 
-
-def with_time(state: VehicleState, t_s: float) -> VehicleState:
-    return state._replace(t_s=t_s)

@@ -46,6 +46,7 @@ from companion.autopilots import (
     PX4_SUB_MISSION,
     PX4_SUB_RTL,
     Flavour,
+    ardupilot_xtrack_sign,
     px4_custom_mode,
     px4_split,
 )
@@ -162,7 +163,7 @@ class MockAutopilot:
         self._setpoint_times: list[float] = []
         self._upload: dict[str, Any] | None = None
         self.nav_xtrack_m = 0.0
-        self.gcs_peers_seen: set[tuple[int, int]] = set()
+        self._hold = HoldGains(throttle_trim=cfg.airframe.throttle_trim)
 
     # ---- modes --------------------------------------------------------------------------
 
@@ -256,7 +257,6 @@ class MockAutopilot:
         if target is not None and target not in (0, self.cfg.sysid):
             self.stats.foreign_frames += 1
             return
-        self.gcs_peers_seen.add((msg.get_srcSystem(), msg.get_srcComponent()))
         if mtype == "SET_ATTITUDE_TARGET":
             self._on_attitude_target(msg, now_s)
         elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
@@ -422,7 +422,7 @@ class MockAutopilot:
         self.bank_cmd = bank
         pitch, thr = altitude_airspeed_hold(-s.down_m, -v_d, s.airspeed_m_s, cfg.alt_m,
                                             cfg.airframe.trim_airspeed_m_s, s.bank_rad,
-                                            HoldGains(throttle_trim=cfg.airframe.throttle_trim))
+                                            self._hold)
         if forced_pitch is not None:
             pitch = forced_pitch
         if forced_thr is not None:
@@ -460,12 +460,7 @@ class MockAutopilot:
         if mission is self._mission:
             self.nav_leg = res.error.leg_index
         self._nav_memory = res.memory
-        # ArduPilot reports xtrack + left on legs and d - R on loiters
-        err = res.error
-        if err.curvature_1_m == 0.0:
-            self.nav_xtrack_m = -err.ys_m
-        else:
-            self.nav_xtrack_m = err.ys_m if err.curvature_1_m < 0 else -err.ys_m
+        self.nav_xtrack_m = ardupilot_xtrack_sign(res.error.curvature_1_m) * res.error.ys_m
         return res.bank_cmd_rad
 
     # ---- bytes out ----------------------------------------------------------------------

@@ -6,6 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.linalg import solve_continuous_are
 
+from companion.config import build_law
+from companion.errors import InputError
 from companion.guidance import BankLimits, bank_command, guidance_update
 from companion.laws import (
     L1Law,
@@ -14,7 +16,6 @@ from companion.laws import (
     PaperLqrLaw,
     adaptive_q1,
     lqr_gains,
-    make_law,
     paper_gains,
     paper_q1,
 )
@@ -132,10 +133,15 @@ def test_linear_law_is_a_pd_law() -> None:
         -(0.2 * 2.0 + 2.0 * math.sqrt(0.2) * 1.0))
 
 
-def test_make_law_rejects_unknown_names() -> None:
-    with pytest.raises(ValueError):
+def make_law(name: str):
+    return build_law(name, {}, "test", BankLimits())
+
+
+def test_build_law_rejects_unknown_names_and_takes_parameters() -> None:
+    with pytest.raises(InputError):
         make_law("pid")
-    assert make_law("l1", period_s=20.0).name == "l1"
+    law = build_law("l1", {"l1": {"period_s": 20.0}}, "test", BankLimits())
+    assert law.name == "l1" and law.period_s == 20.0
 
 
 def test_bank_command_limits_and_slew() -> None:

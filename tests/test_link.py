@@ -103,7 +103,7 @@ def test_link_lost_and_restored() -> None:
     s = MavlinkSession()
     ap = autopilot()
     s.receive(hb(ap), 0.0)
-    assert s.poll(2.9) == [] or all(not isinstance(e, LinkLost) for e in s.poll(2.9))
+    assert not any(isinstance(e, LinkLost) for e in s.poll(2.9))
     assert any(isinstance(e, LinkLost) for e in s.poll(3.2))
     assert not s.link_up
     assert any(isinstance(e, LinkRestored) for e in s.receive(hb(ap), 5.0))

@@ -14,7 +14,6 @@ from companion.path import (
     min_turn_radius_m,
     orbit_error,
     track_mission,
-    wrap_pi,
 )
 
 
@@ -95,14 +94,6 @@ def test_zero_length_leg_and_orbit_centre_are_finite() -> None:
 def test_min_turn_radius() -> None:
     assert min_turn_radius_m(25.0, math.radians(35)) == pytest.approx(
         625 / (9.80665 * math.tan(math.radians(35))))
-
-
-@given(st.floats(-100, 100))
-def test_wrap_pi(a: float) -> None:
-    w = wrap_pi(a)
-    assert -math.pi < w <= math.pi
-    assert math.sin(w) == pytest.approx(math.sin(a), abs=1e-9)
-    assert math.cos(w) == pytest.approx(math.cos(a), abs=1e-9)
 
 
 frame = LocalFrame(-35.363261, 149.165230, 584.0)

@@ -4,6 +4,7 @@ import struct
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from conftest import ROOT, SHARED_TLOGS
 from pymavlink import mavutil
@@ -52,7 +53,7 @@ def test_cuav_mission_with_its_do_jump_and_the_autopilots_xtrack() -> None:
     seqs = r.rows["seq"].tolist()
     changes = [b for a, b in zip(seqs, seqs[1:], strict=False) if a != b]
     assert changes.count(2) >= 2
-    assert all(abs(b) <= 0.62 for b in r.rows["bank_lqr_deg"] / 57.3 if b == b)
+    assert np.nanmax(np.abs(r.rows["bank_lqr_deg"])) <= 35.0 + 1e-9  # the bank limit
 
 
 def _corrupt(src, dst, seed: int) -> None:
