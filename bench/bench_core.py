@@ -20,11 +20,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from companion.guidance import BankLimits, guidance_update  # noqa: E402
-from companion.laws import LqrLaw  # noqa: E402
-from companion.path import Line, Mission, Orbit  # noqa: E402
-from companion.scenario import load_scenario  # noqa: E402
-from companion.simulate import run_scenario  # noqa: E402
+from companion.core.guidance import BankLimits, guidance_update  # noqa: E402
+from companion.core.laws import LqrLaw  # noqa: E402
+from companion.core.path import Line, Mission, Orbit  # noqa: E402
+from companion.sim.scenario import load_scenario  # noqa: E402
+from companion.sim.simulate import run_scenario  # noqa: E402
 
 
 def bench_update(mission: Mission, batches: int = 50, per_batch: int = 2000) -> list[float]:

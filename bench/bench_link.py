@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from test_missions import wp  # noqa: E402
 
-from companion.wire import M  # noqa: E402
+from companion.mavlink.wire import M  # noqa: E402
 from sitl_mock.vehicle import MockAutopilot, MockConfig  # noqa: E402
 
 MISSION = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 30000, 0))

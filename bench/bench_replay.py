@@ -5,7 +5,7 @@ scan's own throughput.
 
 End to end: wall time of each command as a fresh process (interpreter start included),
 alternating the two so machine load hits both alike; the replay with its plots, and once more
-with --no-plots. Scan: messages per second through companion.tlogscan.scan_tlog, in process.
+with --no-plots. Scan: messages per second through companion.mavlink.tlogscan.scan_tlog, in process.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ def main() -> None:
     print(f"  ... --no-plots       {spread(ours_np)}   ratio {statistics.median(ratios_np):.1f}x "
           f"(min {min(ratios_np):.1f}, max {max(ratios_np):.1f})")
 
-    from companion.tlogscan import scan_tlog
+    from companion.mavlink.tlogscan import scan_tlog
 
     rates = []
     for _ in range(max(5, args.repeats)):

@@ -12,11 +12,11 @@ import time
 from collections.abc import Sequence
 
 from companion import __version__
-from companion.errors import InputError
-from companion.missions import read_mission_file
-from companion.signing import key_from_passphrase, load_key_file
-from companion.transport import parse_endpoint
-from sitl_mock.dynamics import AirframeParams, WindParams
+from companion.core.errors import InputError
+from companion.flight.missions import read_mission_file
+from companion.mavlink.signing import key_from_passphrase, load_key_file
+from companion.shells.transport import parse_endpoint
+from companion.sim.dynamics import AirframeParams, WindParams
 from sitl_mock.vehicle import MockAutopilot, MockConfig
 
 EXAMPLES = """examples:

@@ -14,16 +14,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from companion.replay import pick_vehicle
-from companion.tlogscan import scan_tlog
-from companion.transport import Endpoint, Link, make_link
+from companion.mavlink.tlogscan import pick_vehicle, scan_tlog
+from companion.shells.transport import Endpoint, Link, make_link
 
 
 async def serve_replay(path: str, endpoints: Sequence[Endpoint], speed: float = 1.0,
                        sysid: int | None = None, quiet: bool = False,
                        stop: asyncio.Event | None = None) -> int:
     if not speed > 0:
-        from companion.errors import InputError
+        from companion.core.errors import InputError
 
         raise InputError("--speed must be > 0")
     scan = scan_tlog(path)

@@ -8,8 +8,8 @@ import contextlib
 import signal
 from collections.abc import Sequence
 
-from companion.clock import ScaledClock
-from companion.transport import Endpoint, Link, make_link
+from companion.shells.clock import ScaledClock
+from companion.shells.transport import Endpoint, Link, make_link
 from sitl_mock.vehicle import MockAutopilot
 
 

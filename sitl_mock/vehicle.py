@@ -1,8 +1,8 @@
 """The mock autopilot (sans-IO): fed datagrams and the simulation time, it flies the
-point-mass vehicle of :mod:`sitl_mock.dynamics` and queues the MAVLink frames to send.
+point-mass vehicle of :mod:`companion.sim.dynamics` and queues the MAVLink frames to send.
 
 It behaves as ArduPlane or PX4 wherever the companion can tell the difference (the facts and
-their sources are in :mod:`companion.autopilots`):
+their sources are in :mod:`companion.mavlink.autopilots`):
 
 - HEARTBEAT with the flavour's autopilot, type and custom_mode encoding, 1 Hz.
 - GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, SYS_STATUS, NAV_CONTROLLER_OUTPUT, MISSION_CURRENT and
@@ -29,8 +29,14 @@ from typing import Any
 
 import numpy as np
 
-from companion import wire
-from companion.autopilots import (
+from companion.core.geo import LocalFrame
+from companion.core.guidance import BankLimits, guidance_update
+from companion.core.hold import HoldGains, altitude_airspeed_hold
+from companion.core.laws import L1Law
+from companion.core.path import Mission, Orbit
+from companion.flight.missions import items_to_mission
+from companion.mavlink import wire
+from companion.mavlink.autopilots import (
     ARDUPLANE,
     ARDUPLANE_AUTO,
     ARDUPLANE_GUIDED,
@@ -50,13 +56,8 @@ from companion.autopilots import (
     px4_custom_mode,
     px4_split,
 )
-from companion.geo import LocalFrame
-from companion.guidance import BankLimits, guidance_update
-from companion.laws import L1Law
-from companion.missions import items_to_mission
-from companion.path import Mission, Orbit
-from companion.wire import M, MissionItem
-from sitl_mock.dynamics import (
+from companion.mavlink.wire import M, MissionItem
+from companion.sim.dynamics import (
     AirframeParams,
     Controls,
     VehicleState,
@@ -65,7 +66,6 @@ from sitl_mock.dynamics import (
     start_state,
     step,
 )
-from sitl_mock.tecs import HoldGains, altitude_airspeed_hold
 
 DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
@@ -128,7 +128,7 @@ class MockAutopilot:
         self.mav = M.MAVLink(self._outbox, cfg.sysid, cfg.compid)
         self.mav.robust_parsing = True
         if cfg.signing_key is not None:
-            from companion.signing import enable_signing
+            from companion.mavlink.signing import enable_signing
 
             enable_signing(self.mav, cfg.signing_key, cfg.signing_unix_time_s,
                            accept_unsigned=False)

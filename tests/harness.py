@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from companion.controller import CompanionConfig, CompanionCore
-from companion.link import MavlinkSession, SessionConfig
+from companion.flight.controller import CompanionConfig, CompanionCore
+from companion.mavlink.session import MavlinkSession, SessionConfig
 from sitl_mock.vehicle import MockAutopilot, MockConfig
 
 

@@ -5,9 +5,10 @@ import tomllib
 import pytest
 from conftest import ROOT
 
-from companion import config, runconfig
-from companion.runconfig import load_run_config
-from companion.scenario import load_scenario
+from companion.config import settings as config
+from companion.shells import runconfig
+from companion.shells.runconfig import load_run_config
+from companion.sim.scenario import load_scenario
 
 DOC = tomllib.loads((ROOT / "configs" / "companion.toml").read_text())
 SECTIONS = {

@@ -45,7 +45,7 @@ def test_demo_tlog_opens_with_pymavlink_and_holds_both_directions(demo) -> None:
 
 
 def test_demo_tlog_replays_to_the_demos_own_metrics(demo) -> None:
-    from companion.replay import replay
+    from companion.app.replay import replay
 
     out, m = demo
     r = replay(str(out / "flight.tlog"), progress=False)
@@ -72,7 +72,7 @@ def test_demo_through_20_percent_loss_duplication_and_reordering(tmp_path) -> No
 def test_demo_with_signing_and_with_mismatched_keys(tmp_path) -> None:
     import asyncio
 
-    from companion.demo import run_demo
+    from companion.app.demo import run_demo
 
     ok = asyncio.run(run_demo(str(tmp_path / "signed"), speedup=10, duration_s=40,
                               passphrase="open sesame", quiet=True))

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from sitl_mock.dynamics import (
+from companion.sim.dynamics import (
     AirframeParams,
     Controls,
     WindParams,

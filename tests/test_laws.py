@@ -6,10 +6,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.linalg import solve_continuous_are
 
-from companion.config import build_law
-from companion.errors import InputError
-from companion.guidance import BankLimits, bank_command, guidance_update
-from companion.laws import (
+from companion.config.settings import build_law
+from companion.core.errors import InputError
+from companion.core.guidance import BankLimits, bank_command, guidance_update
+from companion.core.laws import (
     L1Law,
     LinearLaw,
     LqrLaw,
@@ -19,7 +19,7 @@ from companion.laws import (
     paper_gains,
     paper_q1,
 )
-from companion.path import Line, Mission, Orbit, PathError
+from companion.core.path import Line, Mission, Orbit, PathError
 
 A = np.array([[0.0, 1.0], [0.0, 0.0]])
 B = np.array([[0.0], [-1.0]])

@@ -1,7 +1,7 @@
 import random
 
-from companion import wire
-from companion.link import (
+from companion.mavlink import wire
+from companion.mavlink.session import (
     AutopilotFound,
     CommandAcked,
     CommandTimedOut,
@@ -11,7 +11,7 @@ from companion.link import (
     MavlinkSession,
     TelemetryUpdated,
 )
-from companion.wire import M
+from companion.mavlink.wire import M
 
 
 def autopilot(sysid: int = 1, compid: int = 1) -> "M.MAVLink":

@@ -21,7 +21,8 @@ def test_mypy_clean() -> None:
 
 def test_flying_process_imports_no_plotting_or_test_packages() -> None:
     code = (
-        "import sys, companion.cli, companion.runner, companion.runconfig, companion.controller;"
+        "import sys, companion.app.cli, companion.shells.runner, companion.shells.runconfig,"
+        " companion.flight.controller;"
         "bad = [m for m in sys.modules if m.split('.')[0] in "
         "('matplotlib', 'pytest', 'hypothesis', 'scipy')];"
         "print(','.join(bad)); sys.exit(1 if bad else 0)"

@@ -6,9 +6,9 @@ import pytest
 from harness import Loop
 from test_missions import wp
 
-from companion.controller import CompanionConfig
-from companion.link import MavlinkSession, SessionConfig
-from companion.wire import M
+from companion.flight.controller import CompanionConfig
+from companion.mavlink.session import MavlinkSession, SessionConfig
+from companion.mavlink.wire import M
 from sitl_mock.vehicle import MockConfig
 
 MISSION = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0))
@@ -157,7 +157,7 @@ def test_type_mask_7_would_force_pitch_and_yaw_on_arduplane() -> None:
     # Why the companion sends 198: ArduPlane's own decoding, in the mock.
     loop = engaged_loop("arduplane")
     gcs = MavlinkSession()
-    from companion import wire
+    from companion.mavlink import wire
     gcs.send(wire.set_attitude_target(0, 1, 1, 7, 0.2, 0.1, 0.0, 0.5))
     for f in gcs.outgoing():
         loop.mock.receive(f, loop.t)
@@ -186,8 +186,7 @@ def test_link_loss_and_recovery_without_a_restart(flavour) -> None:
 
 
 def test_a_gcs_uploads_a_new_mission_and_the_companion_reads_it_again() -> None:
-    from companion import wire
-
+    from companion.mavlink import wire
     loop = engaged_loop("arduplane")
     loop.run(2.0)
     first = loop.core.mission

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from companion.metrics import tracking_metrics
+from companion.core.metrics import tracking_metrics
 
 
 def test_settle_overshoot_steady() -> None:

@@ -2,17 +2,17 @@ import json
 
 import pytest
 
-from companion.errors import InputError
-from companion.geo import LocalFrame
-from companion.missions import (
+from companion.core.errors import InputError
+from companion.core.geo import LocalFrame
+from companion.core.path import Line, Orbit
+from companion.flight.missions import (
     execution_order,
     items_to_mission,
     read_mission_file,
     waypoint,
     write_mission_file,
 )
-from companion.path import Line, Orbit
-from companion.wire import M, MissionItem
+from companion.mavlink.wire import M, MissionItem
 
 F = LocalFrame(-35.363261, 149.165230, 584.0)
 

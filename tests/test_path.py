@@ -4,8 +4,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.geo import LocalFrame
-from companion.path import (
+from companion.core.geo import LocalFrame
+from companion.core.path import (
     Line,
     Mission,
     Orbit,

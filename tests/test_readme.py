@@ -9,7 +9,7 @@ import sys
 import pytest
 from conftest import ROOT
 
-from companion.cli import build_parser
+from companion.app.cli import build_parser
 from sitl_mock.cli import build_parser as mock_parser
 
 README = (ROOT / "README.md").read_text()

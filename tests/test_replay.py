@@ -9,9 +9,9 @@ import pytest
 from conftest import ROOT, SHARED_TLOGS
 from pymavlink import mavutil
 
-from companion.cli import main
-from companion.replay import replay
-from companion.tlogscan import scan_tlog
+from companion.app.cli import main
+from companion.app.replay import replay
+from companion.mavlink.tlogscan import scan_tlog
 
 LOGS = sorted(SHARED_TLOGS.glob("*.tlog"))
 CUAV = SHARED_TLOGS / "plane_sitl_cuav_mission_2018-08-05.tlog"
@@ -110,8 +110,8 @@ def test_picks_the_vehicle_and_refuses_an_absent_sysid(tmp_path, capsys) -> None
 
 def test_mission_file_is_the_fallback_path(tmp_path) -> None:
     # a log with no mission items: the demo's mission file gives the path
-    from companion.demo import demo_mission
-    from companion.missions import write_mission_file
+    from companion.app.demo import demo_mission
+    from companion.flight.missions import write_mission_file
 
     mf = tmp_path / "m.plan"
     write_mission_file(mf, demo_mission())
@@ -124,7 +124,7 @@ async def test_live_replay_serves_the_recorded_frames(tmp_path) -> None:
     import asyncio
     import socket
 
-    from companion.transport import parse_endpoint
+    from companion.shells.transport import parse_endpoint
     from sitl_mock.replay import serve_replay
 
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from companion.cli import main
+from companion.app.cli import main
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,12 @@ from harness import Loop
 from test_loop import MISSION, engaged_loop
 from test_missions import wp
 
-from companion import wire
-from companion.cli import main
-from companion.controller import CompanionConfig, FailsafeConfig
-from companion.link import MavlinkSession, SessionConfig
-from companion.signing import key_from_passphrase
-from companion.wire import M
+from companion.app.cli import main
+from companion.flight.controller import CompanionConfig, FailsafeConfig
+from companion.mavlink import wire
+from companion.mavlink.session import MavlinkSession, SessionConfig
+from companion.mavlink.signing import key_from_passphrase
+from companion.mavlink.wire import M
 from sitl_mock.vehicle import MockConfig
 
 KEY = key_from_passphrase("correct horse")

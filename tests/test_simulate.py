@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from companion.cli import main
-from companion.scenario import load_scenario
-from companion.simulate import run_scenario
+from companion.app.cli import main
+from companion.sim.scenario import load_scenario
+from companion.sim.simulate import run_scenario
 
 
 def test_lqr_on_the_line_settles_without_overshoot(scenario_dir) -> None:

@@ -8,9 +8,9 @@ import pytest
 from conftest import ROOT
 from test_missions import wp
 
-from companion.runconfig import load_run_config
-from companion.runner import run_companion
-from companion.transport import parse_endpoint
+from companion.shells.runconfig import load_run_config
+from companion.shells.runner import run_companion
+from companion.shells.transport import parse_endpoint
 from sitl_mock.server import serve
 from sitl_mock.vehicle import MockAutopilot, MockConfig
 

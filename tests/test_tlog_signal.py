@@ -9,7 +9,7 @@ import time
 
 from conftest import ROOT
 
-from companion.tlogscan import _walk, scan_tlog
+from companion.mavlink.tlogscan import _walk, scan_tlog
 
 
 def test_sigterm_keeps_every_record_whole(tmp_path) -> None:

@@ -17,14 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from companion.controller import CompanionCore
-from companion.geo import LocalFrame
-from companion.metrics import tracking_metrics
-from companion.missions import waypoint, write_mission_file
-from companion.runconfig import load_run_config
-from companion.runner import run_companion
-from companion.transport import parse_endpoint
-from companion.wire import M, MissionItem
+from companion.core.geo import LocalFrame
+from companion.core.metrics import tracking_metrics
+from companion.flight.controller import CompanionCore
+from companion.flight.missions import waypoint, write_mission_file
+from companion.mavlink.wire import M, MissionItem
+from companion.shells.runconfig import load_run_config
+from companion.shells.runner import run_companion
+from companion.shells.transport import parse_endpoint
 
 HOME = (-35.363261, 149.165230, 584.0)
 START_NORTH_M, START_EAST_M = -1800.0, 60.0
@@ -94,7 +94,7 @@ def _metrics(t: np.ndarray, ys: np.ndarray, bank: np.ndarray) -> dict[str, Any]:
 
 def write_plots(out: Path, core: CompanionCore) -> None:
     try:
-        from companion import plots
+        from companion.app import plots
     except ImportError:
         print("companion: plots skipped: matplotlib is not installed "
               "(python3 -m pip install -e '.[plots]')", file=sys.stderr)
@@ -171,7 +171,7 @@ async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
     stop_proxy = asyncio.Event()
     proxy = None
     if faults > 0:
-        from companion.faults import FaultSpec, run_proxy
+        from companion.shells.faults import FaultSpec, run_proxy
 
         spec = FaultSpec(loss=faults, duplicate=faults, reorder=faults, seed=fault_seed)
         ready = asyncio.Event()
@@ -224,11 +224,11 @@ def demo_command(out_dir: str, speedup: float, realtime: bool, duration_s: float
     if realtime:
         speedup = 1.0
     if not (speedup > 0 and math.isfinite(speedup)):
-        from companion.errors import InputError
+        from companion.core.errors import InputError
 
         raise InputError("--speedup must be a positive number")
     if not 0.0 <= faults < 1.0:
-        from companion.errors import InputError
+        from companion.core.errors import InputError
 
         raise InputError("--faults must be a probability in [0, 1)")
     return asyncio.run(run_demo(out_dir, speedup=speedup, duration_s=duration_s,

@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from companion.scenario import load_scenario
-from companion.simulate import TRACE_COLUMNS, SimResult, run_scenario
+from companion.sim.scenario import load_scenario
+from companion.sim.simulate import TRACE_COLUMNS, SimResult, run_scenario
 
 
 def write_trace_csv(path: Path, result: SimResult) -> None:
@@ -20,8 +20,7 @@ def write_trace_csv(path: Path, result: SimResult) -> None:
 
 
 def write_run_plots(out: Path, result: SimResult) -> None:
-    from companion import plots
-
+    from companion.app import plots
     sc = result.scenario
     plots.ground_track(out / "track.png", sc.mission,
                        [(result.law_name, result.column("north_m"), result.column("east_m"))],

@@ -1,6 +1,7 @@
 """The asyncio shell of ``companion run``: moves bytes between a link and the sans-IO session,
 drives the timers from the clock, records the tlog and refreshes the status line. Everything
-that decides anything lives in :mod:`companion.controller` and :mod:`companion.link`."""
+that decides anything lives in :mod:`companion.flight.controller` and
+:mod:`companion.mavlink.session`."""
 
 from __future__ import annotations
 
@@ -14,12 +15,12 @@ import time
 from dataclasses import dataclass
 from typing import TextIO
 
-from companion.clock import ScaledClock
-from companion.controller import CompanionCore
-from companion.link import MavlinkSession
-from companion.runconfig import RunConfig
-from companion.tlog import TlogWriter, default_tlog_path
-from companion.transport import make_link
+from companion.flight.controller import CompanionCore
+from companion.mavlink.session import MavlinkSession
+from companion.mavlink.tlog import TlogWriter, default_tlog_path
+from companion.shells.clock import ScaledClock
+from companion.shells.runconfig import RunConfig
+from companion.shells.transport import make_link
 
 log = logging.getLogger("companion.run")
 

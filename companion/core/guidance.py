@@ -11,9 +11,9 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from companion.laws import Law
-from companion.path import Mission, PathError, track_mission
-from companion.units import GRAVITY_M_S2
+from companion.core.laws import Law
+from companion.core.path import Mission, PathError, track_mission
+from companion.core.units import GRAVITY_M_S2
 
 
 @dataclass(frozen=True, slots=True)

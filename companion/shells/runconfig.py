@@ -13,7 +13,7 @@ Sections and keys (units in the names; degrees only here):
               origin_lat_deg / origin_lon_deg / origin_alt_m (the local frame of [[path]];
               default: the first position fix)
 [[path]]      with source = "config": lines and orbits in local NED metres (see
-              companion.config)
+              companion.config.settings)
 [guidance]    law, bank_limit_deg, bank_slew_deg_s   [lqr] [l1] [linear] as in scenarios
 [failsafe]    stale_action ("stop" | "wings_level" | "mode"), stale_mode ("LOITER" | "RTL"),
               wings_level_s (5), abort_xtrack_m (1000; 0 = never), abort_mode ("LOITER" |
@@ -31,21 +31,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from companion.config import (
+from companion.config.schema import Field, Schema, check_keys, load_toml, validate
+from companion.config.settings import (
     GUIDANCE_SCHEMA,
     build_bank_limits,
     build_law,
     build_mission,
     check_mission_flyable,
 )
-from companion.controller import CompanionConfig, FailsafeConfig
-from companion.errors import InputError
-from companion.link import SessionConfig
-from companion.missions import read_mission_file
-from companion.schema import Field, Schema, check_keys, load_toml, validate
-from companion.signing import key_from_passphrase, load_key_file
-from companion.transport import Endpoint, parse_endpoint
-from companion.wire import M
+from companion.core.errors import InputError
+from companion.flight.controller import CompanionConfig, FailsafeConfig
+from companion.flight.missions import read_mission_file
+from companion.mavlink.session import SessionConfig
+from companion.mavlink.signing import key_from_passphrase, load_key_file
+from companion.mavlink.wire import M
+from companion.shells.transport import Endpoint, parse_endpoint
 
 CONNECTION_SCHEMA: Schema = {
     "connect": Field("str", "udpin:127.0.0.1:14550"),
@@ -170,8 +170,8 @@ def parse_run_config(raw: dict[str, Any], origin: str, ov: dict[str, Any]) -> Ru
         if not mfile.is_absolute() and origin != "defaults" and not mfile.exists():
             mfile = Path(origin).parent / mfile
         items = tuple(read_mission_file(mfile))
-        from companion.geo import LocalFrame
-        from companion.missions import items_to_mission
+        from companion.core.geo import LocalFrame
+        from companion.flight.missions import items_to_mission
 
         if items:
             home = items[0]

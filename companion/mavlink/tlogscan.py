@@ -18,11 +18,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from companion.errors import InputError
-from companion.wire import M
+from companion.core.errors import InputError
+from companion.mavlink import wire
+from companion.mavlink.autopilots import Flavour, flavour_from_heartbeat
+from companion.mavlink.wire import M
 
 _MAGIC_V1, _MAGIC_V2 = 0xFE, 0xFD
 _Y2000_US = 946684800 * 1_000_000
@@ -217,3 +220,37 @@ def _scan_with_pymavlink(path: Path) -> Scan:
     e = np.empty(0, dtype=np.int64)
     return Scan(buf, e, e, e, e.astype(np.int32), e.astype(np.int32), e.astype(np.int32),
                 e.astype(bool), bad, 0, True)
+
+
+NOT_VEHICLES = {M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_TYPE_ANTENNA_TRACKER,
+                M.MAV_TYPE_GIMBAL, M.MAV_TYPE_ADSB, M.MAV_TYPE_CAMERA, M.MAV_TYPE_GENERIC}
+FIXED_WING_TYPES = {M.MAV_TYPE_FIXED_WING} | {
+    getattr(M, n) for n in dir(M) if n.startswith("MAV_TYPE_VTOL")}
+
+
+def pick_vehicle(scan: Scan, sysid: int | None) -> tuple[int, int, Flavour | None]:
+    hb_idx = np.nonzero(scan.msgid == M.MAVLINK_MSG_ID_HEARTBEAT)[0]
+    stats: dict[tuple[int, int], list[Any]] = {}
+    for i in hb_idx.tolist():
+        key = (int(scan.sysid[i]), int(scan.compid[i]))
+        if key in stats:
+            stats[key][0] += 1
+            continue
+        hb = wire.decode_payload(0, scan.payload(i))
+        stats[key] = [1, hb]
+    candidates = [(k, v) for k, v in stats.items()
+                  if v[1].autopilot != M.MAV_AUTOPILOT_INVALID
+                  and v[1].vehicle_type not in NOT_VEHICLES]
+    if sysid is not None:
+        candidates = [(k, v) for k, v in candidates if k[0] == sysid] or [
+            (k, v) for k, v in stats.items() if k[0] == sysid]
+        if not candidates:
+            present = sorted({k[0] for k in stats})
+            raise InputError(f"--sysid {sysid}: no heartbeat from that system in the log "
+                             f"(systems seen: {present})")
+    if not candidates:
+        raise InputError("no vehicle heartbeat in the log")
+    candidates.sort(key=lambda kv: (kv[1][1].vehicle_type in FIXED_WING_TYPES, kv[1][0]),
+                    reverse=True)
+    (sid, cid), (_, hb) = candidates[0]
+    return sid, cid, flavour_from_heartbeat(hb.autopilot)

@@ -1,6 +1,6 @@
 """Draw plots in a forked process, so the half second that importing matplotlib takes
 overlaps the real work (replay's end-to-end time counts it). Jobs are plain data (arrays,
-path segments) handed to functions of :mod:`companion.plots`."""
+path segments) handed to functions of :mod:`companion.app.plots`."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Any
 def _main(conn: Any) -> None:
     import importlib
 
-    import companion.plots  # noqa: F401  (the slow import, while the parent works)
+    import companion.app.plots  # noqa: F401  (the slow import, while the parent works)
 
     while (job := conn.recv()) is not None:
         name, args = job

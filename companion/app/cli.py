@@ -9,8 +9,8 @@ import sys
 from collections.abc import Callable, Sequence
 
 from companion import __version__
-from companion.errors import InputError
-from companion.laws import LAW_NAMES
+from companion.core.errors import InputError
+from companion.core.laws import LAW_NAMES
 
 log = logging.getLogger("companion")
 
@@ -129,7 +129,7 @@ def _setup_logging(level: str, log_file: str | None) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from companion.simulate_cli import simulate_command
+    from companion.app.simulate_cli import simulate_command
 
     m = simulate_command(args.scenario, args.law, args.out, plots=not args.no_plots)
     if not args.quiet:
@@ -141,7 +141,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from companion.reproduce import reproduce_command
+    from companion.app.reproduce import reproduce_command
 
     recs = reproduce_command(args.out, args.scenarios, progress=not args.quiet)
     if not args.quiet:
@@ -152,8 +152,8 @@ def _reproduce(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     import asyncio
 
-    from companion.runconfig import load_run_config
-    from companion.runner import run_companion
+    from companion.shells.runconfig import load_run_config
+    from companion.shells.runner import run_companion
 
     cfg = load_run_config(args.config, {
         "connect": args.connect, "engage": args.engage, "law": args.law,
@@ -182,12 +182,12 @@ def _run(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from companion.plotworker import PlotWorker
+    from companion.app.plotworker import PlotWorker
 
     # forked before the heavy imports: the child imports matplotlib while this process
     # imports the codec and scans
     worker = None if args.no_plots else PlotWorker()
-    from companion.replay import replay, write_outputs
+    from companion.app.replay import replay, write_outputs
 
     try:
         res = replay(args.log, mission_file=args.mission, laws=args.law, sysid=args.sysid,
@@ -208,7 +208,7 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from companion.demo import demo_command
+    from companion.app.demo import demo_command
 
     m = demo_command(args.out, args.speedup, args.realtime, args.duration, args.flavour,
                      args.law, args.quiet, args.config, args.faults, args.signing_passphrase)
@@ -224,7 +224,7 @@ def _proxy(args: argparse.Namespace) -> int:
     import asyncio
     import contextlib
 
-    from companion.faults import FaultSpec, run_proxy
+    from companion.shells.faults import FaultSpec, run_proxy
 
     def hostport(text: str, opt: str) -> tuple[str, int]:
         host, _, port = text.rpartition(":")

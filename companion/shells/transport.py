@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from companion.errors import InputError
+from companion.core.errors import InputError
 
 OnData = Callable[[bytes], None]
 

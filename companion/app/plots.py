@@ -11,7 +11,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from companion.path import Line, Mission, Orbit
+from companion.core.path import Line, Mission, Orbit
 
 # Figure + Agg canvas directly, without pyplot: no GUI backend probing and a faster import
 # (replay's end-to-end time counts it).

@@ -1,5 +1,5 @@
-"""Lateral guidance laws (pure): each maps a :class:`~companion.path.PathError` to a lateral
-acceleration, positive to the right (m/s^2). Sign conventions: see :mod:`companion.path`.
+"""Lateral guidance laws (pure): each maps a :class:`~companion.core.path.PathError` to a lateral
+acceleration, positive to the right (m/s^2). Sign conventions: see :mod:`companion.core.path`.
 
 Laws
 ----
@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
-from companion.path import PathError
+from companion.core.path import PathError
 
 _HALF_PI = 0.5 * math.pi
 

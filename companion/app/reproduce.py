@@ -9,11 +9,11 @@ import math
 from pathlib import Path
 from typing import Any
 
-from companion.errors import InputError
-from companion.laws import LAW_NAMES
-from companion.progress import Progress
-from companion.scenario import Scenario, load_scenario
-from companion.simulate import SimResult, run_scenario
+from companion.app.progress import Progress
+from companion.core.errors import InputError
+from companion.core.laws import LAW_NAMES
+from companion.sim.scenario import Scenario, load_scenario
+from companion.sim.simulate import SimResult, run_scenario
 
 
 def default_scenario_dir() -> Path:
@@ -73,8 +73,7 @@ def _pick(results: list[SimResult], name: str, law: str) -> SimResult | None:
 
 
 def write_figures(out: Path, results: list[SimResult]) -> list[tuple[str, str]]:
-    from companion import plots
-
+    from companion.app import plots
     figs: list[tuple[str, str]] = []
     s1 = [r for r in results if r.scenario.paper == "S1" and r.law_name == "lqr"]
     if s1:

@@ -4,7 +4,7 @@ queues the bytes to send. No sockets, no clock reads, no sleeping (the h11 / aio
 It owns the MAVLink 2 codec (pymavlink's, robust parsing), sequence numbers, the 1 Hz
 heartbeat, command retries, the mission download state machine and the link-loss timer.
 Flight, replay and the tests drive the same object; the asyncio shells in
-:mod:`companion.transport` only move bytes.
+:mod:`companion.shells.transport` only move bytes.
 
 Who may talk to us: once the target autopilot is chosen (configured sysid/compid, or the first
 autopilot heartbeat when sysid is 0), frames from any other system or component are dropped and
@@ -16,9 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from companion import wire
-from companion.autopilots import Flavour, flavour_from_heartbeat
-from companion.wire import M
+from companion.mavlink import wire
+from companion.mavlink.autopilots import Flavour, flavour_from_heartbeat
+from companion.mavlink.wire import M
 
 ONBOARD_CONTROLLER = M.MAV_TYPE_ONBOARD_CONTROLLER
 
@@ -148,7 +148,7 @@ class MavlinkSession:
         self.mav.robust_parsing = True
         self._plain: Any = None  # an unsigned parser for unsigned frames we may accept
         if self.config.signing_key is not None:
-            from companion.signing import enable_signing
+            from companion.mavlink.signing import enable_signing
 
             # refuse everything unsigned in the codec; _handle decides on unsigned frames, so
             # that a frame with a bad signature is never let through as "unsigned"

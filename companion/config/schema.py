@@ -1,7 +1,7 @@
 """Validation of TOML tables against small declarative schemas, with one-line errors.
 
 Every error names the file, the dotted key and what was wrong, and is raised as
-:class:`~companion.errors.InputError` (exit code 2 at the command line). Unknown keys are
+:class:`~companion.core.errors.InputError` (exit code 2 at the command line). Unknown keys are
 refused so that a misspelt option never silently falls back to a default.
 """
 
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from companion.errors import InputError
+from companion.core.errors import InputError
 
 
 @dataclass(frozen=True)

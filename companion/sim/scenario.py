@@ -11,18 +11,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from companion.config import (
+from companion.config.schema import Field, Schema, check_keys, load_toml, validate
+from companion.config.settings import (
     GUIDANCE_SCHEMA,
     build_bank_limits,
     build_law,
     build_mission,
 )
-from companion.errors import InputError
-from companion.guidance import BankLimits
-from companion.laws import Law
-from companion.path import Mission
-from companion.schema import Field, Schema, check_keys, load_toml, validate
-from sitl_mock.dynamics import AirframeParams, WindParams
+from companion.core.errors import InputError
+from companion.core.guidance import BankLimits
+from companion.core.laws import Law
+from companion.core.path import Mission
+from companion.sim.dynamics import AirframeParams, WindParams
 
 TOP_SCHEMA: Schema = {
     "name": Field("str", required=True),

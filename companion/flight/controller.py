@@ -15,14 +15,17 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from companion import wire
-from companion.autopilots import Flavour
-from companion.config import check_mission_flyable
-from companion.errors import InputError
-from companion.geo import LocalFrame
-from companion.guidance import BankLimits, GuidanceResult, guidance_update
-from companion.laws import Law, LqrLaw
-from companion.link import (
+from companion.config.settings import check_mission_flyable
+from companion.core.errors import InputError
+from companion.core.geo import LocalFrame
+from companion.core.guidance import BankLimits, GuidanceResult, guidance_update
+from companion.core.hold import HoldGains, altitude_airspeed_hold
+from companion.core.laws import Law, LqrLaw
+from companion.flight.missions import LocalMission, items_to_mission
+from companion.flight.trace import TraceBuffer
+from companion.mavlink import wire
+from companion.mavlink.autopilots import Flavour
+from companion.mavlink.session import (
     AutopilotFound,
     CommandAcked,
     CommandTimedOut,
@@ -36,10 +39,7 @@ from companion.link import (
     StatusText,
     TelemetryUpdated,
 )
-from companion.missions import LocalMission, items_to_mission
-from companion.trace import TraceBuffer
-from companion.wire import M, MissionItem
-from sitl_mock.tecs import HoldGains, altitude_airspeed_hold
+from companion.mavlink.wire import M, MissionItem
 
 DEFAULT_TELEMETRY_HZ = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 25.0,
@@ -58,7 +58,7 @@ class CompanionConfig:
     telemetry_hz: dict[int, float] = field(default_factory=lambda: dict(DEFAULT_TELEMETRY_HZ))
     path_source: str = "autopilot"  # autopilot | items (file) | mission (config, local NED)
     mission_items: tuple[MissionItem, ...] = ()
-    local_mission: Any = None  # companion.path.Mission for path_source == "mission"
+    local_mission: Any = None  # companion.core.path.Mission for path_source == "mission"
     origin: tuple[float, float, float] | None = None  # lat, lon, alt of the local frame
     default_loiter_radius_m: float = 80.0
     engage: bool = False

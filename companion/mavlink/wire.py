@@ -75,7 +75,7 @@ class VfrHud:
 @dataclass(frozen=True, slots=True)
 class NavOutput:
     """NAV_CONTROLLER_OUTPUT. xtrack_error_m is the autopilot's own sign (ArduPilot: + left of
-    the leg, d - R on loiters); see companion.path for ours."""
+    the leg, d - R on loiters); see companion.core.path for ours."""
 
     nav_roll_rad: float
     nav_pitch_rad: float

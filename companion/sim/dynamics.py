@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from companion.units import GRAVITY_M_S2
+from companion.core.units import GRAVITY_M_S2
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,12 +16,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from companion.errors import InputError
-from companion.guidance import BankLimits
-from companion.laws import LAW_NAMES, L1Law, Law, LinearLaw, LqrLaw, PaperLqrLaw
-from companion.path import Line, Mission, Orbit, Segment, min_turn_radius_m
-from companion.schema import Field, Schema, validate
-from companion.units import GRAVITY_M_S2
+from companion.config.schema import Field, Schema, validate
+from companion.core.errors import InputError
+from companion.core.guidance import BankLimits
+from companion.core.laws import LAW_NAMES, L1Law, Law, LinearLaw, LqrLaw, PaperLqrLaw
+from companion.core.path import Line, Mission, Orbit, Segment, min_turn_radius_m
+from companion.core.units import GRAVITY_M_S2
 
 GUIDANCE_SCHEMA: Schema = {
     "law": Field("str", "lqr", choices=LAW_NAMES, doc="guidance law"),

@@ -11,7 +11,7 @@ On a counter-clockwise orbit this gives ``ys = d - R`` (positive outside), exact
 eq. 20; on a clockwise orbit ``ys = R - d``.
 
 Note that ArduPilot's ``NAV_CONTROLLER_OUTPUT.xtrack_error`` is positive to the *left* on legs
-(``A_air % AB`` in AP_L1_Control) and ``d - R`` on loiters: see ``companion.replay``.
+(``A_air % AB`` in AP_L1_Control) and ``d - R`` on loiters: see ``companion.app.replay``.
 
 Frames: positions in local NED metres (north_m, east_m); courses in radians from north,
 clockwise positive, in (-pi, pi].
@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from companion.units import GRAVITY_M_S2
+from companion.core.units import GRAVITY_M_S2
 
 _EPS_M = 1e-6
 

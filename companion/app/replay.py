@@ -1,8 +1,8 @@
 """``companion replay LOG.tlog --out DIR``: a recorded flight through the same guidance code.
 
-Offline, as fast as the machine allows: the scan (:mod:`companion.tlogscan`) finds and checks
-every frame; only the vehicle's HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE, NAV_CONTROLLER_OUTPUT,
-MISSION_CURRENT, POSITION_TARGET_GLOBAL_INT and mission items are decoded.
+Offline, as fast as the machine allows: the scan (:mod:`companion.mavlink.tlogscan`) finds and
+checks every frame; only the vehicle's HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE,
+NAV_CONTROLLER_OUTPUT, MISSION_CURRENT, POSITION_TARGET_GLOBAL_INT and mission items are decoded.
 
 The path, in order of preference: the mission items seen in the log (MISSION_ITEM and
 MISSION_ITEM_INT from the vehicle), else ``--mission FILE``, else legs rebuilt from the
@@ -12,7 +12,7 @@ The active leg: in AUTO, as the autopilot flew it, from MISSION_CURRENT: a chang
 seq b makes the leg a -> b (so DO_JUMP loops are followed as flown); as ArduPlane's
 ``set_next_WP`` does, the leg starts at the vehicle instead when the vehicle is already past
 the new leg's finish line, and at a TAKEOFF. Loiter items are orbits (radius param3, + cw). In
-GUIDED the leg is the companion's: the mission tracked by :func:`companion.path.track_mission`.
+GUIDED the leg is the companion's: the mission tracked by :func:`companion.core.path.track_mission`.
 
 The autopilot's own figure: ArduPilot's NAV_CONTROLLER_OUTPUT.xtrack_error is
 ``A_air % AB`` on legs (+ left of the leg, AP_L1_Control) and d - R on loiters; here it is turned
@@ -32,16 +32,15 @@ from typing import Any
 
 import numpy as np
 
-from companion import wire
-from companion.autopilots import Flavour, ardupilot_xtrack_sign, flavour_from_heartbeat
-from companion.config import build_law
-from companion.errors import InputError
-from companion.geo import LocalFrame
-from companion.guidance import BankLimits, guidance_update
-from companion.laws import Law
-from companion.metrics import tracking_metrics
-from companion.missions import NAV_LOITERS, NAV_POINTS, items_to_mission, read_mission_file
-from companion.path import (
+from companion.app.plotworker import PlotWorker
+from companion.app.progress import Progress
+from companion.config.settings import build_law
+from companion.core.errors import InputError
+from companion.core.geo import LocalFrame
+from companion.core.guidance import BankLimits, guidance_update
+from companion.core.laws import Law
+from companion.core.metrics import tracking_metrics
+from companion.core.path import (
     Line,
     Mission,
     Orbit,
@@ -50,19 +49,16 @@ from companion.path import (
     segment_error,
     track_mission,
 )
-from companion.plotworker import PlotWorker
-from companion.progress import Progress
-from companion.tlogscan import Scan, scan_tlog
-from companion.wire import M, MissionItem
+from companion.flight.missions import NAV_LOITERS, NAV_POINTS, items_to_mission, read_mission_file
+from companion.mavlink import wire
+from companion.mavlink.autopilots import Flavour, ardupilot_xtrack_sign, flavour_from_heartbeat
+from companion.mavlink.tlogscan import Scan, pick_vehicle, scan_tlog
+from companion.mavlink.wire import M, MissionItem
 
 WANTED = np.array([M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                    M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT,
                    M.MAVLINK_MSG_ID_MISSION_CURRENT, M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT,
                    M.MAVLINK_MSG_ID_MISSION_ITEM, M.MAVLINK_MSG_ID_MISSION_ITEM_INT])
-NOT_VEHICLES = {M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_TYPE_ANTENNA_TRACKER,
-                M.MAV_TYPE_GIMBAL, M.MAV_TYPE_ADSB, M.MAV_TYPE_CAMERA, M.MAV_TYPE_GENERIC}
-FIXED_WING_TYPES = {M.MAV_TYPE_FIXED_WING} | {
-    getattr(M, n) for n in dir(M) if n.startswith("MAV_TYPE_VTOL")}
 DEFAULT_LOITER_RADIUS_M = 60.0  # ArduPlane WP_LOITER_RAD default
 COMPARE_MODES = {"AUTO", "GUIDED", "AUTO_MISSION", "OFFBOARD"}
 
@@ -84,34 +80,6 @@ class Timeline:
     items: dict[int, MissionItem] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
     companion_setpoints: int = 0
-
-
-def pick_vehicle(scan: Scan, sysid: int | None) -> tuple[int, int, Flavour | None]:
-    hb_idx = np.nonzero(scan.msgid == M.MAVLINK_MSG_ID_HEARTBEAT)[0]
-    stats: dict[tuple[int, int], list[Any]] = {}
-    for i in hb_idx.tolist():
-        key = (int(scan.sysid[i]), int(scan.compid[i]))
-        if key in stats:
-            stats[key][0] += 1
-            continue
-        hb = wire.decode_payload(0, scan.payload(i))
-        stats[key] = [1, hb]
-    candidates = [(k, v) for k, v in stats.items()
-                  if v[1].autopilot != M.MAV_AUTOPILOT_INVALID
-                  and v[1].vehicle_type not in NOT_VEHICLES]
-    if sysid is not None:
-        candidates = [(k, v) for k, v in candidates if k[0] == sysid] or [
-            (k, v) for k, v in stats.items() if k[0] == sysid]
-        if not candidates:
-            present = sorted({k[0] for k in stats})
-            raise InputError(f"--sysid {sysid}: no heartbeat from that system in the log "
-                             f"(systems seen: {present})")
-    if not candidates:
-        raise InputError("no vehicle heartbeat in the log")
-    candidates.sort(key=lambda kv: (kv[1][1].vehicle_type in FIXED_WING_TYPES, kv[1][0]),
-                    reverse=True)
-    (sid, cid), (_, hb) = candidates[0]
-    return sid, cid, flavour_from_heartbeat(hb.autopilot)
 
 
 def build_timeline(scan: Scan, sysid: int, compid: int, flavour: Flavour | None) -> Timeline:
@@ -501,8 +469,8 @@ def write_outputs(out: Path, res: ReplayResult, log_path: str, plots: bool = Tru
     """metrics.json, replay.csv and the plots (drawn by ``worker`` when given)."""
     out.mkdir(parents=True, exist_ok=True)
     if worker is not None:
-        # by name: importing companion.plots here would load matplotlib in this process
-        worker.submit("companion.plots:replay_figures", *_plot_args(out, res))
+        # by name: importing companion.app.plots here would load matplotlib in this process
+        worker.submit("companion.app.plots:replay_figures", *_plot_args(out, res))
     res.metrics["log"] = str(log_path)
     (out / "metrics.json").write_text(json.dumps(res.metrics, indent=2) + "\n")
     cols = list(res.rows)
@@ -525,6 +493,5 @@ def _plot_args(out: Path, res: ReplayResult) -> tuple[Any, ...]:
 
 
 def _plots(out: Path, res: ReplayResult) -> None:
-    from companion import plots
-
+    from companion.app import plots
     plots.replay_figures(*_plot_args(out, res))

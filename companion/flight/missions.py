@@ -23,10 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from companion.errors import InputError
-from companion.geo import LocalFrame
-from companion.path import Line, Mission, Orbit, Segment
-from companion.wire import M, MissionItem
+from companion.core.errors import InputError
+from companion.core.geo import LocalFrame
+from companion.core.path import Line, Mission, Orbit, Segment
+from companion.mavlink.wire import M, MissionItem
 
 NAV_POINTS = {M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND,
               M.MAV_CMD_NAV_SPLINE_WAYPOINT}

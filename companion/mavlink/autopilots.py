@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from companion.wire import M
+from companion.mavlink.wire import M
 
 ARDUPLANE_MODES = {0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO",
                    5: "FBWA", 6: "FBWB", 7: "CRUISE", 8: "AUTOTUNE", 10: "AUTO", 11: "RTL",
@@ -131,7 +131,7 @@ PX4 = Flavour("px4", M.MAV_AUTOPILOT_PX4)
 
 def ardupilot_xtrack_sign(curvature_1_m: float) -> float:
     """ArduPilot's NAV_CONTROLLER_OUTPUT.xtrack_error is ``A_air % AB`` on legs (+ left of the
-    leg, AP_L1_Control) and d - R on loiters. With our ys (+ right, see companion.path) on a
+    leg, AP_L1_Control) and d - R on loiters. With our ys (+ right, see companion.core.path) on a
     segment of this curvature: xtrack = sign * ys and ys = sign * xtrack, where sign is -1 on
     legs and clockwise orbits, +1 on counter-clockwise ones."""
     return 1.0 if curvature_1_m < 0.0 else -1.0

@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from companion.guidance import guidance_update
-from companion.laws import Law
-from companion.metrics import tracking_metrics
-from companion.path import PathError, track_mission
-from companion.scenario import Scenario
-from sitl_mock.dynamics import (
+from companion.core.guidance import guidance_update
+from companion.core.hold import HoldGains, altitude_airspeed_hold
+from companion.core.laws import Law
+from companion.core.metrics import tracking_metrics
+from companion.core.path import PathError, track_mission
+from companion.sim.dynamics import (
     Controls,
     VehicleState,
     ground_velocity,
@@ -30,7 +30,7 @@ from sitl_mock.dynamics import (
     start_state,
     step,
 )
-from sitl_mock.tecs import HoldGains, altitude_airspeed_hold
+from companion.sim.scenario import Scenario
 
 TRACE_COLUMNS = (
     "t_s", "north_m", "east_m", "alt_m", "course_deg", "ys_m", "v_ys_m_s", "leg",
