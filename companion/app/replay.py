@@ -200,7 +200,6 @@ class _AutoLegs:
         self.seq: int | None = None
         self.seg: Segment | None = None
         self.direct_to: tuple[float, float] | None = None
-        self.prev_point: tuple[float, float] | None = None
         self.point_of_seq: dict[int, tuple[float, float]] = {}
         # None: the log starts mid-mission; False: a mission (re)started in this log
         self.crosstrack_next: bool | None = None

@@ -144,6 +144,3 @@ def flavour_from_heartbeat(autopilot: int) -> Flavour | None:
         return PX4
     return None
 
-
-def flavour_by_name(name: str) -> Flavour:
-    return {"arduplane": ARDUPLANE, "px4": PX4}[name]

@@ -116,7 +116,6 @@ class LinkStats:
     bad_frames: int = 0
     foreign_frames: int = 0
     tx_packets: int = 0
-    rx_by_type: dict[str, int] = field(default_factory=dict)
     not_for_us: int = 0  # addressed (target_system/component) to someone else
     forged_frames: int = 0  # signed with another key, or a bad signature
     unsigned_refused: int = 0
@@ -228,7 +227,6 @@ class MavlinkSession:
             self.stats.not_for_us += 1
             return
         self.stats.rx_packets += 1
-        self.stats.rx_by_type[msg_type] = self.stats.rx_by_type.get(msg_type, 0) + 1
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             self._on_heartbeat(msg, now_s, events)
             return

@@ -55,8 +55,3 @@ def enable_signing(mav: Any, key: bytes, unix_now_s: float, accept_unsigned: boo
     s.allow_unsigned_callback = (lambda _mav, _msgid: True) if accept_unsigned else (
         lambda _mav, _msgid: False)
 
-
-def signing_counts(mav: Any) -> dict[str, int]:
-    s = mav.signing
-    return {"signed_ok": s.goodsig_count, "bad_signature": s.badsig_count,
-            "unsigned_refused": s.reject_count, "unsigned_accepted": s.unsigned_count}

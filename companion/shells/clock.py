@@ -20,6 +20,3 @@ class ScaledClock:
     def epoch(self, now_s: float) -> float:
         """A UNIX time for ``now_s``: wall time in real time, scaled time otherwise."""
         return self.epoch0 + now_s
-
-    def wall_delay(self, sim_s: float) -> float:
-        return sim_s / self.speedup
