@@ -117,6 +117,14 @@ def build_parser() -> argparse.ArgumentParser:
             "  companion reproduce-paper --out out/paper")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--scenarios", metavar="DIR", help="scenario directory (configs/scenarios)")
+
+    p = cmd("campaign", "fly a grid of scenario families offline; tables, worst/median, figures",
+            "  companion campaign configs/campaigns/outside-the-paper.toml --out out/campaign\n"
+            "  companion campaign configs/campaigns/smoke.toml --out out/smoke --jobs 1")
+    p.add_argument("spec", help="campaign spec (TOML), format in companion/app/campaign.py")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--jobs", type=int, metavar="N", help="worker processes (all cores)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     return ap
 
 
@@ -146,6 +154,17 @@ def _reproduce(args: argparse.Namespace) -> int:
     recs = reproduce_command(args.out, args.scenarios, progress=not args.quiet)
     if not args.quiet:
         print(f"{len(recs)} runs -> {args.out}/report.md, {args.out}/results.json")
+    return 0
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from companion.app.campaign import campaign_command
+
+    summary = campaign_command(args.spec, args.out, jobs=args.jobs, plots=not args.no_plots,
+                               progress=not args.quiet)
+    if not args.quiet:
+        runs = sum(s["runs"] for s in summary)
+        print(f"{runs} runs -> {args.out}/runs.csv, {args.out}/summary.md")
     return 0
 
 
@@ -264,6 +283,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "proxy": _proxy,
     "simulate": _simulate,
     "reproduce-paper": _reproduce,
+    "campaign": _campaign,
 }
 
 
