@@ -6,7 +6,8 @@ track) follows from heading, airspeed and wind; it is not a state.
 
 Model
 - Roll: first-order lag to the commanded bank, exact discretisation
-  phi+ = phi_c + (phi - phi_c) exp(-dt / tau_roll), the command clamped to the roll limit.
+  phi+ = phi_c + (phi - phi_c) exp(-dt / tau_roll), the command clamped to the roll limit;
+  then, if set, the autopilot's roll rate limit |phi+ - phi| <= rate dt.
 - Coordinated turn: heading' = g tan(phi) / V_air.
 - Pitch: first-order lag to the commanded pitch; climb rate V_air sin(pitch).
 - Airspeed: V' = k_thr (throttle - throttle_trim) - g sin(pitch) - (V - V_trim) / tau_speed,
@@ -31,6 +32,7 @@ class AirframeParams:
     trim_airspeed_m_s: float = 25.0
     roll_tau_s: float = 0.3
     roll_limit_rad: float = math.radians(45.0)
+    roll_rate_limit_rad_s: float = 0.0  # the autopilot's roll rate limit (0: none)
     pitch_tau_s: float = 0.5
     pitch_limit_rad: float = math.radians(20.0)
     throttle_trim: float = 0.5
@@ -111,6 +113,9 @@ def step(
 
     bank0, pitch0, v0 = state.bank_rad, state.pitch_rad, state.airspeed_m_s
     bank = bank_c + (bank0 - bank_c) * exp(-dt_s / params.roll_tau_s)
+    if params.roll_rate_limit_rad_s > 0.0:  # the lag, then the autopilot's rate limit
+        d = params.roll_rate_limit_rad_s * dt_s
+        bank = bank0 + d if bank > bank0 + d else (bank0 - d if bank < bank0 - d else bank)
     pitch = pitch_c + (pitch0 - pitch_c) * exp(-dt_s / params.pitch_tau_s)
     v_air = v0 if v0 > params.min_airspeed_m_s else params.min_airspeed_m_s
     turn_rate = GRAVITY_M_S2 * math.tan(0.5 * (bank0 + bank)) / v_air

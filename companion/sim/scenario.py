@@ -22,6 +22,7 @@ from companion.core.errors import InputError
 from companion.core.guidance import BankLimits
 from companion.core.laws import Law
 from companion.core.path import Mission
+from companion.sim.disturbances import INTENSITIES, ROLL_PRESETS, DisturbanceSpec, RollLoop
 from companion.sim.dynamics import AirframeParams, WindParams
 
 TOP_SCHEMA: Schema = {
@@ -39,6 +40,13 @@ VEHICLE_SCHEMA: Schema = {
     "airspeed_m_s": Field("float", 25.0, 5.0, 100.0),
     "roll_tau_s": Field("float", 0.3, 0.01, 5.0),
     "roll_limit_deg": Field("float", 45.0, 5.0, 80.0),
+    # the autopilot's roll loop (companion.sim.disturbances.RollLoop); a preset sets all four
+    # and roll_tau_s from what the real autopilot showed
+    "roll_preset": Field("str", "", choices=("", "ideal", "arduplane", "px4")),
+    "roll_rate_limit_deg_s": Field("float", 0.0, 0.0, 1000.0, doc="0: none"),
+    "roll_delay_s": Field("float", 0.0, 0.0, 2.0),
+    "roll_noise_deg": Field("float", 0.0, 0.0, 10.0, doc="RMS bank tracking error"),
+    "roll_noise_tau_s": Field("float", 0.5, 0.0, 100.0),
 }
 WIND_SCHEMA: Schema = {
     "speed_m_s": Field("float", 0.0, 0.0, 50.0),
@@ -49,6 +57,20 @@ WIND_SCHEMA: Schema = {
 NOISE_SCHEMA: Schema = {
     "pos_sigma_m": Field("float", 0.0, 0.0, 100.0),
     "vel_sigma_m_s": Field("float", 0.0, 0.0, 20.0),
+    "gps_sigma_m": Field("float", 0.0, 0.0, 100.0, doc="correlated (Gauss-Markov) RMS"),
+    "gps_tau_s": Field("float", 2.0, 0.0, 3600.0),
+    "latency_s": Field("float", 0.0, 0.0, 5.0, doc="telemetry age when guidance sees it"),
+    "airspeed_bias_m_s": Field("float", 0.0, -20.0, 20.0),
+}
+TURBULENCE_SCHEMA: Schema = {
+    "intensity": Field("str", "none", choices=INTENSITIES),
+    "scale": Field("float", 1.0, 0.0, 10.0),
+}
+GUST_SCHEMA: Schema = {
+    "amplitude_m_s": Field("float", 0.0, 0.0, 50.0),
+    "length_m": Field("float", 50.0, 1.0, 10000.0),
+    "start_s": Field("float", 0.0, 0.0, 1e6),
+    "from_deg": Field("float", 0.0, -360.0, 360.0),
 }
 START_SCHEMA: Schema = {
     "north_m": Field("float", 0.0),
@@ -61,7 +83,7 @@ METRICS_SCHEMA: Schema = {
     "steady_from_s": Field("float", -1.0, -1.0, 1e6, doc="-1: the last half of the run"),
 }
 SECTIONS = {"rates", "vehicle", "wind", "noise", "start", "path", "guidance", "lqr", "l1",
-            "linear", "metrics"}
+            "linear", "metrics", "turbulence", "gust"}
 
 
 @dataclass(frozen=True)
@@ -88,6 +110,7 @@ class Scenario:
     steady_from_s: float
     tables: dict[str, Any]
     origin: str
+    disturbances: DisturbanceSpec = DisturbanceSpec()
 
     def law(self, name: str | None = None) -> Law:
         return build_law(name or self.law_name, self.tables, self.origin, self.bank)
@@ -95,6 +118,15 @@ class Scenario:
     @property
     def lqr_d_b_m(self) -> float:
         return float(self.tables.get("lqr", {}).get("d_b_m", 10.0))
+
+
+def _roll_loop(veh: dict[str, Any]) -> RollLoop:
+    """The roll loop from [vehicle]: a named preset, or the explicit keys."""
+    if veh["roll_preset"]:
+        return ROLL_PRESETS[veh["roll_preset"]]
+    return RollLoop(veh["roll_tau_s"], math.radians(veh["roll_rate_limit_deg_s"]),
+                    veh["roll_delay_s"], math.radians(veh["roll_noise_deg"]),
+                    veh["roll_noise_tau_s"])
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -114,6 +146,11 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
     start = validate(raw.get("start"), START_SCHEMA, "start.", origin)
     guid = validate(raw.get("guidance"), GUIDANCE_SCHEMA, "guidance.", origin)
     met = validate(raw.get("metrics"), METRICS_SCHEMA, "metrics.", origin)
+    turb = validate(raw.get("turbulence"), TURBULENCE_SCHEMA, "turbulence.", origin)
+    gust = validate(raw.get("gust"), GUST_SCHEMA, "gust.", origin)
+    roll = _roll_loop(veh)
+    if turb["intensity"] != "none" and wind["gust_sigma_m_s"] > 0.0:
+        raise InputError(f"{origin}: wind.gust_sigma_m_s and [turbulence] are exclusive")
     if "path" not in raw:
         raise InputError(f"{origin}: missing [[path]]")
     mission = build_mission(raw["path"], origin)
@@ -134,8 +171,9 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
         guidance_hz=guid["rate_hz"],
         airframe=AirframeParams(
             trim_airspeed_m_s=veh["airspeed_m_s"],
-            roll_tau_s=veh["roll_tau_s"],
+            roll_tau_s=roll.tau_s,
             roll_limit_rad=math.radians(veh["roll_limit_deg"]),
+            roll_rate_limit_rad_s=roll.rate_limit_rad_s,
         ),
         wind=WindParams(
             speed_m_s=wind["speed_m_s"],
@@ -156,6 +194,14 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
         steady_from_s=met["steady_from_s"] if met["steady_from_s"] >= 0 else top["duration_s"] / 2,
         tables=tables,
         origin=origin,
+        disturbances=DisturbanceSpec(
+            turbulence=turb["intensity"], turbulence_scale=turb["scale"],
+            gust_amplitude_m_s=gust["amplitude_m_s"], gust_length_m=gust["length_m"],
+            gust_start_s=gust["start_s"], gust_from_rad=math.radians(gust["from_deg"]),
+            gps_sigma_m=noise["gps_sigma_m"], gps_tau_s=noise["gps_tau_s"],
+            latency_s=noise["latency_s"], airspeed_bias_m_s=noise["airspeed_bias_m_s"],
+            roll=roll,
+        ),
     )
     for name in ("lqr", "l1", "linear"):
         sc.law(name)  # validates each law's table now, not mid-run

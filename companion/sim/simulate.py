@@ -10,6 +10,8 @@ hold runs at 10 Hz, the rate of ArduPlane's TECS pitch and throttle update.
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from dataclasses import dataclass
 from functools import cached_property
 from itertools import chain
@@ -22,6 +24,7 @@ from companion.core.hold import HoldGains, altitude_airspeed_hold
 from companion.core.laws import Law
 from companion.core.metrics import tracking_metrics
 from companion.core.path import PathError, track_mission
+from companion.sim.disturbances import RunDisturbances, run_disturbances
 from companion.sim.dynamics import (
     Controls,
     VehicleState,
@@ -74,6 +77,13 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
              if rng is not None and noise_on else None)
 
     airframe, wind, mission, limits = sc.airframe, sc.wind, sc.mission, sc.bank
+    dist = (run_disturbances(sc.disturbances, sc.seed, n, dt, tel_every,
+                             airframe.trim_airspeed_m_s, sc.start_alt_m)
+            if sc.disturbances.active else None)
+    exact = noise is None and dist is None
+    bias = sc.disturbances.airspeed_bias_m_s
+    queue: deque = deque()  # telemetry samples in flight: (step seen, sample)
+    cmds: deque = deque()  # bank commands in the autopilot's delay: (step applied, command)
     hold = HoldGains(throttle_trim=airframe.throttle_trim)
     state = start_state(sc.start_north_m, sc.start_east_m, sc.start_alt_m,
                         sc.start_heading_rad, airframe)
@@ -81,6 +91,8 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
     target_speed = airframe.trim_airspeed_m_s
     m_vn, m_ve, v_d = ground_velocity(state, wind)
     m_n, m_e = state.north_m, state.east_m
+    seen = (m_n, m_e, m_vn, m_ve, v_d)  # before the first sample arrives: the start state
+    applied = 0.0  # the bank command the autopilot is applying
     leg, memory, bank_cmd = 0, 0.0, 0.0
     controls = Controls(0.0, 0.0, airframe.throttle_trim)
     rows: list[Row] = []
@@ -100,11 +112,19 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
             else:  # exact telemetry: the state itself, without building a Measurement
                 m_vn, m_ve, v_d = ground_velocity(state, wind)
                 m_n, m_e = state.north_m, state.east_m
+            if dist is not None:
+                i = k // tel_every
+                queue.append((k + dist.latency_steps,
+                              (m_n + dist.gps_n[i], m_e + dist.gps_e[i], m_vn, m_ve, v_d)))
+        if dist is not None:  # guidance sees the newest sample whose latency has passed
+            while queue and queue[0][0] <= k:
+                seen = queue.popleft()[1]
+            m_n, m_e, m_vn, m_ve, v_d = seen
         if k % guid_every == 0:
             res = guidance_update(mission, leg, m_n, m_e, m_vn, m_ve, law, memory, bank_cmd,
                                   guid_dt, limits)
             leg, memory, bank_cmd = res.error.leg_index, res.memory, res.bank_cmd_rad
-            if fresh and noise is None:
+            if fresh and exact:
                 true_err = res.error
             else:
                 v_n, v_e, v_d = ground_velocity(state, wind)
@@ -113,10 +133,17 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
             if k >= next_hold_k:
                 # the height/airspeed hold at 10 Hz, as ArduPlane's TECS pitch/throttle update
                 pitch_c, thr = altitude_airspeed_hold(
-                    -state.down_m, -v_d, state.airspeed_m_s, target_alt, target_speed,
+                    -state.down_m, -v_d, state.airspeed_m_s + bias, target_alt, target_speed,
                     state.bank_rad, hold)
                 next_hold_k = k + hold_every
             controls = Controls(bank_cmd, pitch_c, thr)
+            if dist is not None:
+                cmds.append((k + dist.roll_delay_steps, bank_cmd))
+        if dist is not None:  # the autopilot applies the command after its delay, plus noise
+            while cmds and cmds[0][0] <= k:
+                applied = cmds.popleft()[1]
+            state = _gusted(state, dist, k)
+            controls = controls._replace(bank_cmd_rad=applied + dist.roll_err[k])
         state = step(state, controls, airframe, wind, dt, gusts[k] if gusts else zero2)
     metrics = tracking_metrics(
         np.fromiter((r[0].t_s for r in rows), float, len(rows)),
@@ -124,6 +151,15 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
         np.fromiter((r[0].bank_rad for r in rows), float, len(rows)),
         sc.settle_band_m, sc.steady_from_s)
     return SimResult(sc, law.name, rows, {"law": law.name, "scenario": sc.name, **metrics})
+
+
+def _gusted(state: VehicleState, dist: RunDisturbances, k: int) -> VehicleState:
+    """Step k's turbulence (airspeed axes turned to NED by the heading) and discrete gust,
+    held over the step, as the state's gust velocity."""
+    u, v = dist.turb_u[k], dist.turb_v[k]
+    ch, sh = math.cos(state.heading_rad), math.sin(state.heading_rad)
+    return state._replace(gust_n_m_s=u * ch - v * sh + dist.gust_n[k],
+                          gust_e_m_s=u * sh + v * ch + dist.gust_e[k])
 
 
 def _trace(rows: list[Row]) -> np.ndarray:
