@@ -51,13 +51,14 @@ from companion.core.path import (
 )
 from companion.flight.missions import NAV_LOITERS, NAV_POINTS, items_to_mission, read_mission_file
 from companion.mavlink import wire
-from companion.mavlink.autopilots import Flavour, ardupilot_xtrack_sign, flavour_from_heartbeat
+from companion.mavlink.autopilots import Flavour, ardupilot_xtrack_sign, vehicle_flavour
 from companion.mavlink.tlogscan import Scan, pick_vehicle, scan_tlog
 from companion.mavlink.wire import M, MissionItem
 
 WANTED = np.array([M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                    M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT,
                    M.MAVLINK_MSG_ID_MISSION_CURRENT, M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT,
+                   M.MAVLINK_MSG_ID_GPS_RAW_INT,
                    M.MAVLINK_MSG_ID_MISSION_ITEM, M.MAVLINK_MSG_ID_MISSION_ITEM_INT])
 DEFAULT_LOITER_RADIUS_M = 60.0  # ArduPlane WP_LOITER_RAD default
 COMPARE_MODES = {"AUTO", "GUIDED", "AUTO_MISSION", "OFFBOARD"}
@@ -78,6 +79,7 @@ class Timeline:
     mission_current: list[tuple[float, int]] = field(default_factory=list)
     targets: list[tuple[float, wire.PositionTarget]] = field(default_factory=list)
     items: dict[int, MissionItem] = field(default_factory=dict)
+    gps_fix: list[tuple[float, int]] = field(default_factory=list)  # t, GPS_RAW_INT.fix_type
     params: dict[str, float] = field(default_factory=dict)
     companion_setpoints: int = 0
 
@@ -102,8 +104,11 @@ def build_timeline(scan: Scan, sysid: int, compid: int, flavour: Flavour | None)
     last_mode = None
     for k, i in enumerate(idx.tolist()):
         mid = int(mids[k])
-        rec = wire.decode_payload(mid, scan.payload(i))
         t = float(t_s[k])
+        if mid == M.MAVLINK_MSG_ID_GPS_RAW_INT:
+            tl.gps_fix.append((t, wire.gps_fix_type(scan.payload(i))))
+            continue
+        rec = wire.decode_payload(mid, scan.payload(i))
         if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             tl.fixes.append((t, rec))
         elif mid == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT:
@@ -118,13 +123,40 @@ def build_timeline(scan: Scan, sysid: int, compid: int, flavour: Flavour | None)
             if getattr(rec, "frame", None) is not None:
                 tl.items[rec.seq] = rec
         elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
-            fl = flavour or flavour_from_heartbeat(rec.autopilot)
+            fl = flavour or vehicle_flavour(rec.autopilot, rec.vehicle_type)
             name = fl.mode_name(rec.custom_mode) if fl else str(rec.custom_mode)
             state = (name, rec.armed)
             if state != last_mode:
                 tl.modes.append((t, name, rec.armed))
                 last_mode = state
     return tl
+
+
+GPS_FIX_3D = 3  # GPS_FIX_TYPE_3D_FIX; DGPS and RTK (4-6) are better
+
+
+def usable_fixes(tl: Timeline) -> tuple[list[tuple[float, wire.GlobalPosition]], dict[str, int]]:
+    """The fixes a track may use, and how many were left out and why: positions at (0, 0)
+    or outside the globe (an autopilot without a position sends zeros), and, where the log
+    has GPS_RAW_INT, fixes while the latest fix_type was below a 3D fix (fixes before the first
+    GPS_RAW_INT are kept: nothing says they lack one)."""
+    gps_t = np.array([g[0] for g in tl.gps_fix])
+    gps_ok = np.array([g[1] >= GPS_FIX_3D for g in tl.gps_fix], dtype=bool)
+    kept: list[tuple[float, wire.GlobalPosition]] = []
+    dropped = {"no_position": 0, "no_3d_fix": 0}
+    for t, f in tl.fixes:
+        if (not (math.isfinite(f.lat_deg) and math.isfinite(f.lon_deg))
+                or abs(f.lat_deg) > 90.0 or abs(f.lon_deg) > 180.0
+                or (f.lat_deg == 0.0 and f.lon_deg == 0.0)):
+            dropped["no_position"] += 1
+            continue
+        if gps_t.size:
+            k = int(np.searchsorted(gps_t, t, side="right")) - 1
+            if k >= 0 and not gps_ok[k]:
+                dropped["no_3d_fix"] += 1
+                continue
+        kept.append((t, f))
+    return kept, dropped
 
 
 def _mode_at(modes: list[tuple[float, str, bool]], times: np.ndarray) -> list[str]:
@@ -331,6 +363,11 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
         path_source = "autopilot targets" if tl.targets and tl.mission_current else "none"
     if not tl.fixes:
         raise InputError(f"{path}: no GLOBAL_POSITION_INT from the vehicle (sysid {sid})")
+    tl.fixes, dropped = usable_fixes(tl)
+    if not tl.fixes:
+        raise InputError(f"{path}: no usable position from the vehicle (sysid {sid}): "
+                         f"{dropped['no_position']} at (0, 0), {dropped['no_3d_fix']} without "
+                         "a 3D GPS fix")
     home = items.get(0)
     f0 = tl.fixes[0][1]
     frame = (LocalFrame(home.lat_deg, home.lon_deg, home.alt_m) if home is not None else
@@ -418,6 +455,7 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
     metrics = _replay_metrics(scan, tl, rows, t_end, path_source, len(items), sid, cid,
                               [law.name for law in law_objs])
     metrics["items_refined_from_targets"] = refined
+    metrics["fixes_left_out"] = dropped
     metrics["plots"] = ["track.png"] + (["ys.png"] if np.isfinite(ys).any() else [])
     mission_for_plot = guided_mission
     return ReplayResult(metrics, rows, mission_for_plot)
@@ -435,6 +473,8 @@ def _replay_metrics(scan: Scan, tl: Timeline, rows: dict[str, np.ndarray], t_end
         "messages": scan.messages,
         "bad_frames": scan.bad_frames,
         "bogus_timestamps": scan.bogus_timestamps,
+        "timestamp_repairs": scan.timestamp_repairs,
+        "timestamp_back_steps": scan.timestamp_back_steps,
         "read_with_pymavlink": scan.used_pymavlink,
         "duration_s": round(t_end, 3),
         "vehicle": {"sysid": sid, "compid": cid,

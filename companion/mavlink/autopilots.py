@@ -37,6 +37,22 @@ ARDUPLANE_MODES = {0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "
                    17: "QSTABILIZE", 18: "QHOVER", 19: "QLOITER", 20: "QLAND", 21: "QRTL",
                    22: "QAUTOTUNE", 23: "QACRO", 24: "THERMAL", 25: "LOITER_ALT_QLAND"}
 ARDUPLANE_GUIDED = 15
+# ArduCopter/mode.h and ArduSub/mode.h, enum class Mode::Number (replay labels their logs;
+# the companion flies only ArduPlane and PX4)
+ARDUCOPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED",
+                    5: "LOITER", 6: "RTL", 7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT",
+                    14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW",
+                    19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD",
+                    23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID", 26: "AUTOROTATE",
+                    27: "AUTO_RTL", 28: "TURTLE", 29: "RATE_ACRO"}
+ARDUSUB_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 7: "CIRCLE",
+                 9: "SURFACE", 16: "POSHOLD", 19: "MANUAL", 20: "MOTOR_DETECT", 21: "SURFTRAK"}
+# HEARTBEAT.type of each ArduPilot vehicle (GCS_MAVLINK::frame_type of Copter and Sub)
+COPTER_TYPES = frozenset({M.MAV_TYPE_QUADROTOR, M.MAV_TYPE_COAXIAL, M.MAV_TYPE_HELICOPTER,
+                          M.MAV_TYPE_HEXAROTOR, M.MAV_TYPE_OCTOROTOR, M.MAV_TYPE_TRICOPTER,
+                          M.MAV_TYPE_DODECAROTOR, M.MAV_TYPE_DECAROTOR})
+PLANE_TYPES = frozenset({M.MAV_TYPE_FIXED_WING} | {
+    getattr(M, n) for n in dir(M) if n.startswith("MAV_TYPE_VTOL")})
 ARDUPLANE_AUTO = 10
 ARDUPLANE_LOITER = 12
 ARDUPLANE_RTL = 11
@@ -69,12 +85,14 @@ PX4_OFFBOARD = px4_custom_mode(PX4_MAIN_OFFBOARD)
 class Flavour:
     """An autopilot family as the companion sees it."""
 
-    name: str  # "arduplane" | "px4"
+    name: str  # "arduplane" | "px4" (flown); "arducopter" | "ardusub" | "ardupilot"
+    # (other ArduPilot vehicles): replay labels only
     autopilot_id: int
 
     def mode_name(self, custom_mode: int) -> str:
-        if self.name == "arduplane":
-            return ARDUPLANE_MODES.get(custom_mode, f"MODE{custom_mode}")
+        table = _ARDUPILOT_TABLES.get(self.name)
+        if table is not None:
+            return table.get(custom_mode, f"MODE{custom_mode}")
         main, sub = px4_split(custom_mode)
         name = PX4_MAIN.get(main, f"MAIN{main}")
         if main == PX4_MAIN_AUTO:
@@ -125,7 +143,12 @@ class Flavour:
         return px4_custom_mode(PX4_MAIN_AUTO, sub)
 
 
+_ARDUPILOT_TABLES = {"arduplane": ARDUPLANE_MODES, "arducopter": ARDUCOPTER_MODES,
+                     "ardusub": ARDUSUB_MODES, "ardupilot": {}}
 ARDUPLANE = Flavour("arduplane", M.MAV_AUTOPILOT_ARDUPILOTMEGA)
+ARDUCOPTER = Flavour("arducopter", M.MAV_AUTOPILOT_ARDUPILOTMEGA)
+ARDUSUB = Flavour("ardusub", M.MAV_AUTOPILOT_ARDUPILOTMEGA)
+ARDUPILOT_OTHER = Flavour("ardupilot", M.MAV_AUTOPILOT_ARDUPILOTMEGA)
 PX4 = Flavour("px4", M.MAV_AUTOPILOT_PX4)
 
 
@@ -144,3 +167,17 @@ def flavour_from_heartbeat(autopilot: int) -> Flavour | None:
         return PX4
     return None
 
+
+def vehicle_flavour(autopilot: int, vehicle_type: int) -> Flavour | None:
+    """The flavour that names a logged vehicle's modes, from HEARTBEAT.autopilot and .type:
+    ArduPilot copters and subs have their own mode numbers, fixed wings and VTOLs (the
+    QuadPlane) are ArduPlane; any other ArduPilot vehicle (Rover, a tracker) gets numbered
+    modes ("MODE3") rather than another vehicle's names."""
+    if autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        if vehicle_type in COPTER_TYPES:
+            return ARDUCOPTER
+        if vehicle_type == M.MAV_TYPE_SUBMARINE:
+            return ARDUSUB
+        if vehicle_type not in PLANE_TYPES:
+            return ARDUPILOT_OTHER
+    return flavour_from_heartbeat(autopilot)

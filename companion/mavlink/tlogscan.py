@@ -10,8 +10,19 @@ BAD_DATA); an unknown message id is not (pymavlink's UNKNOWN_n). If the framing 
 broken (a record that does not start with a MAVLink magic byte), the file is read with
 pymavlink's own reader instead, so the counts stay identical; that path is slower.
 
-Timestamps: a record time before 2000 or more than a day away from its neighbours is bogus; it
-is counted and replaced by the last good time.
+Timestamps (the 8 bytes before each frame are outside its CRC, so a flipped bit there goes
+unnoticed by the frame check): a record time is repaired when it is before 2000 or more than 30
+days from the log's median, when it sits more than ``MAX_TIME_DEVIATION_US`` away from the median
+of its 9 nearest records (a monotonic log, gaps included, is its own running median, so only an
+outlier is flagged), or when, on a message that carries the sender's ``time_boot_ms``, its offset
+from that boot time differs by more than ``MAX_BOOT_DEVIATION_US`` from the running median of the
+same sender's 201 nearest offsets (constant but for link delays, and steps at a reboot, which the
+median keeps), or when it lies outside the boot-derived times of the nearest boot-timed records
+on either side.
+A repaired record takes its boot time plus that offset where it has one, else the time
+interpolated between the nearest good records. A small step back (records reordered by the GCS)
+is then held at the last time. Both are counted (``Scan.timestamp_repairs``,
+``Scan.timestamp_back_steps``).
 """
 
 from __future__ import annotations
@@ -24,12 +35,24 @@ import numpy as np
 
 from companion.core.errors import InputError
 from companion.mavlink import wire
-from companion.mavlink.autopilots import Flavour, flavour_from_heartbeat
+from companion.mavlink.autopilots import Flavour, vehicle_flavour
 from companion.mavlink.wire import M
 
 _MAGIC_V1, _MAGIC_V2 = 0xFE, 0xFD
 _Y2000_US = 946684800 * 1_000_000
 _DAY_US = 86400 * 1_000_000
+MAX_TIME_DEVIATION_US = 1_000_000  # a record more than 1 s off its neighbours is corrupt
+# a record time more than 5 s off its sender's boot clock is corrupt: real links delay a
+# burst of records by up to about a second (seen in the shared SITL and real logs), never 5 s
+MAX_BOOT_DEVIATION_US = 5_000_000
+_MEDIAN_WINDOW = 9  # up to 4 corrupt records in a row are outvoted by their neighbours
+# a sender's offset (record time - boot time) is constant but for link jitter and steps at a
+# reboot: a long window outvotes a run of up to 100 of its records
+_OFFSET_WINDOW = 201
+# messages whose first wire field is the sender's time_boot_ms (uint32, ms)
+_BOOT_MS_IDS = np.array(sorted(mid for mid, cls in M.mavlink_map.items()
+                               if cls.ordered_fieldnames[:1] == ["time_boot_ms"]),
+                        dtype=np.int32)
 
 
 def _crc_extra_table() -> np.ndarray:
@@ -56,8 +79,13 @@ class Scan:
     compid: np.ndarray  # int32
     v2: np.ndarray  # bool
     bad_frames: int
-    bogus_timestamps: int
+    timestamp_repairs: int  # records whose time was an outlier, replaced
+    timestamp_back_steps: int  # records a little behind the last time, held at it
     used_pymavlink: bool
+
+    @property
+    def bogus_timestamps(self) -> int:
+        return self.timestamp_repairs + self.timestamp_back_steps
 
     @property
     def messages(self) -> int:
@@ -162,31 +190,110 @@ def _scan_fast(buf: bytes, s: np.ndarray) -> Scan:
     bad = int(np.count_nonzero(~good))
     ts = (a[s[:, None] + np.arange(8)].astype(np.uint64)
           << np.arange(56, -1, -8, dtype=np.uint64)).sum(axis=1).astype(np.int64)
-    t, bogus = _repair_times(ts[good])
-    return Scan(buf, t, (m + hdr)[good], plen[good], msgid[good], sysid[good], compid[good],
-                v2[good], bad, bogus, False)
+    off, ln, mid = (m + hdr)[good], plen[good], msgid[good]
+    sid, cid = sysid[good], compid[good]
+    t, fixed, back = repair_times(ts[good], _boot_ms(a, off, ln, mid), sid * 256 + cid)
+    return Scan(buf, t, off, ln, mid, sid, cid, v2[good], bad, fixed, back, False)
 
 
-def _repair_times(t: np.ndarray) -> tuple[np.ndarray, int]:
+def _boot_ms(a: np.ndarray, off: np.ndarray, ln: np.ndarray, mid: np.ndarray) -> np.ndarray:
+    """The sender's time_boot_ms (ms, as float) of each message that carries one, else NaN.
+    MAVLink 2 trims trailing zero bytes of a payload: missing bytes read as 0."""
+    out = np.full(mid.size, np.nan)
+    has = np.isin(mid, _BOOT_MS_IDS)
+    if not has.any():
+        return out
+    o, n = off[has], ln[has]
+    val = np.zeros(o.size, dtype=np.int64)
+    for k in range(4):
+        byte = a[np.minimum(o + k, a.size - 1)].astype(np.int64)
+        val |= np.where(n > k, byte, 0) << (8 * k)
+    out[has] = val
+    return out
+
+
+def _running_median(x: np.ndarray, window: int = _MEDIAN_WINDOW) -> np.ndarray:
+    """The median of each element's ``window`` neighbourhood (odd; edges mirrored, so a
+    corrupt first record is outvoted too). Away from the edges a monotonic series is its own
+    running median, steps included."""
+    h = window // 2
+    if x.size <= 2:
+        return x.astype(np.float64)
+    padded = np.pad(x.astype(np.float64), h, mode="reflect")
+    out = np.empty(x.size)
+    step = max(1, 2_000_000 // window)  # bounded memory: 16 MB of windows at a time
+    for lo in range(0, x.size, step):
+        win = np.lib.stride_tricks.sliding_window_view(padded[lo: lo + step + 2 * h], window)
+        out[lo: lo + win.shape[0]] = np.median(win, axis=1)
+    return out
+
+
+def _boot_outliers(t: np.ndarray, boot_ms: np.ndarray, source: np.ndarray,
+                   ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(bad, estimate): records whose tlog time disagrees with their sender's boot time plus
+    the running median of that sender's offsets, and that estimate (us), per record."""
+    bad = np.zeros(t.size, dtype=bool)
+    est = np.full(t.size, np.nan)
+    carries = ok & np.isfinite(boot_ms)
+    for src in np.unique(source[carries]).tolist():
+        idx = np.nonzero(carries & (source == src))[0]
+        offset = t[idx] - boot_ms[idx] * 1000.0
+        med = _running_median(offset, _OFFSET_WINDOW)
+        bad[idx] = np.abs(offset - med) > MAX_BOOT_DEVIATION_US
+        est[idx] = boot_ms[idx] * 1000.0 + med
+    return bad, est
+
+
+def _outside_anchors(t: np.ndarray, anchor: np.ndarray) -> np.ndarray:
+    """Records outside the times of the nearest boot-timed records before and after them
+    (``anchor``: NaN where a record has no boot time), by more than MAX_BOOT_DEVIATION_US."""
+    idx = np.arange(t.size)
+    has = np.isfinite(anchor)
+    if not has.any():
+        return np.zeros(t.size, dtype=bool)
+    before = np.maximum.accumulate(np.where(has, idx, -1))
+    after = np.minimum.accumulate(np.where(has, idx, t.size)[::-1])[::-1]
+    lo = np.where(before >= 0, anchor[np.maximum(before, 0)], -np.inf)
+    hi = np.where(after < t.size, anchor[np.minimum(after, t.size - 1)], np.inf)
+    return ~has & ((t < lo - MAX_BOOT_DEVIATION_US) | (t > hi + MAX_BOOT_DEVIATION_US))
+
+
+def repair_times(t: np.ndarray, boot_ms: np.ndarray | None = None,
+                 source: np.ndarray | None = None) -> tuple[np.ndarray, int, int]:
+    """(repaired times in us, records repaired, records held after a step back), for record
+    times ``t`` (us), the sender's ``boot_ms`` of each record (NaN where it has none) and a
+    sender key per record. See the module docstring for the rules."""
     if t.size == 0:
-        return t, 0
-    med = int(np.median(t))
-    bogus_mask = (t < _Y2000_US) | (np.abs(t - med) > 30 * _DAY_US)
-    out = t.copy()
-    bogus = int(np.count_nonzero(bogus_mask))
-    if bogus:
-        good_idx = np.nonzero(~bogus_mask)[0]
-        if good_idx.size == 0:
-            return np.arange(t.size, dtype=np.int64) * 1000, bogus
-        prev = np.maximum.accumulate(np.where(~bogus_mask, np.arange(t.size), 0))
-        out = t[prev]
-        out[: good_idx[0]] = t[good_idx[0]]
-    # a step back in time is bogus too: hold the last time instead
-    back = out < np.maximum.accumulate(out)
-    n_back = int(np.count_nonzero(back))
-    if n_back:
-        out = np.maximum.accumulate(out)
-    return out, bogus + n_back
+        return t, 0, 0
+    med = float(np.median(t))
+    coarse = (t < _Y2000_US) | (np.abs(t - med) > 30 * _DAY_US)
+    if coarse.all():
+        return np.arange(t.size, dtype=np.int64) * 1000, int(t.size), 0
+    tf = t.astype(np.float64)
+    est = np.full(t.size, np.nan)
+    by_boot = np.zeros(t.size, dtype=bool)
+    if boot_ms is not None and source is not None:
+        by_boot, est = _boot_outliers(tf, boot_ms, source, ~coarse)
+    # the boot-time estimate first, so a run of corrupt records too long for the neighbours
+    # to outvote is shortened to the records that carry no boot time
+    t1 = np.where(by_boot, est, tf)
+    by_boot |= _outside_anchors(t1, est)
+    ok = np.nonzero(~coarse)[0]
+    local = np.full(t.size, np.nan)
+    local[ok] = _running_median(t1[ok])
+    by_neighbours = np.abs(t1 - local) > MAX_TIME_DEVIATION_US
+    bad = coarse | by_boot | by_neighbours
+    out = tf.copy()
+    n_fixed = int(np.count_nonzero(bad))
+    if n_fixed:
+        idx = np.arange(t.size)
+        out[bad] = np.interp(idx[bad], idx[~bad], tf[~bad])
+        use = by_boot & ~by_neighbours & np.isfinite(est)
+        out[use] = est[use]
+    out_i = np.rint(out).astype(np.int64)
+    held = np.maximum.accumulate(out_i)
+    n_back = int(np.count_nonzero(out_i < held))
+    return held, n_fixed, n_back
 
 
 def _scan_with_pymavlink(path: Path) -> Scan:
@@ -212,14 +319,17 @@ def _scan_with_pymavlink(path: Path) -> Scan:
     buf = b"".join(parts)
     if rows:
         cols = list(zip(*rows, strict=True))
-        t, bogus = _repair_times(np.asarray(cols[0], dtype=np.int64))
-        return Scan(buf, t, np.asarray(cols[1]), np.asarray(cols[2]),
-                    np.asarray(cols[3], dtype=np.int32), np.asarray(cols[4], dtype=np.int32),
-                    np.asarray(cols[5], dtype=np.int32), np.asarray(cols[6], dtype=bool), bad,
-                    bogus, True)
+        po, ln = np.asarray(cols[1], dtype=np.int64), np.asarray(cols[2], dtype=np.int64)
+        mid = np.asarray(cols[3], dtype=np.int32)
+        sid, cid = np.asarray(cols[4], dtype=np.int32), np.asarray(cols[5], dtype=np.int32)
+        a = np.frombuffer(buf, dtype=np.uint8)
+        t, fixed, back = repair_times(np.asarray(cols[0], dtype=np.int64),
+                                      _boot_ms(a, po, ln, mid), sid * 256 + cid)
+        return Scan(buf, t, po, ln, mid, sid, cid, np.asarray(cols[6], dtype=bool), bad,
+                    fixed, back, True)
     e = np.empty(0, dtype=np.int64)
     return Scan(buf, e, e, e, e.astype(np.int32), e.astype(np.int32), e.astype(np.int32),
-                e.astype(bool), bad, 0, True)
+                e.astype(bool), bad, 0, 0, True)
 
 
 NOT_VEHICLES = {M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_TYPE_ANTENNA_TRACKER,
@@ -253,4 +363,4 @@ def pick_vehicle(scan: Scan, sysid: int | None) -> tuple[int, int, Flavour | Non
     candidates.sort(key=lambda kv: (kv[1][1].vehicle_type in FIXED_WING_TYPES, kv[1][0]),
                     reverse=True)
     (sid, cid), (_, hb) = candidates[0]
-    return sid, cid, flavour_from_heartbeat(hb.autopilot)
+    return sid, cid, vehicle_flavour(hb.autopilot, hb.vehicle_type)

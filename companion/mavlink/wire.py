@@ -417,6 +417,14 @@ def decode_param_value(payload: bytes) -> tuple[str, float]:
     return name, float(f["param_value"])
 
 
+def gps_fix_type(payload: bytes) -> int:
+    """GPS_RAW_INT.fix_type (GPS_FIX_TYPE: 3 is a 3D fix) of a raw payload."""
+    cls = M.mavlink_map[M.MAVLINK_MSG_ID_GPS_RAW_INT]
+    size = cls.unpacker.size
+    vals = cls.unpacker.unpack(payload.ljust(size, b"\0")[:size])
+    return int(vals[cls.ordered_fieldnames.index("fix_type")])
+
+
 def attitude_target_system(payload: bytes) -> int:
     """target_system of a SET_ATTITUDE_TARGET payload (0 when truncated away)."""
     cls = M.mavlink_map[M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET]
