@@ -95,7 +95,7 @@ def test_command_retries_then_times_out_and_acks_are_matched() -> None:
     assert any(isinstance(e, CommandTimedOut) for e in events)
     s.command(M.MAV_CMD_DO_SET_MODE, (1.0, 15.0), 10.0)
     ack = s.receive(frame(ap, wire.command_ack(M.MAV_CMD_DO_SET_MODE, 0)), 10.1)
-    assert ack == [CommandAcked(M.MAV_CMD_DO_SET_MODE, 0)]
+    assert ack == [CommandAcked(M.MAV_CMD_DO_SET_MODE, 0, (1.0, 15.0))]
     assert not s.command_pending(M.MAV_CMD_DO_SET_MODE)
 
 
@@ -145,3 +145,23 @@ def test_acks_and_mission_traffic_for_others_are_ignored() -> None:
     # ours, addressed to us
     assert s.receive(frame(ap, wire.command_ack(M.MAV_CMD_DO_SET_MODE, 0, 1, 191)), 0.4)
     assert not s.command_pending(M.MAV_CMD_DO_SET_MODE)
+
+
+def test_message_intervals_go_one_at_a_time_so_a_refusal_names_its_message() -> None:
+    """COMMAND_ACK names only the command: with two SET_MESSAGE_INTERVAL requests in flight
+    a refusal could not say which message it was about, so the second waits for the first."""
+    s = MavlinkSession()
+    ap = autopilot()
+    s.receive(hb(ap), 0.0)
+    s.outgoing()
+    s.set_message_interval(M.MAVLINK_MSG_ID_MISSION_CURRENT, 1.0, 0.0)
+    s.set_message_interval(M.MAVLINK_MSG_ID_ATTITUDE, 10.0, 0.0)
+    sent = [M.MAVLink(None).parse_char(f) for f in s.outgoing()]
+    assert [int(m.param1) for m in sent if m.get_type() == "COMMAND_LONG"] == [
+        M.MAVLINK_MSG_ID_MISSION_CURRENT]
+    ev = s.receive(frame(ap, wire.command_ack(M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                              M.MAV_RESULT_FAILED)), 0.1)
+    assert ev[0].params[0] == M.MAVLINK_MSG_ID_MISSION_CURRENT
+    assert wire.message_name(ev[0].params) == "MISSION_CURRENT"
+    sent = [M.MAVLink(None).parse_char(f) for f in s.outgoing()]
+    assert [int(m.param1) for m in sent] == [M.MAVLINK_MSG_ID_ATTITUDE]

@@ -59,7 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--engage", action="store_true", help="ask for GUIDED / OFFBOARD itself")
     p.add_argument("--law", choices=LAW_NAMES, help="override the config's law")
     p.add_argument("--mission", metavar="FILE", help="fly this .plan / .waypoints file")
-    p.add_argument("--tlog", metavar="PATH", help="record the link here (default logs/...)")
+    p.add_argument("--tlog", metavar="PATH",
+                   help="record the link here (default: a new timestamped file in "
+                   "~/.local/share/guidance-companion/tlogs; never overwrites a file)")
     p.add_argument("--no-tlog", action="store_true", help="do not record")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--speedup", type=float, default=1.0,

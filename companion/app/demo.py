@@ -150,6 +150,9 @@ async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
     out.mkdir(parents=True, exist_ok=True)
     mission_file = out / "mission.waypoints"
     write_mission_file(mission_file, demo_mission())
+    # the demo's outputs are regenerated on every run: its own old tlog goes first (the
+    # writer never overwrites a file)
+    (out / "flight.tlog").unlink(missing_ok=True)
     port = free_udp_port()
     mock_port = free_udp_port() if faults > 0 else port
     cfg = load_run_config(config, {"law": law, "tlog": str(out / "flight.tlog"),

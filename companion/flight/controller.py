@@ -189,7 +189,8 @@ class CompanionCore:
             elif isinstance(ev, CommandAcked):
                 self._on_ack(ev, now_s)
             elif isinstance(ev, CommandTimedOut):
-                self._notice(f"command {ev.command} not acknowledged", gcs=False)
+                self._notice(f"command {wire.command_name(ev.command)} not acknowledged",
+                             gcs=False)
                 if ev.command == M.MAV_CMD_DO_SET_MODE and self._engage_state == "asked":
                     self._engage_state = "idle"
             elif isinstance(ev, LinkLost):
@@ -207,15 +208,16 @@ class CompanionCore:
 
     def _on_ack(self, ev: CommandAcked, now_s: float) -> None:
         if ev.command == M.MAV_CMD_SET_MESSAGE_INTERVAL and ev.result != M.MAV_RESULT_ACCEPTED:
-            self._notice(f"the autopilot refused a message interval (result {ev.result})",
-                         gcs=False)
+            self._notice(f"the autopilot refused the {wire.message_name(ev.params)} interval "
+                         f"({wire.result_name(ev.result)}); using its own rate", gcs=False)
         if ev.command == M.MAV_CMD_DO_SET_MODE and self._engage_state == "asked":
             if ev.result == M.MAV_RESULT_ACCEPTED:
                 # the mode shows in the next HEARTBEAT; PX4 needs the stream until then
                 self._engage_state = "accepted"
                 self._engage_t0 = now_s
             else:
-                self._notice(f"guided mode refused (result {ev.result}); asking again", gcs=False)
+                self._notice(f"guided mode refused ({wire.result_name(ev.result)}); asking again",
+                             gcs=False)
                 self._engage_state = "idle"
                 self._engage_t0 = now_s + 1.0
 

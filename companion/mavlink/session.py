@@ -51,13 +51,18 @@ class TelemetryUpdated:
 
 @dataclass(frozen=True, slots=True)
 class CommandAcked:
+    """params: the params of the command this acknowledges (COMMAND_ACK names only the
+    command, so requests for the same command are sent one at a time: see ``command``)."""
+
     command: int
     result: int
+    params: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
 class CommandTimedOut:
     command: int
+    params: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,6 +132,7 @@ class _PendingCommand:
     msg: Any
     deadline_s: float
     tries_left: int
+    params: tuple[float, ...] = ()
 
 
 @dataclass
@@ -165,6 +171,7 @@ class MavlinkSession:
         self._link_up = False
         self._next_heartbeat_s = 0.0
         self._commands: dict[int, _PendingCommand] = {}
+        self._queued: dict[int, list[tuple[float, ...]]] = {}
         self._mission: _MissionDownload | None = None
         self.rx_raw: list[bytes] = []  # every whole packet parsed, for the shell's tlog
         self.record_raw = False
@@ -225,14 +232,20 @@ class MavlinkSession:
         tcomp = getattr(msg, "target_component", 0)
         if (tsys and tsys != self.config.own_sysid) or (tcomp and tcomp != self.config.own_compid):
             self.stats.not_for_us += 1
+            if msg_id == M.MAVLINK_MSG_ID_MISSION_ACK:
+                # someone else's upload finished: the mission on the vehicle may have changed
+                events.append(TelemetryUpdated(wire.decode(msg), now_s))
             return
         self.stats.rx_packets += 1
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             self._on_heartbeat(msg, now_s, events)
             return
         if msg_id == M.MAVLINK_MSG_ID_COMMAND_ACK:
-            self._commands.pop(msg.command, None)
-            events.append(CommandAcked(msg.command, msg.result))
+            if msg.result == M.MAV_RESULT_IN_PROGRESS:
+                return  # a final ack follows (MAVLink command protocol)
+            p = self._commands.pop(msg.command, None)
+            events.append(CommandAcked(msg.command, msg.result, p.params if p else ()))
+            self._next_queued(msg.command, now_s)
             return
         if msg_id == M.MAVLINK_MSG_ID_STATUSTEXT:
             text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
@@ -284,7 +297,8 @@ class MavlinkSession:
             if now_s >= p.deadline_s:
                 if p.tries_left <= 0:
                     del self._commands[cmd_id]
-                    events.append(CommandTimedOut(cmd_id))
+                    events.append(CommandTimedOut(cmd_id, p.params))
+                    self._next_queued(cmd_id, now_s)
                 else:
                     p.tries_left -= 1
                     p.deadline_s = now_s + self.config.command_timeout_s
@@ -318,17 +332,29 @@ class MavlinkSession:
 
     # -- requests -------------------------------------------------------------------------
 
-    def command(self, command: int, params: tuple[float, ...], now_s: float) -> None:
+    def command(self, command: int, params: tuple[float, ...], now_s: float,
+                queue: bool = False) -> None:
         """COMMAND_LONG to the target, resent until acknowledged (CommandAcked) or the retries
-        run out (CommandTimedOut). A newer request for the same command replaces the old."""
+        run out (CommandTimedOut). A newer request for the same command replaces the old,
+        unless ``queue``: then it waits until the pending one is answered, so that each
+        COMMAND_ACK (which names only the command) is known to answer these params."""
+        if queue and command in self._commands:
+            self._queued.setdefault(command, []).append(params)
+            return
         msg = wire.command_long(self.target_sysid, self.target_compid, command, 0, *params)
         self._commands[command] = _PendingCommand(
-            msg, now_s + self.config.command_timeout_s, self.config.command_retries)
+            msg, now_s + self.config.command_timeout_s, self.config.command_retries, params)
         self.send(msg)
+
+    def _next_queued(self, command: int, now_s: float) -> None:
+        waiting = self._queued.get(command)
+        if waiting:
+            self.command(command, waiting.pop(0), now_s)
 
     def set_message_interval(self, msg_id: int, rate_hz: float, now_s: float) -> None:
         interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
-        self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval_us), now_s)
+        self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval_us), now_s,
+                     queue=True)
 
     def command_pending(self, command: int) -> bool:
         return command in self._commands

@@ -88,8 +88,32 @@ class NavOutput:
 
 @dataclass(frozen=True, slots=True)
 class MissionCurrent:
+    """seq: the current item; total: the field as sent (MAVLink: 0 "not supported", UINT16_MAX
+    "no mission"; whether home counts is the autopilot's convention, see
+    companion.mavlink.autopilots); mission_id: the mission's CRC32 where the autopilot and
+    this pymavlink carry the field (PX4), else None."""
+
     seq: int
     total: int | None
+    mission_id: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class HomePosition:
+    """HOME_POSITION: degrees, metres above mean sea level."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class MissionAck:
+    """MISSION_ACK, whoever it is addressed to: after an upload it says the mission changed."""
+
+    target_system: int
+    result: int
+    mission_type: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -215,8 +239,16 @@ def _nav_output(m: Any) -> NavOutput:
 
 
 def _mission_current(m: Any) -> MissionCurrent:
-    total = getattr(m, "total", None)
-    return MissionCurrent(m.seq, None if total in (None, UINT16_MAX, 0) else total)
+    mid = getattr(m, "mission_id", None)
+    return MissionCurrent(m.seq, getattr(m, "total", None), mid if mid else None)
+
+
+def _home_position(m: Any) -> HomePosition:
+    return HomePosition(m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+
+
+def _mission_ack(m: Any) -> MissionAck:
+    return MissionAck(m.target_system, m.type, getattr(m, "mission_type", 0))
 
 
 def _position_target(m: Any) -> PositionTarget:
@@ -253,6 +285,8 @@ _DECODERS = {
     M.MAVLINK_MSG_ID_VFR_HUD: _vfr_hud,
     M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: _nav_output,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: _mission_current,
+    M.MAVLINK_MSG_ID_HOME_POSITION: _home_position,
+    M.MAVLINK_MSG_ID_MISSION_ACK: _mission_ack,
     M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: _position_target,
     M.MAVLINK_MSG_ID_MISSION_ITEM_INT: _mission_item_int,
     M.MAVLINK_MSG_ID_MISSION_ITEM: _mission_item,
@@ -323,6 +357,41 @@ def sys_status(voltage_v: float, remaining_pct: int) -> Any:
 
 def mission_current(seq: int, total: int) -> Any:
     return M.MAVLink_mission_current_message(seq, total, 0, 0)
+
+
+def home_position(lat_deg: float, lon_deg: float, alt_m: float) -> Any:
+    return M.MAVLink_home_position_message(_i32(lat_deg * 1e7), _i32(lon_deg * 1e7),
+                                           _i32(alt_m * 1e3), 0.0, 0.0, 0.0,
+                                           [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+
+
+# ---- names, for messages that say what they are about -----------------------------------
+
+def _enum_name(enum: str, value: int, prefix: str) -> str:
+    entry = M.enums.get(enum, {}).get(value)
+    name = entry.name if entry is not None else f"{value}"
+    return name[len(prefix):] if name.startswith(prefix) else name
+
+
+def message_name(interval_params: tuple[float, ...]) -> str:
+    """The message a MAV_CMD_SET_MESSAGE_INTERVAL (param1 = message id) is about."""
+    if not interval_params:
+        return "a message"
+    mid = int(interval_params[0])
+    cls = M.mavlink_map.get(mid)
+    return cls.msgname if cls is not None else f"message {mid}"
+
+
+def result_name(result: int) -> str:
+    return _enum_name("MAV_RESULT", result, "MAV_RESULT_")
+
+
+def command_name(command: int) -> str:
+    return _enum_name("MAV_CMD", command, "MAV_CMD_")
+
+
+def mission_result_name(result: int) -> str:
+    return _enum_name("MAV_MISSION_RESULT", result, "MAV_MISSION_")
 
 
 def position_target_global_int(time_boot_s: float, lat_deg: float, lon_deg: float,

@@ -20,7 +20,8 @@ Sections and keys (units in the names; degrees only here):
               "RTL" | "AUTO" | "none"), max_ground_speed_m_s (80), max_jump_m (100)
 [signing]     key_file (path: 32 bytes or 64 hex digits), passphrase (sha256 of it, as
               MAVProxy), require (true: refuse unsigned frames; forged ones always)
-[log]         tlog (path; "" = logs/companion-DATE.tlog), record (true)
+[log]         tlog (path; "" = a new file in ~/.local/share/guidance-companion/tlogs), record
+              (true); an existing tlog is never overwritten
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ from typing import TextIO
 
 from companion.flight.controller import CompanionCore
 from companion.mavlink.session import MavlinkSession
-from companion.mavlink.tlog import TlogWriter, default_tlog_path
+from companion.mavlink.tlog import TlogWriter, default_tlog_dir, default_tlog_path
 from companion.shells.clock import ScaledClock
 from companion.shells.runconfig import RunConfig
 from companion.shells.transport import make_link
@@ -92,18 +92,24 @@ async def run_companion(
     duration_s: float | None = None,
     quiet: bool = False,
     stop: asyncio.Event | None = None,
-    tlog_dir: str = "logs",
+    tlog_dir: str | None = None,
 ) -> RunOutcome:
+    """tlog_dir: where a tlog goes when the config names none (default: the per-user data
+    directory, :func:`companion.mavlink.tlog.default_tlog_dir`)."""
     clock = ScaledClock(speedup)
     session = MavlinkSession(cfg.session)
     core = CompanionCore(cfg.companion, session)
     stop = stop or asyncio.Event()
     tlog: TlogWriter | None = None
     if cfg.record:
-        path = cfg.tlog or str(default_tlog_path(tlog_dir))
+        directory = tlog_dir if tlog_dir is not None else default_tlog_dir(os.environ)
+        path = cfg.tlog or str(default_tlog_path(directory, time.time()))
         tlog = TlogWriter(path)
         session.record_raw = True
     status = StatusLine(sys.stderr, not quiet)
+    if tlog is not None:
+        status.say(f"companion: recording {tlog.path}"
+                   + (f" ({path} already exists: never overwritten)" if tlog.renamed else ""))
 
     def flush() -> None:
         for frame in session.outgoing():
