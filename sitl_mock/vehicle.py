@@ -24,7 +24,7 @@ their sources are in :mod:`companion.mavlink.autopilots`):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -33,7 +33,7 @@ from companion.core.geo import LocalFrame
 from companion.core.guidance import BankLimits, guidance_update
 from companion.core.hold import HoldGains, altitude_airspeed_hold
 from companion.core.laws import L1Law
-from companion.core.path import Mission, Orbit
+from companion.core.path import Line, Mission, Orbit
 from companion.flight.missions import items_to_mission
 from companion.mavlink import wire
 from companion.mavlink.autopilots import (
@@ -66,6 +66,7 @@ from companion.sim.dynamics import (
     start_state,
     step,
 )
+from sitl_mock.params import ParamStore, boot_values
 
 DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
@@ -76,6 +77,22 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 2.0,
 }
+
+
+# SYS_STATUS as ArduPilot builds it (GCS::update_sensor_status_flags): what the simulated
+# aircraft has, all enabled and healthy; no fence present, and the GEOFENCE health bit set
+# because no fence has failed (a clear health bit is what MAVProxy reports as "fence breach").
+SENSORS_PRESENT = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                   | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                   | M.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
+                   | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                   | M.MAV_SYS_STATUS_SENSOR_BATTERY)
+
+# PX4 COM_OBL_RC_ACT -> the mode the offboard-loss failsafe enters (commander_params.c)
+OFFBOARD_LOSS_MODES = {0: px4_custom_mode(PX4_MAIN_POSCTL), 1: px4_custom_mode(2),
+                       2: px4_custom_mode(7), 3: px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_RTL),
+                       4: px4_custom_mode(PX4_MAIN_AUTO, 6),
+                       5: px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_LOITER)}
 
 
 @dataclass(frozen=True)
@@ -137,6 +154,9 @@ class MockAutopilot:
                                                cfg.heading_rad, cfg.airframe)
         self.rng = np.random.default_rng(cfg.seed)
         self.stats = MockStats()
+        self.params = ParamStore(cfg.flavour, boot_values(
+            cfg.flavour, cfg.roll_limit_rad, cfg.airframe.trim_airspeed_m_s, cfg.loiter_radius_m,
+            cfg.offboard_loss_s))
         self.armed = cfg.armed
         self.custom_mode = self._mode_from_name(cfg.mode)
         self.intended_mode = self.custom_mode  # PX4: OFFBOARD survives its own failsafe
@@ -164,6 +184,80 @@ class MockAutopilot:
         self._upload: dict[str, Any] | None = None
         self.nav_xtrack_m = 0.0
         self._hold = HoldGains(throttle_trim=cfg.airframe.throttle_trim)
+
+    # ---- what the parameters set ---------------------------------------------------------
+
+    @property
+    def roll_limit_rad(self) -> float:
+        """ROLL_LIMIT_DEG / FW_R_LIM: the bank the autopilot allows, itself or forced."""
+        p = self.params
+        return math.radians(p["ROLL_LIMIT_DEG"] if self.flavour is ARDUPLANE else p["FW_R_LIM"])
+
+    @property
+    def loiter_radius_m(self) -> float:
+        """WP_LOITER_RAD (magnitude; its sign is the direction) / NAV_LOITER_RAD."""
+        p = self.params
+        return abs(p["WP_LOITER_RAD"] if self.flavour is ARDUPLANE else p["NAV_LOITER_RAD"])
+
+    @property
+    def loiter_clockwise(self) -> bool:
+        return self.flavour is not ARDUPLANE or self.params["WP_LOITER_RAD"] >= 0
+
+    @property
+    def offboard_loss_s(self) -> float:
+        """PX4 COM_OF_LOSS_T; ArduPlane's GUIDED override lapses after a fixed 3 s."""
+        return self.params["COM_OF_LOSS_T"] if self.flavour is PX4 else self.cfg.offboard_loss_s
+
+    @property
+    def cruise_airspeed_m_s(self) -> float:
+        """AIRSPEED_CRUISE; PX4: FW_AIRSPD_TRIM, never above FW_AIRSPD_MAX."""
+        p = self.params
+        if self.flavour is ARDUPLANE:
+            return p["AIRSPEED_CRUISE"]
+        return min(p["FW_AIRSPD_TRIM"], p["FW_AIRSPD_MAX"])
+
+    @property
+    def acceptance_radius_m(self) -> float:
+        """WP_RADIUS / NAV_ACC_RAD: a leg is done within this of its end (or past it)."""
+        return self.params["WP_RADIUS"] if self.flavour is ARDUPLANE else self.params["NAV_ACC_RAD"]
+
+    def _nav_law(self) -> L1Law:
+        if self.flavour is ARDUPLANE:
+            return L1Law(period_s=self.params["NAVL1_PERIOD"],
+                         damping=self.params["NAVL1_DAMPING"])
+        return L1Law()
+
+    def _on_param(self, msg: Any, now_s: float) -> None:
+        """PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET, each answered with PARAM_VALUE
+        (unknown names are ignored, as both autopilots do)."""
+        mtype = msg.get_type()
+        names = [s.name for s in self.params.specs]
+        if mtype == "PARAM_REQUEST_LIST":
+            for name in names:
+                self._send(self.params.param_value_message(name))
+            return
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        name = name.rstrip("\x00")
+        if mtype == "PARAM_REQUEST_READ" and 0 <= msg.param_index < len(names):
+            name = names[msg.param_index]
+        if name not in names:
+            return
+        if mtype == "PARAM_SET":
+            value = self.params.from_wire(name, msg.param_value, msg.param_type)
+            self.params.set(name, value)
+            self._apply_params(name)
+        self._send(self.params.param_value_message(name))
+
+    def _apply_params(self, name: str) -> None:
+        if name in ("WP_LOITER_RAD", "NAV_LOITER_RAD") and self._loiter is not None:
+            o = self._loiter
+            self._loiter = Orbit(o.centre_n_m, o.centre_e_m, self.loiter_radius_m,
+                                 clockwise=self.loiter_clockwise)
+        if name in ("WP_LOITER_RAD", "NAV_LOITER_RAD", "WP_RADIUS", "NAV_ACC_RAD"):
+            leg = self.nav_leg
+            self._rebuild_mission()
+            if self._mission is not None:
+                self.nav_leg = min(leg, len(self._mission.segments) - 1)
 
     # ---- modes --------------------------------------------------------------------------
 
@@ -195,9 +289,10 @@ class MockAutopilot:
         kind = self._nav_kind()
         s = self.state
         if kind == "loiter":
-            self._loiter = Orbit(s.north_m, s.east_m, self.cfg.loiter_radius_m, clockwise=True)
+            self._loiter = Orbit(s.north_m, s.east_m, self.loiter_radius_m,
+                                 clockwise=self.loiter_clockwise)
         elif kind == "home":
-            self._loiter = Orbit(0.0, 0.0, self.cfg.loiter_radius_m, clockwise=True)
+            self._loiter = Orbit(0.0, 0.0, self.loiter_radius_m, clockwise=self.loiter_clockwise)
         else:
             self._loiter = None
         self._nav_memory = 0.0
@@ -223,7 +318,7 @@ class MockAutopilot:
         """PX4: a setpoint stream of at least offboard_min_rate_hz, fresh within the loss
         timeout."""
         ts = [t for t in self._setpoint_times if now_s - t <= 1.0]
-        if not ts or now_s - ts[-1] > self.cfg.offboard_loss_s:
+        if not ts or now_s - ts[-1] > self.offboard_loss_s:
             return False
         return len(ts) >= self.cfg.offboard_min_rate_hz
 
@@ -273,6 +368,8 @@ class MockAutopilot:
             self._request_upload_item()
         elif mtype in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             self._on_upload_item(msg)
+        elif mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            self._on_param(msg, now_s)
 
     def _on_attitude_target(self, msg: Any, now_s: float) -> None:
         self.stats.setpoints_received += 1
@@ -370,10 +467,13 @@ class MockAutopilot:
         self._mission_seqs = ()
         if self.items:
             try:
-                lm = items_to_mission(self.items, self.frame, self.cfg.loiter_radius_m)
+                lm = items_to_mission(self.items, self.frame, self.loiter_radius_m)
             except Exception:
                 return
-            self._mission = lm.mission
+            acc = self.acceptance_radius_m
+            self._mission = Mission(tuple(
+                replace(seg, acceptance_radius_m=acc) if isinstance(seg, Line) else seg
+                for seg in lm.mission.segments))
             self._mission_seqs = lm.item_seq
             self.nav_leg = 0
 
@@ -405,7 +505,7 @@ class MockAutopilot:
             self._px4_failsafe(now_s)
         forced_roll = forced_pitch = forced_thr = None
         if self.in_guided:
-            timeout = cfg.guided_timeout_s if self.flavour is ARDUPLANE else cfg.offboard_loss_s
+            timeout = cfg.guided_timeout_s if self.flavour is ARDUPLANE else self.offboard_loss_s
             if self._fresh(self.forced_roll, now_s, timeout):
                 forced_roll = self.forced_roll[0]  # type: ignore[index]
             if self._fresh(self.forced_pitch, now_s, timeout):
@@ -415,13 +515,13 @@ class MockAutopilot:
         v_n, v_e, v_d = ground_velocity(s, cfg.wind)
         dt_nav = 1.0 / cfg.nav_hz
         if forced_roll is not None:
-            bank = max(-cfg.roll_limit_rad, min(cfg.roll_limit_rad, forced_roll))
+            bank = max(-self.roll_limit_rad, min(self.roll_limit_rad, forced_roll))
             self.nav_xtrack_m = 0.0
         else:
             bank = self._own_navigation(s, v_n, v_e, dt_nav)
         self.bank_cmd = bank
         pitch, thr = altitude_airspeed_hold(-s.down_m, -v_d, s.airspeed_m_s, cfg.alt_m,
-                                            cfg.airframe.trim_airspeed_m_s, s.bank_rad,
+                                            self.cruise_airspeed_m_s, s.bank_rad,
                                             self._hold)
         if forced_pitch is not None:
             pitch = forced_pitch
@@ -432,13 +532,17 @@ class MockAutopilot:
         self._controls = Controls(bank, pitch, thr)
 
     def _px4_failsafe(self, now_s: float) -> None:
-        """Offboard loss: leave for Position mode; come back when the stream resumes."""
+        """Offboard loss: leave for the mode COM_OBL_RC_ACT names (0 Position by default);
+        come back when the stream resumes. 7 (Disarm) disarms; 6 (Terminate) is taken as it."""
         intended_offboard = px4_split(self.intended_mode)[0] == PX4_MAIN_OFFBOARD
         if not intended_offboard:
             return
         ok = self._offboard_signal_ok(now_s)
         if self.in_guided and not ok:
-            self.custom_mode = px4_custom_mode(PX4_MAIN_POSCTL)
+            action = int(self.params["COM_OBL_RC_ACT"])
+            if action >= 6:
+                self.armed = False
+            self.custom_mode = OFFBOARD_LOSS_MODES.get(action, px4_custom_mode(PX4_MAIN_POSCTL))
             self._enter_mode_nav()
         elif not self.in_guided and ok:
             self.custom_mode = self.intended_mode
@@ -454,9 +558,9 @@ class MockAutopilot:
             self.nav_xtrack_m = 0.0
             return 0.0
         leg = self.nav_leg if mission is self._mission else 0
-        res = guidance_update(mission, leg, s.north_m, s.east_m, v_n, v_e, L1Law(),
+        res = guidance_update(mission, leg, s.north_m, s.east_m, v_n, v_e, self._nav_law(),
                               self._nav_memory, self.bank_cmd, dt,
-                              BankLimits(self.cfg.roll_limit_rad, math.radians(90.0)))
+                              BankLimits(self.roll_limit_rad, math.radians(90.0)))
         if mission is self._mission:
             self.nav_leg = res.error.leg_index
         self._nav_memory = res.memory
@@ -511,7 +615,8 @@ class MockAutopilot:
             return wire.vfr_hud(s.airspeed_m_s, math.hypot(v_n, v_e), s.heading_rad,
                                 self._controls.throttle, cfg.home_alt_m - s.down_m, -v_d)
         if mid == M.MAVLINK_MSG_ID_SYS_STATUS:
-            return wire.sys_status(12.6, 90)
+            return wire.sys_status(12.6, 90, SENSORS_PRESENT, SENSORS_PRESENT,
+                                   SENSORS_PRESENT | M.MAV_SYS_STATUS_GEOFENCE)
         if mid == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT:
             return wire.nav_controller_output(self.bank_cmd, self._controls.pitch_cmd_rad,
                                               s.heading_rad, s.heading_rad, 0.0,

@@ -13,6 +13,7 @@ counted, never turned into events.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -91,8 +92,19 @@ class StatusText:
     text: str
 
 
+@dataclass(frozen=True, slots=True)
+class ParamsRead:
+    """The answer to :meth:`MavlinkSession.read_params`: values (integers decoded as the
+    autopilot sends them) of the names that came, and the names that did not by the deadline
+    (an autopilot without the parameter never answers)."""
+
+    values: dict[str, float]
+    missing: tuple[str, ...]
+
+
 Event = (AutopilotFound | HeartbeatReceived | TelemetryUpdated | CommandAcked | CommandTimedOut
-         | MissionDownloaded | MissionDownloadFailed | LinkLost | LinkRestored | StatusText)
+         | MissionDownloaded | MissionDownloadFailed | LinkLost | LinkRestored | StatusText
+         | ParamsRead)
 
 
 # ---- configuration and counters ------------------------------------------------------------
@@ -109,6 +121,8 @@ class SessionConfig:
     command_retries: int = 3
     mission_timeout_s: float = 1.0
     mission_retries: int = 5
+    param_timeout_s: float = 3.0  # read_params: the deadline for all answers
+    param_retry_s: float = 0.5  # re-request the missing ones this often until then
     signing_key: bytes | None = None  # MAVLink 2 signing: sign everything we send
     require_signing: bool = True  # with a key: refuse unsigned frames (forged ones always)
     signing_unix_time_s: float = 0.0  # the signing clock's start, handed in by the shell
@@ -133,6 +147,14 @@ class _PendingCommand:
     deadline_s: float
     tries_left: int
     params: tuple[float, ...] = ()
+
+
+@dataclass
+class _ParamRead:
+    names: tuple[str, ...]
+    deadline_s: float
+    next_retry_s: float
+    values: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -173,6 +195,7 @@ class MavlinkSession:
         self._commands: dict[int, _PendingCommand] = {}
         self._queued: dict[int, list[tuple[float, ...]]] = {}
         self._mission: _MissionDownload | None = None
+        self._params: _ParamRead | None = None
         self.rx_raw: list[bytes] = []  # every whole packet parsed, for the shell's tlog
         self.record_raw = False
 
@@ -251,6 +274,9 @@ class MavlinkSession:
             text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
             events.append(StatusText(msg.severity, text.rstrip("\x00")))
             return
+        if msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE:
+            self._on_param_value(msg, events)
+            return
         if msg_id in (M.MAVLINK_MSG_ID_MISSION_COUNT, M.MAVLINK_MSG_ID_MISSION_ITEM_INT,
                       M.MAVLINK_MSG_ID_MISSION_ITEM, M.MAVLINK_MSG_ID_MISSION_ACK):
             self._on_mission(msg, now_s, events)
@@ -304,6 +330,7 @@ class MavlinkSession:
                     p.deadline_s = now_s + self.config.command_timeout_s
                     p.msg.confirmation = min(p.msg.confirmation + 1, 255)
                     self.send(p.msg)
+        self._poll_params(now_s, events)
         md = self._mission
         if md is not None and now_s >= md.deadline_s:
             if md.tries_left <= 0:
@@ -409,3 +436,46 @@ class MavlinkSession:
                                                 M.MAV_MISSION_TYPE_MISSION))
         self._mission = None
         events.append(MissionDownloaded(tuple(md.items)))
+
+    # -- parameters -----------------------------------------------------------------------
+
+    def read_params(self, names: tuple[str, ...], now_s: float) -> None:
+        """PARAM_REQUEST_READ for each name, repeated for those still missing every
+        ``param_retry_s``, until all have come or ``param_timeout_s`` has passed: then one
+        ParamsRead event. A newer call replaces an unfinished one."""
+        self._params = _ParamRead(tuple(names), now_s + self.config.param_timeout_s,
+                                  now_s + self.config.param_retry_s)
+        for name in names:
+            self.send(wire.param_request_read(self.target_sysid, self.target_compid, name))
+        if not names:
+            self._params.deadline_s = now_s
+
+    @property
+    def params_pending(self) -> bool:
+        return self._params is not None
+
+    def _on_param_value(self, msg: Any, events: list[Event]) -> None:
+        pr = self._params
+        if pr is None:
+            return
+        pv = wire.decode(msg)
+        if pv.name not in pr.names or not math.isfinite(pv.value):
+            return
+        bytewise = self.flavour is not None and self.flavour.name == "px4"
+        pr.values[pv.name] = wire.param_as_number(pv, bytewise)
+        if len(pr.values) == len(pr.names):
+            self._params = None
+            events.append(ParamsRead(dict(pr.values), ()))
+
+    def _poll_params(self, now_s: float, events: list[Event]) -> None:
+        pr = self._params
+        if pr is None:
+            return
+        missing = tuple(n for n in pr.names if n not in pr.values)
+        if now_s >= pr.deadline_s:
+            self._params = None
+            events.append(ParamsRead(dict(pr.values), missing))
+        elif now_s >= pr.next_retry_s:
+            pr.next_retry_s = now_s + self.config.param_retry_s
+            for name in missing:
+                self.send(wire.param_request_read(self.target_sysid, self.target_compid, name))

@@ -347,10 +347,16 @@ def nav_controller_output(nav_roll_rad: float, nav_pitch_rad: float, nav_bearing
         max(0, min(65535, int(wp_dist_m))), alt_error_m, 0.0, xtrack_error_m)
 
 
-def sys_status(voltage_v: float, remaining_pct: int) -> Any:
-    present = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_GPS
-               | M.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE)
-    return M.MAVLink_sys_status_message(present, present, present, 100,
+def sys_status(voltage_v: float, remaining_pct: int, present: int | None = None,
+               enabled: int | None = None, health: int | None = None) -> Any:
+    """SYS_STATUS; the sensor bit masks (MAV_SYS_STATUS_SENSOR) default to gyro, GPS and
+    airspeed, all enabled and healthy."""
+    if present is None:
+        present = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_GPS
+                   | M.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE)
+    enabled = present if enabled is None else enabled
+    health = present if health is None else health
+    return M.MAVLink_sys_status_message(present, enabled, health, 100,
                                         int(voltage_v * 1000.0), -1, remaining_pct,
                                         0, 0, 0, 0, 0, 0)
 
@@ -429,8 +435,95 @@ def command_ack(command: int, result: int, target_system: int = 0,
     return M.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component)
 
 
-def statustext(severity: int, text: str) -> Any:
-    return M.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
+STATUSTEXT_CHUNK = 50  # bytes of text in one STATUSTEXT
+
+
+def statustext(severity: int, text: str, text_id: int = 0, chunk_seq: int = 0) -> Any:
+    return M.MAVLink_statustext_message(severity, text.encode()[:STATUSTEXT_CHUNK], text_id,
+                                        chunk_seq)
+
+
+def statustext_chunks(severity: int, text: str, text_id: int) -> list[Any]:
+    """A text of any length as STATUSTEXT messages: one when it fits in 50 bytes (id 0);
+    otherwise 50-byte chunks sharing ``text_id`` (1..65535) with chunk_seq 0, 1, ..., as
+    MAVLink 2 defines them (common.xml STATUSTEXT: a chunk shorter than 50 bytes, or a
+    NUL, ends the text; a text of an exact multiple of 50 bytes gets an empty last chunk).
+    Cut on UTF-8 character boundaries."""
+    raw = text.encode()
+    if len(raw) <= STATUSTEXT_CHUNK:
+        return [statustext(severity, text)]
+    chunks: list[bytes] = []
+    while raw:
+        cut = min(STATUSTEXT_CHUNK, len(raw))
+        while cut < len(raw) and (raw[cut] & 0xC0) == 0x80:
+            cut -= 1  # never split a multi-byte character
+        chunks.append(raw[:cut])
+        raw = raw[cut:]
+    if len(chunks[-1]) == STATUSTEXT_CHUNK:
+        chunks.append(b"")
+    tid = (text_id - 1) % 65535 + 1
+    return [M.MAVLink_statustext_message(severity, c, tid, k % 256)
+            for k, c in enumerate(chunks)]
+
+
+def named_value_float(time_boot_s: float, name: str, value: float) -> Any:
+    """NAMED_VALUE_FLOAT: name up to 10 characters (what MAVProxy's graph and QGroundControl's
+    MAVLink Inspector show)."""
+    return M.MAVLink_named_value_float_message(_ms(time_boot_s), name.encode()[:10], value)
+
+
+# ---- the parameter protocol -------------------------------------------------------------
+
+@dataclass(frozen=True, slots=True)
+class ParamValue:
+    """PARAM_VALUE as sent: value is the float on the wire (PX4 sends integers bytewise;
+    see :func:`param_as_number`)."""
+
+    name: str
+    value: float
+    param_type: int
+    count: int
+    index: int
+
+
+INT_PARAM_TYPES = frozenset((M.MAV_PARAM_TYPE_UINT8, M.MAV_PARAM_TYPE_INT8,
+                             M.MAV_PARAM_TYPE_UINT16, M.MAV_PARAM_TYPE_INT16,
+                             M.MAV_PARAM_TYPE_UINT32, M.MAV_PARAM_TYPE_INT32))
+
+
+def param_as_number(pv: ParamValue, bytewise: bool) -> float:
+    """The parameter's value: integers bytewise-decoded when the autopilot sends them so (PX4),
+    else the float as sent (ArduPilot casts)."""
+    if bytewise and pv.param_type in INT_PARAM_TYPES:
+        import struct
+
+        return float(struct.unpack("<i", struct.pack("<f", pv.value))[0])
+    return pv.value
+
+
+def _param_value(m: Any) -> ParamValue:
+    pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
+    return ParamValue(pid.split("\x00", 1)[0], float(m.param_value), m.param_type,
+                      m.param_count, m.param_index)
+
+
+_DECODERS[M.MAVLINK_MSG_ID_PARAM_VALUE] = _param_value
+
+
+def param_request_list(target_system: int, target_component: int) -> Any:
+    return M.MAVLink_param_request_list_message(target_system, target_component)
+
+
+def param_request_read(target_system: int, target_component: int, name: str) -> Any:
+    return M.MAVLink_param_request_read_message(target_system, target_component,
+                                                name.encode()[:16], -1)
+
+
+def param_set(target_system: int, target_component: int, name: str, value: float,
+              param_type: int) -> Any:
+    """PARAM_SET with the value as the float to send (bytewise-encode PX4 integers first)."""
+    return M.MAVLink_param_set_message(target_system, target_component, name.encode()[:16],
+                                       value, param_type)
 
 
 # ---- fast payload decoding (log replay) ------------------------------------------------
