@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from companion.config.settings import check_mission_flyable
@@ -21,6 +21,7 @@ from companion.core.geo import LocalFrame
 from companion.core.guidance import BankLimits, GuidanceResult, guidance_update
 from companion.core.hold import HoldGains, altitude_airspeed_hold
 from companion.core.laws import Law, LqrLaw
+from companion.flight import autopilot_params
 from companion.flight.missions import LocalMission, items_to_mission
 from companion.flight.trace import TraceBuffer
 from companion.mavlink import wire
@@ -36,6 +37,7 @@ from companion.mavlink.session import (
     MavlinkSession,
     MissionDownloaded,
     MissionDownloadFailed,
+    ParamsRead,
     StatusText,
     TelemetryUpdated,
 )
@@ -67,6 +69,9 @@ class CompanionConfig:
     cruise_alt_m: float | None = None  # PX4 hold; None: the relative altitude at engage
     failsafe: FailsafeConfig = field(default_factory=lambda: FailsafeConfig())
     trace_capacity: int = 40_000  # fixes kept for the flight's metrics (27 min at 25 Hz)
+    read_autopilot_params: bool = True  # read them at start: companion.flight.autopilot_params
+    unset: frozenset[str] = frozenset()  # config values left to the autopilot's parameters
+    live_values_hz: float = 5.0  # NAMED_VALUE_FLOAT to the GCS while guiding (0 = none)
 
 
 @dataclass(frozen=True)
@@ -150,6 +155,11 @@ class CompanionCore:
         self._own_stop = False  # the last stop was ours (stale telemetry, link loss)
         self._resume_pending = False  # PX4: resume the stream; it returns to OFFBOARD itself
         self._resume_t0 = -math.inf
+        self.params_state = "off" if not config.read_autopilot_params else "waiting"
+        self.param_refusal: str | None = None
+        self.autopilot_params: dict[str, float] = {}
+        self._text_id = 0
+        self._next_live_s = -math.inf
         if config.path_source == "mission" and config.origin is not None:
             self._set_frame(*config.origin)
 
@@ -158,7 +168,10 @@ class CompanionCore:
     def _notice(self, text: str, gcs: bool = True) -> None:
         self.notices.append(text)
         if gcs and self.session.target_sysid:
-            self.session.send(wire.statustext(M.MAV_SEVERITY_NOTICE, f"companion: {text}"[:50]))
+            self._text_id = self._text_id % 65535 + 1
+            for msg in wire.statustext_chunks(M.MAV_SEVERITY_NOTICE, f"companion: {text}",
+                                              self._text_id):
+                self.session.send(msg)
 
     def take_notices(self) -> list[str]:
         out, self.notices = self.notices, []
@@ -177,10 +190,14 @@ class CompanionCore:
                 self._notice(f"autopilot {ev.flavour.name} sysid {ev.sysid} compid {ev.compid}",
                              gcs=False)
                 self._request_streams(now_s)
-                if self.cfg.path_source == "autopilot":
-                    self.session.start_mission_download(now_s)
+                if self.params_state == "waiting":
+                    self.params_state = "reading"
+                    self.session.read_params(autopilot_params.param_names(ev.flavour.name),
+                                             now_s)
                 else:
-                    self._load_configured_path()
+                    self._start_path(now_s)
+            elif isinstance(ev, ParamsRead):
+                self._on_params(ev, now_s)
             elif isinstance(ev, MissionDownloaded):
                 self._on_mission(ev.items, now_s)
             elif isinstance(ev, MissionDownloadFailed):
@@ -201,6 +218,41 @@ class CompanionCore:
             elif isinstance(ev, StatusText):
                 self.notices.append(f"autopilot says: {ev.text}")
         self._update_commanding(now_s)
+
+    def _start_path(self, now_s: float) -> None:
+        if self.cfg.path_source == "autopilot":
+            self.session.start_mission_download(now_s)
+        else:
+            self._load_configured_path()
+
+    def _on_params(self, ev: ParamsRead, now_s: float) -> None:
+        """Fly with the autopilot's values where the config left them unset; announce every
+        disagreement; refuse to engage beyond the autopilot's limits. Then read the path (its
+        flyability depends on the bank limit and airspeed agreed here)."""
+        if self.params_state != "reading" or self.flavour is None:
+            return
+        self.params_state = "done"
+        self.autopilot_params = dict(ev.values)
+        cfg = self.cfg
+        want = autopilot_params.Wanted(cfg.bank.limit_rad, cfg.cruise_airspeed_m_s,
+                                       cfg.default_loiter_radius_m, cfg.setpoint_rate_hz,
+                                       cfg.unset)
+        agreed = autopilot_params.reconcile(self.flavour.name, want, ev.values)
+        law = cfg.law
+        acc = getattr(law, "capture_accel_m_s2", None)
+        if acc is not None and agreed.bank_limit_rad != cfg.bank.limit_rad:
+            # the capture budget is a share of g tan(bank limit): keep the share
+            scale = math.tan(agreed.bank_limit_rad) / math.tan(cfg.bank.limit_rad)
+            law = replace(law, capture_accel_m_s2=acc * scale)  # type: ignore[type-var]
+        self.cfg = replace(cfg, law=law, bank=replace(cfg.bank, limit_rad=agreed.bank_limit_rad),
+                           cruise_airspeed_m_s=agreed.cruise_airspeed_m_s,
+                           default_loiter_radius_m=agreed.loiter_radius_m)
+        for text in agreed.notices:
+            self._notice(text, gcs=False)
+        if agreed.refusal is not None:
+            self.param_refusal = agreed.refusal
+            self._notice(agreed.refusal)
+        self._start_path(now_s)
 
     def _request_streams(self, now_s: float) -> None:
         for mid, rate in self.cfg.telemetry_hz.items():
@@ -393,6 +445,10 @@ class CompanionCore:
     def _why_not(self, now_s: float) -> str | None:
         if self.flavour is None:
             return "waiting for the autopilot"
+        if self.param_refusal is not None:
+            return self.param_refusal
+        if self.params_state == "reading":
+            return "reading the autopilot's parameters"
         if not self.link_up:
             return "link lost"
         if self.mission is None:
@@ -436,8 +492,7 @@ class CompanionCore:
         elif fs.stale_action == "mode":
             self._ask_mode(fs.stale_mode, now_s)
         else:
-            self._notice("telemetry stale: leaving it to the autopilot's own timeout",
-                         gcs=False)
+            self._notice("telemetry stale: leaving it to the autopilot's own timeout")
 
     def _ask_mode(self, name: str, now_s: float) -> None:
         if name == "none" or self.flavour is None:
@@ -475,7 +530,23 @@ class CompanionCore:
             self._send_setpoint(now_s, wings_level=True)
         if self.commanding:
             self._wings_level_until = -math.inf
+            self._live_values(now_s)
         self._engage_step(now_s)
+
+    def _live_values(self, now_s: float) -> None:
+        """NAMED_VALUE_FLOAT for the GCS while guiding, at live_values_hz: ys_m, v_ys_m_s,
+        q1 (LQR laws only), bank_deg (the command) and leg. MAVProxy: ``graph
+        NAMED_VALUE_FLOAT[ys_m].value``; QGroundControl: the MAVLink Inspector."""
+        hz = self.cfg.live_values_hz
+        if hz <= 0 or self.result is None or now_s < self._next_live_s:
+            return
+        self._next_live_s = max(self._next_live_s + 1.0 / hz, now_s)
+        r = self.result
+        values = [("ys_m", r.error.ys_m), ("v_ys_m_s", r.error.v_ys_m_s), ("q1", r.q1),
+                  ("bank_deg", math.degrees(r.bank_cmd_rad)), ("leg", float(self.leg))]
+        for name, v in values:
+            if math.isfinite(v):
+                self.session.send(wire.named_value_float(now_s, name, v))
 
     def _resume_step(self, now_s: float) -> None:
         """PX4 after its offboard-loss failsafe: stream again for up to 3 s once everything
@@ -508,7 +579,7 @@ class CompanionCore:
                 self._engage_state = "done"
             return
         ready = (self.link_up and self.armed and self.mission is not None and self._fresh(now_s)
-                 and self.result is not None)
+                 and self.result is not None and self.param_refusal is None)
         if not ready or now_s < self._engage_t0:
             return
         if st == "idle":

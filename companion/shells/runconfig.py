@@ -6,7 +6,11 @@ Sections and keys (units in the names; degrees only here):
               target_sysid (0 = the first autopilot heard), target_compid (0 = any)
 [companion]   setpoint_rate_hz (25), stale_after_s (0.5), engage (false),
               cruise_airspeed_m_s (25), cruise_alt_m (-1 = hold the altitude at engage),
-              default_loiter_radius_m (80), prestream_s (1.0), link_timeout_s (3.0)
+              default_loiter_radius_m (80), prestream_s (1.0), link_timeout_s (3.0),
+              read_autopilot_params (true), live_values_hz (5; NAMED_VALUE_FLOAT, 0 = off)
+              Left unset, cruise_airspeed_m_s, default_loiter_radius_m and
+              guidance.bank_limit_deg are taken from the autopilot's parameters at start
+              (companion.flight.autopilot_params); set, they are checked against them
 [telemetry]   position_hz (25), attitude_hz (10), vfr_hud_hz (4), mission_current_hz (1),
               nav_controller_hz (0 = leave as is)
 [mission]     source ("autopilot" | "file" | "config"), file (path, .plan or .waypoints),
@@ -64,6 +68,8 @@ COMPANION_SCHEMA: Schema = {
     "default_loiter_radius_m": Field("float", 80.0, 10.0, 10000.0),
     "prestream_s": Field("float", 1.0, 0.2, 10.0),
     "link_timeout_s": Field("float", 3.0, 0.5, 60.0),
+    "read_autopilot_params": Field("bool", True),
+    "live_values_hz": Field("float", 5.0, 0.0, 50.0),
 }
 TELEMETRY_SCHEMA: Schema = {
     "position_hz": Field("float", 25.0, 1.0, 100.0),
@@ -110,6 +116,19 @@ class RunConfig:
     record: bool
     origin: str = "defaults"
     raw: dict[str, Any] = field(default_factory=dict)
+
+
+def _unset(raw: dict[str, Any]) -> frozenset[str]:
+    """The values the config leaves to the autopilot's parameters."""
+    comp, guid = raw.get("companion") or {}, raw.get("guidance") or {}
+    out = set()
+    if "bank_limit_deg" not in guid:
+        out.add("bank_limit")
+    if "cruise_airspeed_m_s" not in comp:
+        out.add("cruise_airspeed")
+    if "default_loiter_radius_m" not in comp:
+        out.add("loiter_radius")
+    return frozenset(out)
 
 
 def load_run_config(path: str | None, overrides: dict[str, Any] | None = None) -> RunConfig:
@@ -196,6 +215,8 @@ def parse_run_config(raw: dict[str, Any], origin: str, ov: dict[str, Any]) -> Ru
         prestream_s=comp["prestream_s"], cruise_airspeed_m_s=comp["cruise_airspeed_m_s"],
         cruise_alt_m=None if comp["cruise_alt_m"] < 0 else comp["cruise_alt_m"],
         failsafe=FailsafeConfig(**fs),
+        read_autopilot_params=comp["read_autopilot_params"], live_values_hz=comp["live_values_hz"],
+        unset=_unset(raw),
     )
     if local_mission is not None:
         check_mission_flyable(local_mission, comp["cruise_airspeed_m_s"], bank.limit_rad, origin)
