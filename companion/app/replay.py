@@ -82,6 +82,9 @@ class Timeline:
     gps_fix: list[tuple[float, int]] = field(default_factory=list)  # t, GPS_RAW_INT.fix_type
     params: dict[str, float] = field(default_factory=dict)
     companion_setpoints: int = 0
+    # "ardupilot": nav xtrack_error + left on legs, d - R on loiters (converted per segment);
+    # "ours": already + right of the path (PX4's npfg_status.signed_track_error)
+    xtrack_convention: str = "ardupilot"
 
 
 def build_timeline(scan: Scan, sysid: int, compid: int, flavour: Flavour | None) -> Timeline:
@@ -347,13 +350,44 @@ class _AutoLegs:
         return self.seg, seq
 
 
-def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None = None,
-           sysid: int | None = None, progress: bool = True,
-           bank_limit_deg: float = 35.0) -> ReplayResult:
+def sniff_log(path: str) -> str:
+    """"dataflash", "ulog" or "tlog", by the file's first bytes, not its name (a tlog has no
+    magic of its own: anything else is read as one, and refused by the scan if it is not)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(8)
+    except OSError:
+        return "tlog"  # the scan reports the file's problem in its own words
+    from companion.app.dataflash import is_dataflash
+    from companion.app.ulog import is_ulog
+
+    return "dataflash" if is_dataflash(head) else ("ulog" if is_ulog(head) else "tlog")
+
+
+def load_log(path: str, sysid: int | None = None) -> tuple[Timeline, float, Any]:
+    """The vehicle's timeline, the log's duration (s) and its read statistics, from a tlog,
+    a DataFlash .bin or a ULog .ulg (readers imported only when needed)."""
+    kind = sniff_log(path)
+    if kind == "dataflash":
+        from companion.app.dataflash import read_dataflash
+
+        return read_dataflash(path)
+    if kind == "ulog":
+        from companion.app.ulog import read_ulog
+
+        return read_ulog(path)
     scan = scan_tlog(path)
     sid, cid, flavour = pick_vehicle(scan, sysid)
     tl = build_timeline(scan, sid, cid, flavour)
     t_end = float((scan.t_us[-1] - tl.t0_us) * 1e-6) if scan.t_us.size else 0.0
+    return tl, t_end, scan
+
+
+def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None = None,
+           sysid: int | None = None, progress: bool = True,
+           bank_limit_deg: float = 35.0) -> ReplayResult:
+    tl, t_end, scan = load_log(path, sysid)
+    sid, cid = tl.sysid, tl.compid
     items = dict(tl.items)
     path_source = "log mission"
     if not items and mission_file:
@@ -442,7 +476,7 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
             bar.update(min(5000, n_fix - k))
     ap_xtrack = _pair_nav(tl.nav, tl.mission_current, t_fix, fix_seq_ap, "xtrack_error_m")
     nav_roll = _pair_nav(tl.nav, tl.mission_current, t_fix, fix_seq_ap, "nav_roll_rad")
-    ap_ours = ap_sign * ap_xtrack
+    ap_ours = ap_xtrack if tl.xtrack_convention == "ours" else ap_sign * ap_xtrack
     roll = (np.interp(t_fix, [a[0] for a in tl.attitude], [a[1] for a in tl.attitude])
             if tl.attitude else np.full(n_fix, np.nan))
     rows = {"t_s": t_fix, "lat_deg": lat, "lon_deg": lon, "north_m": north, "east_m": east,
@@ -461,6 +495,17 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
     return ReplayResult(metrics, rows, mission_for_plot)
 
 
+def _off_path_agreement(ys: np.ndarray, ap: np.ndarray, both: np.ndarray,
+                        min_abs_m: float = 1.0) -> dict[str, Any]:
+    """|ys - autopilot| where the autopilot's own cross-track is at least ``min_abs_m``: the
+    agreement where there is something to agree on (on a direct-to leg both are 0)."""
+    sel = both & (np.abs(np.nan_to_num(ap)) >= min_abs_m)
+    d = np.abs(ys[sel] - ap[sel])
+    return {"min_abs_autopilot_xtrack_m": min_abs_m, "fixes": int(sel.sum()),
+            "median_abs_diff_m": float(np.median(d)) if d.size else None,
+            "p95_abs_diff_m": float(np.percentile(d, 95)) if d.size else None}
+
+
 def _replay_metrics(scan: Scan, tl: Timeline, rows: dict[str, np.ndarray], t_end: float,
                     path_source: str, n_items: int, sid: int, cid: int,
                     laws: list[str]) -> dict[str, Any]:
@@ -470,6 +515,7 @@ def _replay_metrics(scan: Scan, tl: Timeline, rows: dict[str, np.ndarray], t_end
     diff = np.abs(ys[both] - ap[both])
     m: dict[str, Any] = {
         "log": "",
+        "log_format": getattr(scan, "format", "tlog"),
         "messages": scan.messages,
         "bad_frames": scan.bad_frames,
         "bogus_timestamps": scan.bogus_timestamps,
@@ -487,9 +533,12 @@ def _replay_metrics(scan: Scan, tl: Timeline, rows: dict[str, np.ndarray], t_end
         "xtrack_median_abs_diff_m": float(np.median(diff)) if diff.size else None,
         "xtrack_p95_abs_diff_m": float(np.percentile(diff, 95)) if diff.size else None,
         "autopilot_median_abs_xtrack_m": float(np.median(np.abs(ap[both]))) if diff.size else None,
+        "xtrack_off_path": _off_path_agreement(ys, ap, both),
         "laws": laws,
-        "xtrack_sign": "ours: + right of the path; ArduPilot xtrack_error: + left on legs, "
-                       "d - R on loiters (converted)",
+        "xtrack_sign": ("ours: + right of the path; PX4 npfg_status.signed_track_error: the "
+                        "same" if tl.xtrack_convention == "ours" else
+                        "ours: + right of the path; ArduPilot xtrack_error: + left on legs, "
+                        "d - R on loiters (converted)"),
     }
     sel = in_cmp & np.isfinite(ys)
     if sel.sum() > 1:
