@@ -1,6 +1,16 @@
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Hypothesis: "ci" (the default run) is derandomised with a fixed budget, so a run is
+# reproducible and its length known; "bench" (HYPOTHESIS_PROFILE=bench, bench/README.md)
+# searches ten times longer with fresh random draws.
+settings.register_profile("ci", derandomize=True, max_examples=200, deadline=None,
+                          print_blob=True)
+settings.register_profile("bench", max_examples=2000, deadline=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "configs" / "scenarios"

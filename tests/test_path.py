@@ -1,7 +1,7 @@
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from companion.core.geo import LocalFrame
@@ -49,7 +49,6 @@ def test_orbit_sign_convention() -> None:
     assert orbit_error(ccw, 600, 0, 0, 25).curvature_1_m == pytest.approx(-1 / 600)
 
 
-@settings(max_examples=200)
 @given(st.floats(-2000, 2000), st.floats(-2000, 2000), st.floats(-30, 30), st.floats(-30, 30),
        st.booleans())
 def test_v_ys_is_the_rate_of_ys(n: float, e: float, vn: float, ve: float, cw: bool) -> None:
@@ -99,7 +98,6 @@ def test_min_turn_radius() -> None:
 frame = LocalFrame(-35.363261, 149.165230, 584.0)
 
 
-@settings(max_examples=200)
 @given(st.floats(-20000, 20000), st.floats(-20000, 20000), st.floats(-500, 3000))
 def test_geo_round_trip(n: float, e: float, d: float) -> None:
     lat, lon, alt = frame.to_geodetic(n, e, d)
