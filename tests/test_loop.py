@@ -7,6 +7,7 @@ from harness import Loop
 from test_missions import wp
 
 from companion.flight.controller import CompanionConfig
+from companion.mavlink import wire
 from companion.mavlink.session import MavlinkSession, SessionConfig
 from companion.mavlink.wire import M
 from sitl_mock.vehicle import MockConfig
@@ -102,20 +103,23 @@ def test_arduplane_holds_the_roll_3_s_then_falls_back_to_its_own_navigation() ->
     assert loop.mock.mode_name == "GUIDED"  # no mode change, no failsafe
 
 
+def acks_seen(frames: list[bytes]) -> list[int]:
+    out = []
+    for f in frames:
+        for m in M.MAVLink(None).parse_buffer(f) or []:
+            if m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_DO_SET_MODE:
+                out.append(m.result)
+    return out
+
+
 def test_px4_refuses_offboard_without_a_stream_then_fails_safe_and_returns() -> None:
     loop = Loop(MockConfig(flavour="px4", mission=MISSION), CompanionConfig(engage=False))
     loop.run(2.0)
-    acks: list[int] = []
-    orig = loop.core._on_ack
-
-    def spy(ev, now):
-        acks.append(ev.result)
-        orig(ev, now)
-
-    loop.core._on_ack = spy  # type: ignore[method-assign]
+    seen: list[bytes] = []
+    loop.to_companion = lambda b: seen.append(b) or True
     loop.session.command(M.MAV_CMD_DO_SET_MODE, (1.0, 6.0, 0.0), loop.t)
     loop.run(0.5)
-    assert M.MAV_RESULT_TEMPORARILY_REJECTED in acks
+    assert M.MAV_RESULT_TEMPORARILY_REJECTED in acks_seen(seen)
     assert not loop.mock.in_guided
     # with a stream (engage) it is accepted
     loop2 = engaged_loop("px4")
@@ -123,12 +127,15 @@ def test_px4_refuses_offboard_without_a_stream_then_fails_safe_and_returns() -> 
     loop2.to_mock = lambda b: False
     loop2.run(1.5)
     assert loop2.mock.mode_name == "POSCTL"  # COM_OF_LOSS_T failsafe: Position mode
-    loop2.to_mock = lambda b: True
-    loop2.core.commanding = False
-    # PX4 keeps OFFBOARD as the intended mode: a resumed stream brings it back by itself
-    loop2.mock._setpoint_times += [loop2.t + 0.01 * k for k in range(5)]
-    loop2.mock.forced_roll = (0.0, loop2.t)
-    loop2.mock.advance(loop2.t + 0.05)
+    # PX4 keeps OFFBOARD as the intended mode: a resumed stream (here from another
+    # controller's session, bytes only) brings it back by itself
+    other = MavlinkSession(SessionConfig(own_sysid=1, own_compid=191))
+    for k in range(10):
+        t = loop2.t + 0.02 * k
+        other.send(wire.set_attitude_target(t, 1, 1, 0, 0.0, 0.0, 0.0, 0.5))
+        for f in other.outgoing():
+            loop2.mock.receive(f, t)
+        loop2.mock.advance(t)
     assert loop2.mock.mode_name == "OFFBOARD"
 
 
@@ -157,7 +164,6 @@ def test_type_mask_7_would_force_pitch_and_yaw_on_arduplane() -> None:
     # Why the companion sends 198: ArduPlane's own decoding, in the mock.
     loop = engaged_loop("arduplane")
     gcs = MavlinkSession()
-    from companion.mavlink import wire
     gcs.send(wire.set_attitude_target(0, 1, 1, 7, 0.2, 0.1, 0.0, 0.5))
     for f in gcs.outgoing():
         loop.mock.receive(f, loop.t)
@@ -186,7 +192,6 @@ def test_link_loss_and_recovery_without_a_restart(flavour) -> None:
 
 
 def test_a_gcs_uploads_a_new_mission_and_the_companion_reads_it_again() -> None:
-    from companion.mavlink import wire
     loop = engaged_loop("arduplane")
     loop.run(2.0)
     first = loop.core.mission

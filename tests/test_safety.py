@@ -9,6 +9,8 @@ from test_missions import wp
 
 from companion.app.cli import main
 from companion.flight.controller import CompanionConfig, FailsafeConfig
+from companion.flight.plausibility import why_implausible
+from companion.flight.states import Rejection
 from companion.mavlink import wire
 from companion.mavlink.session import MavlinkSession, SessionConfig
 from companion.mavlink.signing import key_from_passphrase
@@ -133,18 +135,34 @@ def test_fuzzed_datagrams_never_raise_and_never_cause_a_setpoint(seed) -> None:
 
 
 def test_implausible_telemetry_is_ignored_and_counted() -> None:
+    # driven through the wire: the autopilot's own sysid/compid, GLOBAL_POSITION_INT frames
     loop = engaged_loop("arduplane")
     loop.run(2.0)
     core = loop.core
     before = core.counters.rejected_fixes
-    tb = 1000.0
-    for bad in (wire.GlobalPosition(tb, float("nan"), 149.0, 600, 100, 25, 0, 0, None),
-                wire.GlobalPosition(tb + 1, -35.0, 150.0, 600, 100, 25, 0, 0, None),  # 90 km
-                wire.GlobalPosition(tb + 2, -35.363, 149.165, 600, 100, 400, 0, 0, None)):
-        core._on_fix(bad, loop.t)
-    assert core.counters.rejected_fixes == before + 3
+    spoof = MavlinkSession(SessionConfig(own_sysid=1, own_compid=1))
+    tb = loop.t
+    spoof.send(wire.global_position_int(tb, -35.0, 150.0, 600, 100, 25, 0, 0, None))  # 90 km
+    spoof.send(wire.global_position_int(tb, -35.363, 149.165, 600, 100, 300, 0, 0, None))
+    for f in spoof.outgoing():
+        core.handle(loop.session.receive(f, loop.t), loop.t)
+    assert core.counters.rejected_fixes == before + 2
+    assert any("implausible telemetry" in n for n in core.notices)
     loop.run(1.0)
     assert core.commanding
+
+
+def test_non_finite_fixes_are_implausible() -> None:
+    # NaN cannot travel in GLOBAL_POSITION_INT's integers: the check itself, on a record
+    fs = FailsafeConfig()
+    nan = float("nan")
+    for bad in (wire.GlobalPosition(1.0, nan, 149.0, 600, 100, 25, 0, 0, None),
+                wire.GlobalPosition(1.0, -35.0, 149.0, 600, 100, 25, float("inf"), 0, None)):
+        assert why_implausible(bad, None, None, 1.0, fs)[0] is Rejection.NON_FINITE
+    ok = wire.GlobalPosition(1.0, -35.0, 149.0, 600, 100, 25, 0, 0, None)
+    assert why_implausible(ok, (0.0, 0.0), (0.0, 0.0, 0.0), 1.0, fs) is None
+    # a NaN position in the local frame is a jump, never "no further than allowed"
+    assert why_implausible(ok, (nan, 0.0), (0.0, 0.0, 0.0), 1.0, fs)[0] is Rejection.JUMP
 
 
 def test_abort_beyond_the_distance_hands_back() -> None:
