@@ -305,6 +305,7 @@ class RunDisturbances:
     gps_e: list
     roll_delay_steps: int
     latency_steps: int
+    gusty: bool  # turbulence or a discrete gust: the state's gust is set every step
 
 
 def gauss_markov_series(a, b, white: list) -> list:
@@ -348,8 +349,9 @@ def run_disturbances(spec: DisturbanceSpec, seed: int, n: int, dt_s: float, tel_
     gps_n = gps_e = [0.0] * n_tel
     if spec.gps_sigma_m > 0.0:
         a, b = gauss_markov_coeffs(spec.gps_sigma_m, spec.gps_tau_s, tel_every * dt_s)
-        w = stream(seed, STREAM_GPS).standard_normal((2, n_tel)).tolist()
+        w = stream(seed, STREAM_GPS).standard_normal((n_tel, 2)).T.tolist()
         gps_n = gauss_markov_series(float(a), float(b), w[0])
         gps_e = gauss_markov_series(float(a), float(b), w[1])
     return RunDisturbances(u, v, gn, ge, roll_err, gps_n, gps_e,
-                           int(round(r.delay_s / dt_s)), int(round(spec.latency_s / dt_s)))
+                           int(round(r.delay_s / dt_s)), int(round(spec.latency_s / dt_s)),
+                           spec.turbulence != "none" or spec.gust_amplitude_m_s > 0.0)

@@ -149,8 +149,8 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
     turb = validate(raw.get("turbulence"), TURBULENCE_SCHEMA, "turbulence.", origin)
     gust = validate(raw.get("gust"), GUST_SCHEMA, "gust.", origin)
     roll = _roll_loop(veh)
-    if turb["intensity"] != "none" and wind["gust_sigma_m_s"] > 0.0:
-        raise InputError(f"{origin}: wind.gust_sigma_m_s and [turbulence] are exclusive")
+    if wind["gust_sigma_m_s"] > 0.0 and (turb["intensity"] != "none" or gust["amplitude_m_s"]):
+        raise InputError(f"{origin}: wind.gust_sigma_m_s excludes [turbulence] and [gust]")
     if "path" not in raw:
         raise InputError(f"{origin}: missing [[path]]")
     mission = build_mission(raw["path"], origin)

@@ -142,7 +142,8 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
         if dist is not None:  # the autopilot applies the command after its delay, plus noise
             while cmds and cmds[0][0] <= k:
                 applied = cmds.popleft()[1]
-            state = _gusted(state, dist, k)
+            if dist.gusty:
+                state = _gusted(state, dist, k)
             controls = controls._replace(bank_cmd_rad=applied + dist.roll_err[k])
         state = step(state, controls, airframe, wind, dt, gusts[k] if gusts else zero2)
     metrics = tracking_metrics(
