@@ -75,6 +75,7 @@ from typing import Any
 import numpy as np
 
 from companion.app.progress import Progress
+from companion.app.randomaxes import RandomAxis, parse_random_axis
 from companion.config.schema import load_toml
 from companion.core.errors import InputError
 from companion.core.laws import LAW_NAMES
@@ -95,7 +96,18 @@ SUMMARY_KEYS = ("max_abs_ys_after_capture_m", "overshoot_m", "settle_time_s",
                 "steady_max_abs_ys_m", "max_abs_ys_m")
 REVERSAL_WINDOW_S = 3.0
 TOP_KEYS = {"name", "description", "duration_s", "settle_band_m", "capture_band_m", "laws",
-            "base", "axes", "family"}
+            "base", "axes", "family", "samples", "seed", "batch_size", "scheduler"}
+# Disturbance axes (any family): axis -> (scenario table, key); absent: the [base] value.
+DIST_AXES: dict[str, tuple[str, str]] = {
+    "turbulence": ("turbulence", "intensity"), "turbulence_scale": ("turbulence", "scale"),
+    "gps_sigma_m": ("noise", "gps_sigma_m"), "gps_tau_s": ("noise", "gps_tau_s"),
+    "latency_s": ("noise", "latency_s"), "airspeed_bias_m_s": ("noise", "airspeed_bias_m_s"),
+    "pos_sigma_m": ("noise", "pos_sigma_m"), "vel_sigma_m_s": ("noise", "vel_sigma_m_s"),
+    "telemetry_hz": ("rates", "telemetry_hz"), "roll_preset": ("vehicle", "roll_preset"),
+    "roll_tau_s": ("vehicle", "roll_tau_s"), "roll_delay_s": ("vehicle", "roll_delay_s"),
+    "roll_rate_limit_deg_s": ("vehicle", "roll_rate_limit_deg_s"),
+    "roll_noise_deg": ("vehicle", "roll_noise_deg"),
+}
 FAMILY_KEYS = {"name", "path", "duration_s", "axes", "description"}
 
 
@@ -117,14 +129,29 @@ class CampaignSpec:
     origin: str = ""
     description: str = ""
     laws: tuple[str, ...] = field(default=LAW_NAMES)
+    samples: int = 1  # draws per grid point of a family with random axes
+    seed: int = 0  # of the random axes and of each draw's run seed
+    batch_size: int = 500  # runs flown at once in one task (fixed: the table never depends
+    # on how many workers fly the tasks)
+    scheduler: str = ""  # a Dask scheduler address, tcp://HOST:PORT ("" local cores)
 
 
 def axis_values(value: Any, where: str, origin: str) -> list[Any]:
-    """The values of one axis: a non-empty list (grid). The one reader of axis values, so a
-    later version can accept a distribution table here."""
+    """The values of one axis: a non-empty list (grid), or a distribution table
+    (companion.app.randomaxes), returned as a one-element list holding its RandomAxis."""
     if isinstance(value, list) and value:
         return list(value)
-    raise InputError(f"{origin}: {where} must be a non-empty list of values")
+    if isinstance(value, dict):
+        return [parse_random_axis(value, where, origin)]
+    raise InputError(f"{origin}: {where} must be a non-empty list of values or a "
+                     "distribution table")
+
+
+def _int(raw: dict[str, Any], key: str, default: int, lo: int, hi: int, origin: str) -> int:
+    v = raw.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise InputError(f"{origin}: {key} must be an integer in [{lo}, {hi}], not {v!r}")
+    return v
 
 
 def _number(raw: dict[str, Any], key: str, default: float, origin: str) -> float:
@@ -163,7 +190,10 @@ def parse_spec(raw: dict[str, Any], origin: str) -> CampaignSpec:
             raw, "settle_band_m", 1.0, origin),
         capture_band_m=_number(raw, "capture_band_m", 2.0, origin), base=base,
         families=families, origin=origin, description=str(raw.get("description", "")),
-        laws=tuple(laws))
+        laws=tuple(laws), samples=_int(raw, "samples", 1, 1, 10_000_000, origin),
+        seed=_int(raw, "seed", 0, 0, 2**32 - 1, origin),
+        batch_size=_int(raw, "batch_size", 500, 1, 100_000, origin),
+        scheduler=str(raw.get("scheduler", "")))
 
 
 def _parse_family(f: Any, i: int, top_axes: dict[str, Any], laws: list[str],
@@ -181,7 +211,7 @@ def _parse_family(f: Any, i: int, top_axes: dict[str, Any], laws: list[str],
     name = f.get("name")
     if not isinstance(name, str) or not name or not all(c.isalnum() or c in "-_" for c in name):
         raise InputError(f"{origin}: {where}.name must be a word (letters, digits, - and _)")
-    allowed = set(GLOBAL_AXES) | set(FAMILY_AXES[kind]) | {"law"}
+    allowed = set(GLOBAL_AXES) | set(FAMILY_AXES[kind]) | {"law", "seed"} | set(DIST_AXES)
     axes: dict[str, list[Any]] = {k: list(v) for k, v in GLOBAL_AXES.items()}
     axes.update({k: list(v) for k, v in FAMILY_AXES[kind].items()})
     axes["law"] = list(laws)
@@ -208,18 +238,29 @@ def expand(spec: CampaignSpec) -> list[dict[str, Any]]:
     Runs identical after normalisation (no wind from two directions) appear once."""
     runs: list[dict[str, Any]] = []
     seen: set[str] = set()
-    for fam in spec.families:
-        keys = sorted(fam.axes)
+    for fi, fam in enumerate(spec.families):
+        rand = {k: v[0] for k, v in fam.axes.items() if isinstance(v[0], RandomAxis)}
+        keys = sorted(k for k in fam.axes if k not in rand)
+        n = spec.samples if rand else 1
+        draws = {k: a.draw(spec.seed, fi, k, n) for k, a in rand.items()}
+        if rand and "seed" not in fam.axes:  # each draw's own random streams
+            draws["seed"] = np.random.default_rng([spec.seed, fi, 0]).integers(
+                0, 2**32 - 1, n).tolist()
         for combo in itertools.product(*(fam.axes[k] for k in keys)):
-            p = dict(zip(keys, combo, strict=True))
-            if not p["wind_m_s"]:
-                p["wind_from_deg"] = 0.0
-            key = json.dumps([fam.name, p], sort_keys=True, default=str)
-            if key in seen:
-                continue
-            seen.add(key)
-            runs.append({"family": fam.name, "path": fam.path, "duration_s": fam.duration_s,
-                         "run": f"{fam.name}-{len(runs):05d}", **p})
+            for j in range(n):
+                p = dict(zip(keys, combo, strict=True))
+                p.update({k: v[j] for k, v in draws.items()})
+                if rand:
+                    p["draw"] = j
+                if not p["wind_m_s"]:
+                    p["wind_from_deg"] = 0.0
+                key = json.dumps([fam.name, p], sort_keys=True, default=str)
+                if key in seen:
+                    continue
+                seen.add(key)
+                runs.append({"family": fam.name, "path": fam.path,
+                             "duration_s": fam.duration_s, "run": f"{fam.name}-{len(runs):05d}",
+                             **p})
     return runs
 
 
@@ -318,6 +359,11 @@ def scenario_raw(run: dict[str, Any], spec: CampaignSpec) -> dict[str, Any]:
                    "from_deg": float(run["wind_from_deg"])}
     raw["start"] = {**raw.get("start", {}), **start}
     raw["path"] = path
+    for axis, (table, key) in DIST_AXES.items():
+        if axis in run:
+            raw[table] = {**raw.get(table, {}), key: run[axis]}
+    if "seed" in run:
+        raw["seed"] = int(run["seed"])
     raw["name"] = run["run"]
     raw["duration_s"] = run["duration_s"]
     raw["metrics"] = {**raw.get("metrics", {}), "settle_band_m": spec.settle_band_m}
@@ -518,19 +564,29 @@ def write_figures(out: Path, rows: list[dict[str, Any]], spec: CampaignSpec) -> 
 
 
 def campaign_command(spec_path: str, out_dir: str, jobs: int | None = None,
-                     plots: bool = True, progress: bool = True) -> list[dict[str, Any]]:
+                     plots: bool = True, progress: bool = True, scheduler: str | None = None,
+                     on_task: Any = None) -> list[dict[str, Any]]:
+    """Fly the campaign (tasks of companion.app.campaign_exec, resumed from out_dir/parts)
+    locally on ``jobs`` processes (default all cores) or on the Dask cluster at
+    ``scheduler`` (default the spec's ``scheduler`` key); write the tables and figures."""
+    from companion.app import campaign_exec as ex
+
     spec = load_spec(spec_path)
     runs = expand(spec)
     if jobs is not None and jobs < 1:
         raise InputError(f"--jobs must be >= 1, not {jobs}")
-    # every run's scenario is built once here so a bad spec fails before any flying
-    for r in runs:
-        parse_scenario(scenario_raw(r, spec), f"{spec.origin} {r['run']}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    rows = fly_all(spec, runs, jobs or os.cpu_count() or 1, progress)
+    rows = ex.fly_tasks(spec, runs, out, jobs or os.cpu_count() or 1,
+                        spec.scheduler if scheduler is None else scheduler, progress, on_task)
     summary = summarise(rows)
     write_tables(out, rows, summary, spec)
+    stats = ex.percentile_summary(rows)
+    (out / "stats.json").write_text(json.dumps(stats, indent=1) + "\n")
+    with (out / "summary.md").open("a") as f:
+        f.write("\n" + ex.stats_markdown(stats))
+    ex.write_parquet(out, rows)
     if plots:
         write_figures(out, rows, spec)
+        ex.write_cdfs(out, rows, spec)
     return summary

@@ -122,11 +122,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = cmd("campaign", "fly a grid of scenario families offline; tables, worst/median, figures",
             "  companion campaign configs/campaigns/outside-the-paper.toml --out out/campaign\n"
-            "  companion campaign configs/campaigns/smoke.toml --out out/smoke --jobs 1")
+            "  companion campaign configs/campaigns/smoke.toml --out out/smoke --jobs 1\n"
+            "  companion campaign configs/campaigns/s3-monte-carlo.toml --out out/mc "
+            "--scheduler tcp://127.0.0.1:8786")
     p.add_argument("spec", help="campaign spec (TOML), format in companion/app/campaign.py")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes (all cores)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="fly the tasks on this Dask cluster (pip install '.[campaign]'); "
+                        "default: the spec's scheduler key, else the local cores")
     return ap
 
 
@@ -163,7 +168,7 @@ def _campaign(args: argparse.Namespace) -> int:
     from companion.app.campaign import campaign_command
 
     summary = campaign_command(args.spec, args.out, jobs=args.jobs, plots=not args.no_plots,
-                               progress=not args.quiet)
+                               progress=not args.quiet, scheduler=args.scheduler)
     if not args.quiet:
         runs = sum(s["runs"] for s in summary)
         print(f"{runs} runs -> {args.out}/runs.csv, {args.out}/summary.md")

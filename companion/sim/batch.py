@@ -174,7 +174,8 @@ class _Draws:
 
 def _old_streams(scs: Sequence[Scenario], n: int, n_tel: int):
     """The simulator's first streams, default_rng(seed): n gust pairs, then telemetry noise."""
-    gust, noise = [], []
+    gust: list[np.random.Generator | None] = []
+    noise: list[np.random.Generator | None] = []
     for s in scs:
         g_on = s.wind.gust_sigma_m_s > 0.0
         n_on = s.pos_sigma_m > 0.0 or s.vel_sigma_m_s > 0.0
@@ -265,7 +266,7 @@ class _Loop:
         self.dist = _Disturbed(scs, dt, tel_every) if any(
             s.disturbances.active for s in scs) else None
         vn, ve, _vd = ground_velocity(self.s, self.p)
-        self.meas = (self.s.north_m, self.s.east_m, vn, ve)
+        self.meas: tuple = (self.s.north_m, self.s.east_m, vn, ve)
         self.bank_cmd = np.zeros(r)
         self.controls = (np.zeros(r), np.zeros(r), self.p.thr_trim.copy())
         self.hold_p = _hold_arrays(self.hold)
