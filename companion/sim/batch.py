@@ -110,12 +110,13 @@ def ground_velocity(s: BState, p: Plant) -> tuple[np.ndarray, np.ndarray, np.nda
 def plant_step(s: BState, bank_c, pitch_c, thr, p: Plant, gust_white) -> BState:
     """companion.sim.dynamics.step on arrays (same operations, same order)."""
     dt = p.dt_s
-    bank_c = np.clip(np.where(np.isfinite(bank_c), bank_c, 0.0), -p.roll_lim, p.roll_lim)
-    pitch_c = np.clip(np.where(np.isfinite(pitch_c), pitch_c, 0.0), -p.pitch_lim, p.pitch_lim)
-    thr = np.clip(np.where(np.isfinite(thr), thr, p.thr_trim), 0.0, 1.0)
+    mn, mx = np.minimum, np.maximum  # (np.clip's wrapper costs more than the two ufuncs)
+    bank_c = mn(mx(np.where(np.isfinite(bank_c), bank_c, 0.0), -p.roll_lim), p.roll_lim)
+    pitch_c = mn(mx(np.where(np.isfinite(pitch_c), pitch_c, 0.0), -p.pitch_lim), p.pitch_lim)
+    thr = mn(mx(np.where(np.isfinite(thr), thr, p.thr_trim), 0.0), 1.0)
     bank0, pitch0, v0 = s.bank_rad, s.pitch_rad, s.airspeed_m_s
     bank = bank_c + (bank0 - bank_c) * p.a_roll
-    bank = np.clip(bank, bank0 - p.roll_rate_step, bank0 + p.roll_rate_step)
+    bank = mn(mx(bank, bank0 - p.roll_rate_step), bank0 + p.roll_rate_step)
     pitch = pitch_c + (pitch0 - pitch_c) * p.a_pitch
     v_air = np.where(v0 > p.v_min, v0, p.v_min)
     turn_rate = GRAVITY_M_S2 * np.tan(0.5 * (bank0 + bank)) / v_air
@@ -147,10 +148,10 @@ def hold_batch(alt, climb, airspeed, target_alt, target_v, bank, g: HoldGains):
     pitch = g.k_alt_rad_m * (target_alt - alt) - g.k_climb_rad_m_s * climb
     c = np.cos(bank)
     pitch = pitch + 0.05 * (1.0 / np.where(c > 0.3, c, 0.3) - 1.0)
-    pitch = np.clip(pitch, -g.pitch_limit_rad, g.pitch_limit_rad)
+    pitch = np.minimum(np.maximum(pitch, -g.pitch_limit_rad), g.pitch_limit_rad)
     thr = g.throttle_trim + g.k_speed_1_m_s * (target_v - airspeed)
     thr = thr + 0.5 * np.sin(pitch)
-    return pitch, np.clip(thr, 0.0, 1.0)
+    return pitch, np.minimum(np.maximum(thr, 0.0), 1.0)
 
 
 class _Draws:

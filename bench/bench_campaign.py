@@ -1,0 +1,79 @@
+"""Benchmark: a 10,000-run Monte Carlo campaign (300 s runs, 100 Hz integration, 50 Hz
+guidance) on all local cores, against the single-process scalar rate in the same run.
+
+    python bench/bench_campaign.py [--repeats 3] [--spec configs/campaigns/s3-monte-carlo.toml]
+                                   [--scalar-runs 40] [--jobs N]
+
+Campaign: wall time of ``companion.app.campaign.campaign_command`` (spec parse, task plan,
+batched flying on every core, tables; no figures), in a fresh output directory each time;
+median and spread of ``--repeats``. Scalar: ``run_scenario`` one run after another in this
+process on the first ``--scalar-runs`` runs of the same spec (a slice of every law), as runs
+per second; the ratio is the scalar time for the whole campaign over the campaign's median.
+The load average is printed before and after: the machine may be shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from companion.app import campaign  # noqa: E402
+from companion.sim.scenario import parse_scenario  # noqa: E402
+from companion.sim.simulate import run_scenario  # noqa: E402
+
+SPEC = ROOT / "configs" / "campaigns" / "s3-monte-carlo.toml"
+
+
+def load() -> str:
+    la = os.getloadavg()
+    return f"load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f} on {os.cpu_count()} cores"
+
+
+def scalar_rate(spec_path: Path, n: int) -> float:
+    spec = campaign.load_spec(spec_path)
+    runs = campaign.expand(spec)
+    step = max(1, len(runs) // n)
+    pick = runs[::step][:n]
+    scs = [parse_scenario(campaign.scenario_raw(r, spec), r["run"]) for r in pick]
+    t0 = time.perf_counter()
+    for sc, r in zip(scs, pick, strict=True):
+        run_scenario(sc, sc.law(r["law"]))
+    return len(pick) / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--spec", default=str(SPEC))
+    ap.add_argument("--scalar-runs", type=int, default=40)
+    ap.add_argument("--jobs", type=int, default=None)
+    a = ap.parse_args()
+    spec = campaign.load_spec(a.spec)
+    n_runs = len(campaign.expand(spec))
+    print(f"spec {a.spec}: {n_runs} runs; before: {load()}")
+    times = []
+    for i in range(a.repeats):
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            campaign.campaign_command(a.spec, d, jobs=a.jobs, plots=False, progress=False)
+            times.append(time.perf_counter() - t0)
+        print(f"campaign {i + 1}/{a.repeats}: {times[-1]:.1f} s ({load()})")
+    med = statistics.median(times)
+    rate = scalar_rate(Path(a.spec), a.scalar_runs)
+    scalar_total = n_runs / rate
+    print(f"campaign: median {med:.1f} s (min {min(times):.1f}, max {max(times):.1f}) for "
+          f"{n_runs} runs = {n_runs / med:.0f} runs/s")
+    print(f"scalar, one process: {rate:.2f} runs/s -> {scalar_total:.0f} s for {n_runs} runs")
+    print(f"ratio (scalar time / campaign median): {scalar_total / med:.1f}x; after: {load()}")
+
+
+if __name__ == "__main__":
+    main()
