@@ -34,7 +34,7 @@ from companion.core.guidance import BankLimits, guidance_update
 from companion.core.hold import HoldGains, altitude_airspeed_hold
 from companion.core.laws import L1Law
 from companion.core.path import Line, Mission, Orbit
-from companion.flight.missions import items_to_mission
+from companion.flight.missions import execution_order, items_to_mission
 from companion.mavlink import wire
 from companion.mavlink.autopilots import (
     ARDUPLANE,
@@ -66,6 +66,7 @@ from companion.sim.dynamics import (
     start_state,
     step,
 )
+from sitl_mock.ground import TKOFF_ALT_M, TKOFF_DIST_M, GroundPhase
 from sitl_mock.params import ParamStore, boot_values
 
 DEFAULT_RATES_HZ = {
@@ -76,7 +77,10 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 4.0,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 2.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
 }
+ARDUPLANE_TAKEOFF = 13  # TAKEOFF mode (ArduPlane/mode.h)
 
 
 # SYS_STATUS as ArduPilot builds it (GCS::update_sensor_status_flags): what the simulated
@@ -124,6 +128,7 @@ class MockConfig:
     mission: tuple[MissionItem, ...] = ()
     signing_key: bytes | None = None  # as ArduPilot with a key: refuse unsigned frames
     signing_unix_time_s: float = 0.0
+    on_ground: bool = False  # start parked at home on the runway: see sitl_mock.ground
 
 
 @dataclass
@@ -184,6 +189,11 @@ class MockAutopilot:
         self._upload: dict[str, Any] | None = None
         self.nav_xtrack_m = 0.0
         self._hold = HoldGains(throttle_trim=cfg.airframe.throttle_trim)
+        self.ground: GroundPhase | None = None
+        if cfg.on_ground:
+            self.ground = GroundPhase(cfg.start_north_m, cfg.start_east_m, cfg.heading_rad,
+                                      cfg.airframe.trim_airspeed_m_s, self.flavour is PX4)
+            self._sync_ground_state(0.0)
 
     # ---- what the parameters set ---------------------------------------------------------
 
@@ -264,7 +274,7 @@ class MockAutopilot:
     def _mode_from_name(self, name: str) -> int:
         if self.flavour is ARDUPLANE:
             table = {"AUTO": ARDUPLANE_AUTO, "LOITER": ARDUPLANE_LOITER, "GUIDED": ARDUPLANE_GUIDED,
-                     "RTL": ARDUPLANE_RTL}
+                     "RTL": ARDUPLANE_RTL, "TAKEOFF": ARDUPLANE_TAKEOFF}
             return table[name]
         table = {"AUTO": px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_MISSION),
                  "LOITER": px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_LOITER),
@@ -277,7 +287,8 @@ class MockAutopilot:
         """What the autopilot's own navigation does in the current mode."""
         if self.flavour is ARDUPLANE:
             return {ARDUPLANE_AUTO: "mission", ARDUPLANE_LOITER: "loiter",
-                    ARDUPLANE_GUIDED: "loiter", ARDUPLANE_RTL: "home"}.get(self.custom_mode,
+                    ARDUPLANE_GUIDED: "loiter", ARDUPLANE_RTL: "home",
+                    ARDUPLANE_TAKEOFF: "loiter"}.get(self.custom_mode,
                                                                           "level")
         main, sub = px4_split(self.custom_mode)
         if main == PX4_MAIN_AUTO:
@@ -482,12 +493,57 @@ class MockAutopilot:
     def advance(self, now_s: float) -> None:
         """Integrate the vehicle up to ``now_s`` and queue the telemetry that fell due."""
         while self.state.t_s + self._dt <= now_s + 1e-9:
+            if self.ground is not None and not self.ground.flying:
+                self._ground_step(self._dt)
+                continue
             if self._k % self._nav_every == 0:
                 self._autopilot_step(self.state.t_s)
             self.state = step(self.state, self._controls, self.cfg.airframe, self.cfg.wind,
                               self._dt, self._gust_draw())
             self._k += 1
         self._emit_telemetry(now_s)
+
+    # ---- the ground phase (sitl_mock.ground) ----------------------------------------------
+
+    def _takeoff_seq(self) -> int | None:
+        """The mission's take-off item, if its first navigation item is one."""
+        nav = execution_order(self.items)
+        return nav[0].seq if nav and nav[0].command == M.MAV_CMD_NAV_TAKEOFF else None
+
+    def _ground_step(self, dt: float) -> None:
+        g = self.ground
+        assert g is not None
+        if self.armed and self.custom_mode == self._mode_from_name("AUTO"):
+            seq = self._takeoff_seq()
+            if seq is not None:
+                g.start(next(it.alt_m for it in self.items if it.seq == seq))
+        elif self.armed and self.flavour is ARDUPLANE and self.custom_mode == ARDUPLANE_TAKEOFF:
+            g.start(TKOFF_ALT_M, TKOFF_DIST_M)
+        g.step(dt, self.armed)
+        self._sync_ground_state(self.state.t_s + dt)
+        if g.flying:  # airborne: the dynamics take over, the navigation goes on from here
+            self.state = start_state(g.north_m, g.east_m, g.height_m, g.heading_rad,
+                                     self.cfg.airframe, self.state.t_s)._replace(
+                                         airspeed_m_s=g.speed_m_s)
+            self.nav_leg = 0
+            self._enter_mode_nav()
+
+    def _sync_ground_state(self, t_s: float) -> None:
+        g = self.ground
+        assert g is not None
+        self.state = VehicleState(t_s, g.north_m, g.east_m, -g.height_m, g.heading_rad, 0.0,
+                                  0.0, g.speed_m_s)
+        self._controls = Controls(0.0, 0.0, 1.0 if g.speed_m_s > 0 and self.armed else 0.0)
+
+    def _velocity_ned(self) -> tuple[float, float, float]:
+        if self.ground is not None and not self.ground.flying:
+            return self.ground.velocity_ned()
+        return ground_velocity(self.state, self.cfg.wind)
+
+    def _landed_state(self) -> int:
+        if self.ground is not None:
+            return self.ground.landed_state()
+        return M.MAV_LANDED_STATE_IN_AIR
 
     def _gust_draw(self) -> tuple[float, float]:
         if self.cfg.wind.gust_sigma_m_s <= 0.0:
@@ -597,7 +653,12 @@ class MockAutopilot:
 
     def _telemetry_message(self, mid: int, now_s: float) -> Any:
         s, cfg = self.state, self.cfg
-        v_n, v_e, v_d = ground_velocity(s, cfg.wind)
+        v_n, v_e, v_d = self._velocity_ned()
+        if mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED,
+                                                        self._landed_state())
+        if mid == M.MAVLINK_MSG_ID_HOME_POSITION:
+            return wire.home_position(cfg.lat_deg, cfg.lon_deg, cfg.home_alt_m)
         if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             n, e = s.north_m, s.east_m
             if cfg.pos_sigma_m > 0 or cfg.vel_sigma_m_s > 0:
@@ -623,6 +684,8 @@ class MockAutopilot:
                                               cfg.alt_m + s.down_m, self.nav_xtrack_m)
         if mid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
             seq = self._mission_seqs[self.nav_leg] if self._mission_seqs else 0
+            if self.ground is not None and not self.ground.flying:
+                seq = self._takeoff_seq() or seq
             return wire.mission_current(seq, len(self.items))
         tn, te = self._nav_target()
         lat, lon, _ = self.frame.to_geodetic(tn, te, 0.0)
