@@ -70,6 +70,7 @@ from sitl_mock.ground import TKOFF_ALT_M, TKOFF_DIST_M, GroundPhase
 from sitl_mock.params import ParamStore, boot_values
 
 DEFAULT_RATES_HZ = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,  # both autopilots take SET_MESSAGE_INTERVAL for it too
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
     M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
     M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
@@ -167,7 +168,6 @@ class MockAutopilot:
         self.intended_mode = self.custom_mode  # PX4: OFFBOARD survives its own failsafe
         self.rates_hz = dict(DEFAULT_RATES_HZ)
         self._next_due: dict[int, float] = {k: 0.0 for k in self.rates_hz}
-        self._next_heartbeat = 0.0
         self._dt = 1.0 / cfg.integration_hz
         self._nav_every = max(1, int(round(cfg.integration_hz / cfg.nav_hz)))
         self._k = 0
@@ -190,6 +190,8 @@ class MockAutopilot:
         self.nav_xtrack_m = 0.0
         self._hold = HoldGains(throttle_trim=cfg.airframe.throttle_trim)
         self.ground: GroundPhase | None = None
+        if not cfg.on_ground:  # HOME_POSITION is streamed by the ground-phase mock only
+            self.rates_hz[M.MAVLINK_MSG_ID_HOME_POSITION] = 0.0
         if cfg.on_ground:
             self.ground = GroundPhase(cfg.start_north_m, cfg.start_east_m, cfg.heading_rad,
                                       cfg.airframe.trim_airspeed_m_s, self.flavour is PX4)
@@ -640,10 +642,6 @@ class MockAutopilot:
         return base
 
     def _emit_telemetry(self, now_s: float) -> None:
-        if now_s >= self._next_heartbeat:
-            self._send(wire.heartbeat(M.MAV_TYPE_FIXED_WING, self.flavour.autopilot_id,
-                                      self._base_mode(), self.custom_mode, M.MAV_STATE_ACTIVE))
-            self._next_heartbeat = now_s + 1.0
         for mid, rate in self.rates_hz.items():
             if rate <= 0.0 or now_s < self._next_due[mid]:
                 continue
@@ -653,6 +651,9 @@ class MockAutopilot:
 
     def _telemetry_message(self, mid: int, now_s: float) -> Any:
         s, cfg = self.state, self.cfg
+        if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return wire.heartbeat(M.MAV_TYPE_FIXED_WING, self.flavour.autopilot_id,
+                                  self._base_mode(), self.custom_mode, M.MAV_STATE_ACTIVE)
         v_n, v_e, v_d = self._velocity_ned()
         if mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED,

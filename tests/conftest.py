@@ -17,6 +17,13 @@ SCENARIOS = ROOT / "configs" / "scenarios"
 SHARED_TLOGS = ROOT.parent / "shared" / "tlogs"
 
 
+@pytest.fixture(autouse=True)
+def _private_state_dir(tmp_path, monkeypatch) -> None:
+    """The companion's state file (the pilot-took-over latch) goes to the test's tmp_path,
+    never to the user's ~/.local/state."""
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "xdg-state"))
+
+
 @pytest.fixture
 def scenario_dir() -> Path:
     return SCENARIOS

@@ -10,7 +10,7 @@ from companion.flight.controller import CompanionConfig
 from companion.mavlink import wire
 from companion.mavlink.session import MavlinkSession, SessionConfig
 from companion.mavlink.wire import M
-from sitl_mock.vehicle import MockConfig
+from sitl_mock.vehicle import MockAutopilot, MockConfig
 
 MISSION = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0))
 ORBIT_MISSION = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 600, 0),
@@ -49,11 +49,14 @@ def test_pilot_mode_change_stops_commanding(flavour) -> None:
     loop = engaged_loop(flavour)
     loop.run(5.0)
     t_change = loop.t
-    loop.mock.set_mode(loop.mock._mode_from_name("LOITER"), loop.t)
-    # the companion learns of it from the next HEARTBEAT; nothing after that
+    pilot_selects(loop, "LOITER")
+    applied = loop.mock.stats.setpoints_applied
+    # the companion learns of it from the next HEARTBEAT; nothing after that (PX4: only the
+    # stream that lets the pilot select OFFBOARD again, which PX4 ignores in LOITER)
     loop.run(3.0)
     late = last_setpoint_after(loop, t_change + 1.0 + 0.02)
-    assert late == []
+    assert late == [] or flavour == "px4"
+    assert loop.mock.stats.setpoints_applied == applied
     assert not loop.core.commanding and "not in guided" in loop.core.stop_reason
     loop.run(10.0)
     assert not loop.mock.in_guided  # and it did not take the vehicle back
@@ -112,15 +115,25 @@ def acks_seen(frames: list[bytes]) -> list[int]:
     return out
 
 
+def pilot_selects(loop: Loop, name: str) -> None:
+    """A GCS (sysid 255) asks the autopilot for a mode, as a pilot would."""
+    gcs = MavlinkSession(SessionConfig(own_sysid=255, own_compid=190))
+    custom = loop.mock._mode_from_name(name)
+    gcs.send(wire.command_long(1, 1, M.MAV_CMD_DO_SET_MODE, 0,
+                               *loop.mock.flavour.set_mode_params(custom)))
+    for f in gcs.outgoing():
+        loop.mock.receive(f, loop.t)
+
+
 def test_px4_refuses_offboard_without_a_stream_then_fails_safe_and_returns() -> None:
-    loop = Loop(MockConfig(flavour="px4", mission=MISSION), CompanionConfig(engage=False))
-    loop.run(2.0)
-    seen: list[bytes] = []
-    loop.to_companion = lambda b: seen.append(b) or True
-    loop.session.command(M.MAV_CMD_DO_SET_MODE, (1.0, 6.0, 0.0), loop.t)
-    loop.run(0.5)
-    assert M.MAV_RESULT_TEMPORARILY_REJECTED in acks_seen(seen)
-    assert not loop.mock.in_guided
+    mock = MockAutopilot(MockConfig(flavour="px4", mission=MISSION))  # nobody streams
+    gcs = MavlinkSession(SessionConfig(own_sysid=255, own_compid=190))
+    mock.advance(2.0)
+    gcs.send(wire.command_long(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1.0, 6.0, 0.0))
+    for f in gcs.outgoing():
+        mock.receive(f, 2.0)
+    assert acks_seen(mock.outgoing()) == [M.MAV_RESULT_TEMPORARILY_REJECTED]
+    assert not mock.in_guided
     # with a stream (engage) it is accepted
     loop2 = engaged_loop("px4")
     loop2.run(2.0)
@@ -214,3 +227,16 @@ def test_a_gcs_uploads_a_new_mission_and_the_companion_reads_it_again() -> None:
     assert acked and len(loop.mock.items) == len(ORBIT_MISSION)
     assert loop.run_until(lambda: loop.core.mission is not first, 10.0)
     assert len(loop.core.mission.mission.segments) == 2
+
+
+def test_px4_with_engage_off_streams_so_the_pilot_can_select_offboard() -> None:
+    # issue 9: "Switching to Offboard is currently not available": nothing streamed before
+    # OFFBOARD (old code: the pilot's request is TEMPORARILY_REJECTED, the companion never flies)
+    loop = Loop(MockConfig(flavour="px4", mission=MISSION, start_east_m=40.0),
+                CompanionConfig(engage=False))
+    loop.run(3.0)
+    assert not loop.mock.in_guided and loop.core.counters.prestream_setpoints > 0
+    pilot_selects(loop, "GUIDED")  # OFFBOARD in the mock's PX4 table
+    assert loop.mock.in_guided
+    assert loop.run_until(lambda: loop.core.commanding, 2.0)
+    assert loop.core.counters.setpoints_outside_guided == 0

@@ -57,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect", metavar="CONN",
                    help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or /dev/ttyX:BAUD")
     p.add_argument("--engage", action="store_true", help="ask for GUIDED / OFFBOARD itself")
+    p.add_argument("--handback", action="store_true",
+                   help="the pilot hands the vehicle back: clear the 'pilot took over' latch "
+                   "an earlier run left (engage.state_file)")
     p.add_argument("--law", choices=LAW_NAMES, help="override the config's law")
     p.add_argument("--mission", metavar="FILE", help="fly this .plan / .waypoints file")
     p.add_argument("--tlog", metavar="PATH",
@@ -184,7 +187,8 @@ def _run(args: argparse.Namespace) -> int:
     cfg = load_run_config(args.config, {
         "connect": args.connect, "engage": args.engage, "law": args.law,
         "mission_file": args.mission, "tlog": args.tlog,
-        "signing_passphrase": args.signing_passphrase, "signing_key_file": args.signing_key})
+        "signing_passphrase": args.signing_passphrase, "signing_key_file": args.signing_key,
+        "handback": args.handback})
     if args.no_tlog:
         from dataclasses import replace
 

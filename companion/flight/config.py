@@ -10,6 +10,10 @@ from companion.core.laws import Law, LqrLaw
 from companion.mavlink.wire import M, MissionItem
 
 DEFAULT_TELEMETRY_HZ = {
+    # HEARTBEAT at 10 Hz: a pilot's mode change is seen within 100 ms, not a second
+    # (ArduPilot and PX4 both take SET_MESSAGE_INTERVAL for it; a refusal is announced)
+    M.MAVLINK_MSG_ID_HEARTBEAT: 10.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 25.0,
     M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
     M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
@@ -41,6 +45,23 @@ class FailsafeConfig:
 
 
 @dataclass(frozen=True)
+class EngageConfig:
+    """When the companion may take the vehicle (:mod:`companion.flight.airborne`).
+
+    min_height_m: height above home, m; min_airspeed_frac: share of the cruise airspeed (a stall
+    margin); climb_done_m_s: in a take-off mode, the climb-out is over below this climb rate;
+    modes: the autopilot modes ``engage = true`` asks for the guided mode from (manual modes
+    and failsafe modes like RTL are never in it by default).
+    """
+
+    min_height_m: float = 30.0
+    min_airspeed_frac: float = 0.75
+    climb_done_m_s: float = 1.0
+    modes: tuple[str, ...] = ("AUTO", "LOITER", "TAKEOFF", "AUTO_MISSION", "AUTO_LOITER",
+                              "AUTO_TAKEOFF")
+
+
+@dataclass(frozen=True)
 class CompanionConfig:
     law: Law = field(default_factory=LqrLaw)
     bank: BankLimits = field(default_factory=BankLimits)
@@ -61,6 +82,10 @@ class CompanionConfig:
     read_autopilot_params: bool = True  # read them at start: companion.flight.autopilot_params
     unset: frozenset[str] = frozenset()  # config values left to the autopilot's parameters
     live_values_hz: float = 5.0  # NAMED_VALUE_FLOAT to the GCS while guiding (0 = none)
+    engage_policy: EngageConfig = field(default_factory=EngageConfig)
+    # a pilot took the vehicle (this or an earlier process, from the shell's state file):
+    # never ask for the guided mode until the pilot hands back
+    pilot_has_control: bool = False
 
 
 @dataclass

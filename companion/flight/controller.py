@@ -18,6 +18,7 @@ from collections.abc import Callable
 from typing import Any
 
 from companion.flight.adoption import ParamsAdoption, ParamsState
+from companion.flight.airborne import AirborneWatch, GroundReason
 from companion.flight.announce import Announcer
 from companion.flight.config import (  # noqa: F401  (re-exported: the flight logic's API)
     DEFAULT_TELEMETRY_HZ,
@@ -99,7 +100,9 @@ class CompanionCore:
         self.announcer = Announcer(session)
         self._notice = self.announcer.say
         self.trace = TraceBuffer(config.trace_capacity)  # one row per fix, for the metrics
-        self.engage = EngagePolicy(config.engage, config.prestream_s)
+        self.engage = EngagePolicy(config.engage, config.prestream_s, config.pilot_has_control)
+        self.airborne = AirborneWatch(config.engage_policy)
+        self.ground_reason: GroundReason | None = None
         self.failsafes = Failsafes(config.failsafe)
         self.fixes = FixTracker(config, self.counters, self._notice)
         self.stream = SetpointStream(session, self.counters, config.setpoint_rate_hz)
@@ -124,10 +127,16 @@ class CompanionCore:
         return self.paths.mission
 
     @property
+    def pilot_has_control(self) -> bool:
+        """A pilot took the vehicle and has not handed it back (the shell persists it)."""
+        return self.engage.pilot_has_control
+
+    @property
     def stop_reason(self) -> str:
         if self.stop_cause is StopReason.PARAMS_REFUSED and self.params.refusal:
             return self.params.refusal
-        return self.stop_cause.describe(self.mode_name) if self.stop_cause else ""
+        detail = self.ground_reason.value if self.ground_reason else ""
+        return self.stop_cause.describe(self.mode_name, detail) if self.stop_cause else ""
 
     @property
     def notices(self) -> list[str]:
@@ -149,6 +158,7 @@ class CompanionCore:
             elif isinstance(ev, ParamsRead):
                 self._on_params(ev, now_s)
             elif isinstance(ev, MissionDownloaded):
+                self.airborne.on_items(ev.items)
                 self.paths.on_downloaded(ev.items)
             elif isinstance(ev, MissionDownloadFailed):
                 self.paths.on_download_failed(ev.reason, now_s)
@@ -200,16 +210,22 @@ class CompanionCore:
         self.armed = ev.heartbeat.armed
         if ev.mode_changed:
             self._notice(f"mode {ev.mode_name}", gcs=False)
+            ours = self.modes.on_mode(ev.heartbeat.custom_mode)
             if not self.guided:
                 self.failsafes.on_left_guided()
-            if was_guided and not self.guided:
-                self.engage.on_left_guided(self._own_stop, self.flavour.needs_prestream)
+            text = self.engage.on_mode_change(self.guided, was_guided, self.commanding,
+                                              self._own_stop, ours, self.flavour.needs_prestream)
+            if text:
+                self._notice(f"{text} ({ev.mode_name})")
 
     def _on_telemetry(self, rec: Any, now_s: float) -> None:
         if isinstance(rec, wire.GlobalPosition):
             self._on_fix(rec, now_s)
         elif isinstance(rec, wire.MissionCurrent):
+            self.airborne.current_seq = rec.seq
             self.paths.on_mission_current(rec, now_s)
+        elif getattr(rec, "landed_state", None) is not None:  # EXTENDED_SYS_STATE
+            self.airborne.on_landed_state(rec.landed_state)
         else:
             self.vehicle.update(rec)
 
@@ -246,25 +262,8 @@ class CompanionCore:
 
     # ---- the decision -------------------------------------------------------------------
 
-    def _why_not(self, now_s: float) -> StopReason | None:
-        """The first reason not to command, in StopReason's order (checked lazily: this runs
-        on every event batch and tick)."""
-        if self.flavour is None or self.params.state is ParamsState.READING:
-            return StopReason.NO_AUTOPILOT if self.flavour is None else StopReason.READING_PARAMS
-        if self.params.refusal is not None:
-            return StopReason.PARAMS_REFUSED
-        if not self.link_up or self.mission is None:
-            return StopReason.LINK_LOST if not self.link_up else StopReason.NO_PATH
-        if not self.fixes.fresh(now_s):
-            return StopReason.NO_POSITION if self.fixes.last_fix_s is None else StopReason.STALE
-        if not (self.armed and self.guided):
-            return StopReason.DISARMED if not self.armed else StopReason.NOT_GUIDED
-        if self.failsafes.aborted or self.result is None:
-            return StopReason.ABORTED if self.failsafes.aborted else StopReason.NO_GUIDANCE
-        return None
-
     def _update_commanding(self, now_s: float) -> None:
-        reason = self._why_not(now_s)
+        reason = why_not(self, now_s)
         if reason is None and not self.commanding:
             self.counters.engagements += 1
             self._own_stop = False
@@ -313,8 +312,10 @@ class CompanionCore:
         resume_ready = ready and not self.failsafes.aborted
         self._do(self.engage.resume_step(now_s, resume_ready, self.guided), now_s)
         if self.flavour is not None:
-            self._do(self.engage.step(now_s, ready, self.guided, self.flavour.needs_prestream),
-                     now_s)
+            airborne = ready and not self._grounded()
+            may_ask = airborne and self.mode_name in self.cfg.engage_policy.modes
+            self._do(self.engage.step(now_s, ready, may_ask, airborne, self.guided,
+                                      self.flavour.needs_prestream), now_s)
 
     def _do(self, step: EngageStep, now_s: float) -> None:
         if step.notice:
@@ -334,8 +335,41 @@ class CompanionCore:
         self.stream.send(sp, self.flavour, now_s, guided=self.guided, prestream=prestream,
                          wings_level=wings_level)
 
+    def _grounded(self) -> bool:
+        """Not (yet) flying its mission; the reason is kept for the status line."""
+        self.ground_reason = ground_reason(self)
+        return self.ground_reason is not None
+
     def status_line(self, now_s: float) -> str:
         return status_line(self, now_s)
+
+
+def ground_reason(core: CompanionCore) -> GroundReason | None:
+    v = core.vehicle
+    return core.airborne.why_not(v.rel_alt_m, v.airspeed_m_s, v.climb_m_s,
+                                 core.cfg.cruise_airspeed_m_s, core.mode_name)
+
+
+def why_not(c: CompanionCore, now_s: float) -> StopReason | None:
+    """The first reason not to command, in StopReason's order (lazily: this runs on every
+    event batch and tick)."""
+    if c.flavour is None or c.params.state is ParamsState.READING:
+        return StopReason.NO_AUTOPILOT if c.flavour is None else StopReason.READING_PARAMS
+    if c.params.refusal is not None:
+        return StopReason.PARAMS_REFUSED
+    if not c.link_up or c.mission is None:
+        return StopReason.LINK_LOST if not c.link_up else StopReason.NO_PATH
+    if not c.fixes.fresh(now_s):
+        return StopReason.NO_POSITION if c.fixes.last_fix_s is None else StopReason.STALE
+    if not c.armed:
+        return StopReason.DISARMED
+    if c.airborne.on_ground() or (not c.commanding and c._grounded()):
+        return StopReason.NOT_AIRBORNE  # never on the ground: to start, airborne
+    if not c.guided:
+        return StopReason.NOT_GUIDED
+    if c.failsafes.aborted or c.result is None:
+        return StopReason.ABORTED if c.failsafes.aborted else StopReason.NO_GUIDANCE
+    return None
 
 
 def status_line(core: CompanionCore, now_s: float) -> str:

@@ -1,9 +1,20 @@
 """The engage policy: when the companion asks for the guided mode itself (``engage = true``),
-and PX4's return to OFFBOARD after the companion's own stop.
+who has the vehicle, and PX4's return to OFFBOARD after the companion's own stop.
 
-PX4 accepts OFFBOARD only while a setpoint stream is already running (``prestream_s`` before
-the request), so for it the policy streams first. It never takes the vehicle back from a pilot
-who left the guided mode. The policy decides; the core sends (:class:`EngageStep`).
+- It asks only when the aircraft is airborne and past its take-off
+  (:mod:`companion.flight.airborne`), in a mode the config allows, with no other controller
+  commanding the autopilot.
+- A mode change that is neither ours nor the autopilot's own failsafe after our stop, while we
+  command, asked or were handed the vehicle, is the pilot taking over: ``pilot_has_control``
+  latches, nothing is asked for again until the pilot hands back by selecting the guided mode.
+  The shell keeps the latch in a state file, so that a restarted process does not take the
+  vehicle either.
+- PX4 accepts OFFBOARD only while a setpoint stream is already running (``prestream_s`` before
+  the request), so for it the policy streams first; with ``engage = false`` it streams ready
+  setpoints while airborne, so that a pilot can select OFFBOARD at all ("Switching to Offboard
+  is currently not available" otherwise).
+
+The policy decides; the core sends (:class:`EngageStep`).
 """
 
 from __future__ import annotations
@@ -32,8 +43,10 @@ NOTHING = EngageStep()
 
 
 class EngagePolicy:
-    def __init__(self, engage: bool, prestream_s: float) -> None:
-        self.state = EngageState.IDLE if engage else EngageState.OFF
+    def __init__(self, engage: bool, prestream_s: float, pilot_has_control: bool = False) -> None:
+        self.enabled = engage
+        self.pilot_has_control = pilot_has_control
+        self.state = EngageState.IDLE if engage and not pilot_has_control else EngageState.OFF
         self.prestream_s = prestream_s
         self._t0 = 0.0
         self.resume_pending = False
@@ -57,14 +70,34 @@ class EngagePolicy:
         if self.state is EngageState.ASKED:
             self.state = EngageState.IDLE
 
-    def on_left_guided(self, own_stop: bool, needs_prestream: bool) -> None:
-        """The vehicle left the guided mode."""
-        if own_stop and needs_prestream:
+    def on_mode_change(self, guided: bool, was_guided: bool, was_commanding: bool,
+                       own_stop: bool, ours: bool, needs_prestream: bool) -> str | None:
+        """The autopilot's mode changed (ours: to the mode we last asked for). Returns the
+        operator's line when the pilot took the vehicle or handed it back."""
+        if guided:
+            if self.pilot_has_control and not ours:
+                self.pilot_has_control = False
+                return "the pilot handed the vehicle back"
+            return None
+        if was_guided and own_stop and needs_prestream:
             # PX4's offboard-loss failsafe after our own stop: OFFBOARD stays its intended
             # mode and it returns by itself once the stream resumes
             self.resume_pending = True
-        elif self.state is EngageState.DONE:
-            self.state = EngageState.OFF  # the pilot took it: do not take it back
+            return None
+        trying = self.state in (EngageState.PRESTREAM, EngageState.ASKED, EngageState.ACCEPTED,
+                                EngageState.DONE)
+        if ours:  # our own abort or stale failsafe: handed back for good (this process)
+            if was_guided:
+                self.state = EngageState.OFF
+            return None
+        if not (was_commanding or was_guided or trying):
+            return None
+        self.state = EngageState.OFF
+        self.resume_pending = False
+        if self.pilot_has_control:
+            return None
+        self.pilot_has_control = True
+        return "pilot took over: not engaging again until handed back"
 
     def on_commanding(self) -> None:
         self.resume_pending = False
@@ -93,15 +126,22 @@ class EngagePolicy:
                                      "the pilot")
         return EngageStep(stream=True, notice=notice)
 
-    def step(self, now_s: float, ready: bool, guided: bool,
+    def step(self, now_s: float, ready: bool, may_ask: bool, airborne: bool, guided: bool,
              needs_prestream: bool) -> EngageStep:
-        """ready: link up, armed, a path, fresh telemetry and guidance."""
+        """ready: link up, armed, a path, fresh telemetry and guidance; airborne: flying and
+        past the take-off; may_ask: that, in an allowed mode, no other controller."""
         st = self.state
         if st in (EngageState.OFF, EngageState.DONE) or guided:
             if guided and st is not EngageState.OFF:
                 self.state = EngageState.DONE
-            return NOTHING
-        if not ready or now_s < self._t0:
+            # PX4 with engage = false, or after a takeover: ready setpoints, so that the pilot
+            # can select OFFBOARD (PX4 ignores them in any other mode)
+            offer = ((not self.enabled or self.pilot_has_control) and needs_prestream and ready
+                     and airborne and not guided)
+            return EngageStep(stream=True) if offer else NOTHING
+        if not (ready and may_ask) or now_s < self._t0:
+            if st is EngageState.PRESTREAM:
+                self.state = EngageState.IDLE  # start the pre-stream over when allowed again
             return NOTHING
         notice = None
         if st is EngageState.IDLE:

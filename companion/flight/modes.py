@@ -1,4 +1,7 @@
-"""Mode requests to the autopilot (DO_SET_MODE through the session, which retries them)."""
+"""Mode requests to the autopilot (DO_SET_MODE through the session, which retries them).
+
+A pending request ends the moment the mode changes to anything else: otherwise a retry of a
+request whose ack was lost would take the vehicle back from a pilot who just changed mode."""
 
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ class ModeRequests:
         self.session = session
         self.notify = notify
         self.flavour: Flavour | None = None
+        self.requested: int | None = None  # the custom mode last asked for, until seen
 
     def ask(self, name: str, now_s: float) -> None:
         """Ask for a fallback mode by name (LOITER, RTL, AUTO; "none": nothing)."""
@@ -25,8 +29,20 @@ class ModeRequests:
         assert self.flavour is not None
         self._ask(self.flavour.guided_custom_mode, now_s, gcs=False)
 
+    def on_mode(self, custom_mode: int) -> bool:
+        """The autopilot's mode changed to ``custom_mode``; True if it is the one we asked
+        for. Any pending request ends here either way."""
+        ours = self.requested is not None and custom_mode == self.requested
+        if self.session.cancel_command(M.MAV_CMD_DO_SET_MODE) and not ours:
+            assert self.flavour is not None
+            self.notify(f"cancelled the pending mode request: the mode changed to "
+                        f"{self.flavour.mode_name(custom_mode)}", gcs=False)
+        self.requested = None
+        return ours
+
     def _ask(self, custom_mode: int, now_s: float, gcs: bool) -> None:
         assert self.flavour is not None
+        self.requested = custom_mode
         self.notify(f"asking for {self.flavour.mode_name(custom_mode)}", gcs=gcs)
         self.session.command(M.MAV_CMD_DO_SET_MODE, self.flavour.set_mode_params(custom_mode),
                              now_s)

@@ -28,14 +28,15 @@ class StopReason(Enum):
     NO_POSITION = "no position yet"
     STALE = "telemetry stale"
     DISARMED = "disarmed"
+    NOT_AIRBORNE = "not airborne"  # the detail: companion.flight.airborne.GroundReason
     NOT_GUIDED = "not in guided mode"
     ABORTED = "aborted (cross-track beyond the abort distance)"
     NO_GUIDANCE = "no guidance yet"
 
-    def describe(self, mode_name: str) -> str:
+    def describe(self, mode_name: str, detail: str = "") -> str:
         if self is StopReason.NOT_GUIDED:
             return f"{self.value} ({mode_name})"
-        return self.value
+        return f"{self.value}: {detail}" if detail else self.value
 
 
 class StaleAction(Enum):

@@ -378,6 +378,11 @@ class MavlinkSession:
         if waiting:
             self.command(command, waiting.pop(0), now_s)
 
+    def cancel_command(self, command: int) -> bool:
+        """Stop retrying ``command`` (e.g. a DO_SET_MODE the flight logic no longer wants);
+        True if one was pending. No event: the caller knows."""
+        return self._commands.pop(command, None) is not None
+
     def set_message_interval(self, msg_id: int, rate_hz: float, now_s: float) -> None:
         interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
         self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval_us), now_s,

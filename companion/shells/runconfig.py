@@ -45,6 +45,7 @@ from companion.config.settings import (
     check_mission_flyable,
 )
 from companion.core.errors import InputError
+from companion.flight.config import EngageConfig
 from companion.flight.controller import CompanionConfig, FailsafeConfig
 from companion.flight.missions import read_mission_file
 from companion.mavlink.session import SessionConfig
@@ -77,6 +78,15 @@ TELEMETRY_SCHEMA: Schema = {
     "vfr_hud_hz": Field("float", 4.0, 0.0, 50.0),
     "mission_current_hz": Field("float", 1.0, 0.0, 10.0),
     "nav_controller_hz": Field("float", 0.0, 0.0, 50.0),
+    "heartbeat_hz": Field("float", 10.0, 0.0, 50.0),
+    "extended_sys_state_hz": Field("float", 1.0, 0.0, 10.0),
+}
+ENGAGE_SCHEMA: Schema = {
+    "min_height_m": Field("float", 30.0, 0.0, 10000.0),
+    "min_airspeed_frac": Field("float", 0.75, 0.0, 2.0),
+    "climb_done_m_s": Field("float", 1.0, 0.1, 20.0),
+    "modes": Field("str", ",".join(EngageConfig().modes)),
+    "state_file": Field("str", ""),
 }
 MISSION_SCHEMA: Schema = {
     "source": Field("str", "autopilot", choices=("autopilot", "file", "config")),
@@ -104,7 +114,7 @@ LOG_SCHEMA: Schema = {
     "record": Field("bool", True),
 }
 SECTIONS = {"connection", "companion", "telemetry", "mission", "path", "guidance", "lqr", "l1",
-            "linear", "log", "failsafe", "signing"}
+            "linear", "log", "failsafe", "signing", "engage"}
 
 
 @dataclass(frozen=True)
@@ -116,6 +126,8 @@ class RunConfig:
     record: bool
     origin: str = "defaults"
     raw: dict[str, Any] = field(default_factory=dict)
+    state_file: str = ""  # the pilot-took-over latch; "": companion.shells.takeover's default
+    handback: bool = False  # clear the latch at start (companion run --handback)
 
 
 def _unset(raw: dict[str, Any]) -> frozenset[str]:
@@ -179,6 +191,14 @@ def parse_run_config(raw: dict[str, Any], origin: str, ov: dict[str, Any]) -> Ru
     }
     if tel["nav_controller_hz"] > 0:
         rates[M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT] = tel["nav_controller_hz"]
+    if tel["heartbeat_hz"] > 0:  # a pilot's mode change seen within 1/heartbeat_hz
+        rates[M.MAVLINK_MSG_ID_HEARTBEAT] = tel["heartbeat_hz"]
+    if tel["extended_sys_state_hz"] > 0:  # the landed state
+        rates[M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE] = tel["extended_sys_state_hz"]
+    eng = validate(raw.get("engage"), ENGAGE_SCHEMA, "engage.", origin)
+    modes = tuple(m.strip().upper() for m in eng["modes"].split(",") if m.strip())
+    policy = EngageConfig(eng["min_height_m"], eng["min_airspeed_frac"], eng["climb_done_m_s"],
+                          modes)
     items: tuple[Any, ...] = ()
     local_mission = None
     path_origin = None
@@ -216,7 +236,7 @@ def parse_run_config(raw: dict[str, Any], origin: str, ov: dict[str, Any]) -> Ru
         cruise_alt_m=None if comp["cruise_alt_m"] < 0 else comp["cruise_alt_m"],
         failsafe=FailsafeConfig(**fs),
         read_autopilot_params=comp["read_autopilot_params"], live_values_hz=comp["live_values_hz"],
-        unset=_unset(raw),
+        unset=_unset(raw), engage_policy=policy,
     )
     if local_mission is not None:
         check_mission_flyable(local_mission, comp["cruise_airspeed_m_s"], bank.limit_rad, origin)
@@ -224,4 +244,5 @@ def parse_run_config(raw: dict[str, Any], origin: str, ov: dict[str, Any]) -> Ru
                             target_sysid=con["target_sysid"], target_compid=con["target_compid"],
                             link_timeout_s=comp["link_timeout_s"], signing_key=key,
                             require_signing=sig["require"], signing_unix_time_s=time.time())
-    return RunConfig(endpoint, session, companion, log["tlog"], log["record"], origin, raw)
+    return RunConfig(endpoint, session, companion, log["tlog"], log["record"], origin, raw,
+                     state_file=eng["state_file"], handback=bool(ov.get("handback")))

@@ -20,6 +20,7 @@ from companion.mavlink.session import MavlinkSession
 from companion.mavlink.tlog import TlogWriter, default_tlog_dir, default_tlog_path
 from companion.shells.clock import ScaledClock
 from companion.shells.runconfig import RunConfig
+from companion.shells.takeover import PilotLatch
 from companion.shells.transport import make_link
 
 log = logging.getLogger("companion.run")
@@ -98,7 +99,8 @@ async def run_companion(
     directory, :func:`companion.mavlink.tlog.default_tlog_dir`)."""
     clock = ScaledClock(speedup)
     session = MavlinkSession(cfg.session)
-    core = CompanionCore(cfg.companion, session)
+    latch = PilotLatch(cfg)
+    core = CompanionCore(latch.companion_config(), session)
     stop = stop or asyncio.Event()
     tlog: TlogWriter | None = None
     if cfg.record:
@@ -107,6 +109,8 @@ async def run_companion(
         tlog = TlogWriter(path)
         session.record_raw = True
     status = StatusLine(sys.stderr, not quiet)
+    for text in latch.take_notices():
+        status.say(f"companion: {text}")
     if tlog is not None:
         status.say(f"companion: recording {tlog.path}"
                    + (f" ({path} already exists: never overwritten)" if tlog.renamed else ""))
@@ -126,6 +130,7 @@ async def run_companion(
                 tlog.write(t, pkt)
             session.rx_raw.clear()
         core.handle(events, now)
+        latch.keep(core.pilot_has_control)
         flush()
 
     link = make_link(cfg.endpoint, on_data)
@@ -145,6 +150,9 @@ async def run_companion(
             now = clock.now()
             core.handle(session.poll(now), now)
             core.tick(now)
+            latch.keep(core.pilot_has_control)
+            for text in latch.take_notices():
+                status.say(f"[{now:8.2f} s] {text}")
             flush()
             for n in core.take_notices():
                 log.info(n)
