@@ -260,6 +260,25 @@ class MockAutopilot:
             self._apply_params(name)
         self._send(self.params.param_value_message(name))
 
+    def _on_ftp(self, msg: Any) -> None:
+        """MAVLink FTP is not modelled: every request is answered NAK UnknownCommand (the
+        reply the protocol defines), so a GCS that tries FTP first (MAVProxy's param fetch)
+        falls back to the parameter protocol at once instead of timing out."""
+        req = bytes(msg.payload)
+        if len(req) < 12:
+            return
+        seq = int.from_bytes(req[0:2], "little")
+        payload = bytearray(251)
+        payload[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        payload[2] = req[2]  # session
+        payload[3] = 129  # NAK
+        payload[4] = 1  # size: the error code
+        payload[5] = req[3]  # the opcode refused
+        payload[12] = 7  # UnknownCommand
+        self._send(M.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(),
+                                                            msg.get_srcComponent(),
+                                                            list(payload)))
+
     def _apply_params(self, name: str) -> None:
         if name in ("WP_LOITER_RAD", "NAV_LOITER_RAD") and self._loiter is not None:
             o = self._loiter
@@ -383,6 +402,8 @@ class MockAutopilot:
             self._on_upload_item(msg)
         elif mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             self._on_param(msg, now_s)
+        elif mtype == "FILE_TRANSFER_PROTOCOL":
+            self._on_ftp(msg)
 
     def _on_attitude_target(self, msg: Any, now_s: float) -> None:
         self.stats.setpoints_received += 1
