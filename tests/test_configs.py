@@ -34,3 +34,16 @@ def test_shipped_configs_load(name) -> None:
                          ids=lambda p: p.name)
 def test_scenarios_load(path) -> None:
     assert load_scenario(path).paper in ("S1", "S2", "S3")
+
+
+def test_formats_doc_lists_every_scenario_key() -> None:
+    """docs/formats.md has a table row for every key a scenario file may hold."""
+    from companion.sim import scenario as sc
+
+    doc = (ROOT / "docs" / "formats.md").read_text()
+    schemas = [sc.TOP_SCHEMA, sc.RATES_SCHEMA, sc.VEHICLE_SCHEMA, sc.WIND_SCHEMA,
+               sc.NOISE_SCHEMA, sc.TURBULENCE_SCHEMA, sc.GUST_SCHEMA, sc.START_SCHEMA,
+               sc.METRICS_SCHEMA, config.GUIDANCE_SCHEMA, config.LQR_SCHEMA, config.L1_SCHEMA,
+               config.LINEAR_SCHEMA, config.LINE_SCHEMA, config.ORBIT_SCHEMA]
+    missing = [k for s in schemas for k in s if f"| `{k}` |" not in doc]
+    assert not missing

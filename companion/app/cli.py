@@ -44,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = cmd("simulate", "fly one scenario offline in simulated time",
             "  companion simulate configs/scenarios/s3_wind.toml --out out/s3\n"
             "  companion simulate configs/scenarios/s1_db4.toml --law l1 --out out/s1_l1")
-    p.add_argument("scenario", help="scenario file (TOML)")
+    p.add_argument("scenario", help="scenario file (TOML; every key in docs/formats.md, "
+                   "examples in configs/scenarios/)")
     p.add_argument("--law", choices=LAW_NAMES, help="override the scenario's law")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -53,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
             "  companion run --connect udpin:127.0.0.1:14550\n"
             "  companion run --config configs/arduplane.toml --connect tcp:127.0.0.1:5760\n"
             "  companion run --config configs/px4.toml --engage")
-    p.add_argument("--config", metavar="FILE", help="companion config (TOML)")
+    p.add_argument("--config", metavar="FILE",
+                   help="companion config (TOML; every key in configs/companion.toml)")
     p.add_argument("--connect", metavar="CONN",
                    help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or /dev/ttyX:BAUD")
     p.add_argument("--engage", action="store_true", help="ask for GUIDED / OFFBOARD itself")
@@ -105,12 +107,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
 
-    p = cmd("replay", "replay a recorded flight (.tlog) through the guidance code, offline",
+    p = cmd("replay", "replay a recorded flight (.tlog, DataFlash .bin, ULog .ulg) through the "
+            "guidance code, offline",
             "  companion replay ../shared/tlogs/plane_sitl_cuav_mission_2018-08-05.tlog "
             "--out out/cuav\n"
             "  companion replay out/demo/flight.tlog --out out/demo_replay --law lqr --law l1\n"
             "  companion replay flight.tlog --out out/r --mission mission.plan --sysid 1")
-    p.add_argument("log", help="the .tlog file")
+    p.add_argument("log", help="the log: a tlog, an ArduPilot DataFlash .bin or a PX4 ULog "
+                   ".ulg (told apart by content; .ulg needs pip install '.[ulog]')")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--mission", metavar="FILE", help="the path when the log holds no mission")
     p.add_argument("--law", action="append", choices=LAW_NAMES,
@@ -151,10 +155,13 @@ def _simulate(args: argparse.Namespace) -> int:
 
     m = simulate_command(args.scenario, args.law, args.out, plots=not args.no_plots)
     if not args.quiet:
+        settle = m["settle_time_s"]
         print(f"{m['scenario']} [{m['law']}]: max |ys| {m['max_abs_ys_m']:.2f} m, settle "
-              f"{m['settle_time_s'] if m['settle_time_s'] is not None else 'never'} s, steady "
-              f"max {m['steady_max_abs_ys_m']:.3f} m, overshoot {m['overshoot_m']:.2f} m "
-              f"-> {args.out}")
+              f"{'never' if settle is None else f'{settle:.1f} s'}, steady max "
+              f"{m['steady_max_abs_ys_m']:.2f} m, overshoot {m['overshoot_m']:.2f} m")
+        files = ["metrics.json", "trace.csv"] + ([] if args.no_plots else
+                                                 ["track.png", "ys.png", "bank.png"])
+        print(f"wrote {len(files)} files in {args.out}/: {', '.join(files)}")
     return 0
 
 
@@ -229,12 +236,31 @@ def _replay(args: argparse.Namespace) -> int:
     write_outputs(Path(args.out), res, args.log, plots=not args.no_plots, worker=worker)
     m = res.metrics
     if not args.quiet:
-        med = m["xtrack_median_abs_diff_m"]
-        print(f"{args.log}: {m['messages']} messages, {m['bad_frames']} bad frames, "
-              f"{m['duration_s']:.0f} s, modes {m['mode_time_s']}, path from {m['path_source']}"
-              + (f", |ys - autopilot| median {med:.3f} m" if med is not None else "")
-              + f" -> {args.out}")
+        for line in replay_summary(args.log, args.out, m, plots=not args.no_plots):
+            print(line)
     return 0
+
+
+def replay_summary(log: str, out: str, m: dict, plots: bool) -> list[str]:
+    """What replay tells the user: the log, what was in it, the agreement with the
+    autopilot's own cross-track, and every file written (lines within 100 columns)."""
+    modes = ", ".join(f"{k} {v:.0f} s" for k, v in m["mode_time_s"].items())
+    lines = [f"{log} ({m.get('log_format', 'tlog')}):",
+             f"  {m['messages']} messages, {m['bad_frames']} bad frames, "
+             f"{m['duration_s']:.0f} s; modes: {modes}",
+             f"  path from the {m['path_source']} ({m['mission_items']} items); "
+             f"{m['fixes']} fixes, {m['compared_fixes']} compared with the autopilot's own"]
+    off = m.get("xtrack_off_path") or {}
+    if m["xtrack_median_abs_diff_m"] is not None:
+        lines.append(f"  |ys - autopilot| median {m['xtrack_median_abs_diff_m']:.2f} m, "
+                     f"95th percentile {m['xtrack_p95_abs_diff_m']:.2f} m")
+        if off.get("median_abs_diff_m") is not None:
+            lines.append(f"  where the autopilot is >= 1 m off its path ({off['fixes']} fixes):"
+                         f" median {off['median_abs_diff_m']:.2f} m, 95th percentile "
+                         f"{off['p95_abs_diff_m']:.2f} m")
+    files = ["metrics.json", "replay.csv"] + (m["plots"] if plots else [])
+    lines.append(f"wrote {len(files)} files in {out}/: {', '.join(files)}")
+    return lines
 
 
 def _demo(args: argparse.Namespace) -> int:

@@ -89,42 +89,59 @@ def flight_metrics(core: CompanionCore, law_name: str) -> dict[str, Any]:
 
 
 def _metrics(t: np.ndarray, ys: np.ndarray, bank: np.ndarray) -> dict[str, Any]:
-    return tracking_metrics(t, ys, bank, 1.0, float(t[0] + 0.5 * (t[-1] - t[0])))
+    """Times from the start of the stretch measured (the segment's, or the commanding's):
+    settle_time_s is how long after that start ys entered the 1 m band for good."""
+    rel = t - t[0]
+    return tracking_metrics(rel, ys, bank, 1.0, float(0.5 * rel[-1]))
 
 
-def write_plots(out: Path, core: CompanionCore) -> None:
+def write_plots(out: Path, core: CompanionCore) -> list[str]:
     try:
         from companion.app import plots
     except ImportError:
         print("companion: plots skipped: matplotlib is not installed "
               "(python3 -m pip install -e '.[plots]')", file=sys.stderr)
-        return
+        return []
 
     c = core.trace.columns()
     if not len(core.trace) or core.mission is None:
-        return
+        return []
     t = c["t_s"]
     plots.ground_track(out / "track.png", core.mission.mission,
-                       [("companion (lqr)", c["north_m"], c["east_m"])],
+                       [(f"companion ({core.cfg.law.name})", c["north_m"], c["east_m"])],
                        "demo: ground track over the real UDP loop, 5 m/s wind")
     plots.time_series(out / "ys.png", [("ys", t, c["ys_m"])],
                       "ys (m, + right)", "demo: cross-track error", band=1.0)
     plots.time_series(out / "bank.png", [
         ("bank command", t, np.degrees(c["bank_cmd_rad"])),
         ("bank", t, np.degrees(c["bank_rad"]))], "bank (deg)", "demo: bank")
+    return ["track.png", "ys.png", "bank.png"]
+
+
+# the summary's columns: metric key, header, decimals (metres to the centimetre, seconds
+# and degrees to a tenth); 14 + 7 x 12 = 98 columns
+SUMMARY_COLUMNS = (("max_abs_ys_m", "max|ys| m", 2), ("settle_time_s", "settle s", 1),
+                   ("steady_max_abs_ys_m", "steady m", 2), ("steady_mean_ys_m", "mean m", 2),
+                   ("steady_rms_ys_m", "rms m", 2), ("overshoot_m", "overshoot m", 2),
+                   ("max_abs_bank_deg", "bank deg", 1))
 
 
 def summary_table(m: dict[str, Any]) -> str:
-    def f(v: Any) -> str:
-        return "never" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
+    """The demo's summary, within 100 columns: max|ys| over the stretch; settle, from the
+    stretch's start until ys stays within 1 m (``never``: it did not); steady, mean and rms:
+    max |ys|, mean ys and rms ys over the stretch's last half; overshoot: the largest
+    excursion past the path on the far side; bank: max |bank| flown."""
+    def f(v: Any, dec: int) -> str:
+        return "never" if v is None else (f"{v:.{dec}f}" if isinstance(v, float) else str(v))
 
-    keys = ("max_abs_ys_m", "settle_time_s", "steady_max_abs_ys_m", "steady_mean_ys_m",
-            "steady_rms_ys_m", "overshoot_m", "max_abs_bank_deg")
-    lines = [f"{'':>14}" + "".join(f"{k:>22}" for k in keys)]
-    lines.append(f"{'whole flight':>14}" + "".join(f"{f(m.get(k)):>22}" for k in keys))
+    def row(label: str, d: dict[str, Any]) -> str:
+        return f"{label:>14}" + "".join(f"{f(d.get(k), dec):>12}" for k, _, dec in
+                                        SUMMARY_COLUMNS)
+
+    lines = [f"{'':>14}" + "".join(f"{h:>12}" for _, h, _ in SUMMARY_COLUMNS)]
+    lines.append(row("whole flight", m))
     for seg in m.get("segments", []):
-        lines.append(f"{'segment ' + str(seg['leg']):>14}"
-                     + "".join(f"{f(seg.get(k)):>22}" for k in keys))
+        lines.append(row(f"segment {seg['leg']}", seg))
     lines.append(f"setpoint rate {m['setpoint_rate_hz']:.1f} Hz, setpoints outside guided "
                  f"{m['setpoints_outside_guided']}")
     return "\n".join(lines)
@@ -208,16 +225,18 @@ async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
     metrics["autopilot_found"] = outcome.core.flavour is not None
     metrics["resources"] = resource_summary(outcome.resources, min(600.0, 0.25 * duration_s))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    write_plots(out, outcome.core)
+    written = ["metrics.json", "flight.tlog", "mission.waypoints", *write_plots(out, outcome.core)]
     if not quiet:
         print(summary_table(metrics))
         r = metrics["resources"]
-        print(f"resources: RSS {r['start']['rss_mb']:.1f} MB at start, "
+        print(f"memory: {r['start']['rss_mb']:.1f} MB at start, "
               f"{r['after_warmup']['rss_mb']:.1f} MB after {r['warmup_s']:.0f} s warm-up, "
               f"{r['end']['rss_mb']:.1f} MB at the end ({r['rss_growth_after_warmup_mb']:+.2f} "
-              f"MB); tasks {r['after_warmup']['tasks']:.0f} -> {r['end']['tasks']:.0f}; "
+              "MB)")
+        print(f"tasks {r['after_warmup']['tasks']:.0f} -> {r['end']['tasks']:.0f}, "
               f"open files {r['after_warmup']['fds']:.0f} -> {r['end']['fds']:.0f}")
-        print(f"-> {out}/metrics.json, {out}/flight.tlog, {out}/track.png")
+        print(f"wrote {len(written)} files in {out}/:")
+        print("  " + ", ".join(written))
     return metrics
 
 
