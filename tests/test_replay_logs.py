@@ -107,3 +107,34 @@ def test_damaged_logs_are_one_line_and_exit_2(tmp_path, capsys, src, cut) -> Non
         assert main(["replay", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith(f"companion: error: {p}:")
+
+
+@need_logs
+def test_report_real_autopilot_numbers_are_the_logs_own(tmp_path) -> None:
+    """reproduce-paper's "Against a real autopilot" figures for ArduPlane: recomputed here
+    from the raw NTUN.XT records between the "Mission: 4" and "Mission: 5" announcements
+    (0.5 s after the first), in our sign (+ right: -XT on a leg)."""
+    from pymavlink import DFReader
+
+    from companion.app.realref import TASKS, real_autopilot_section, task_metrics
+    from companion.core.metrics import tracking_metrics
+
+    r = DFReader.DFReader_binary(str(BIN))
+    xt, starts = [], {}
+    while (m := r.recv_match(type=["NTUN", "MSG"])) is not None:
+        if m.get_type() == "MSG" and m.Message.startswith("Mission: "):
+            starts[int(m.Message.split()[1])] = m.TimeUS * 1e-6
+        elif m.get_type() == "NTUN":
+            xt.append((m.TimeUS * 1e-6, -m.XT))
+    t = np.array([a for a, _ in xt])
+    y = np.array([b for _, b in xt])
+    sel = (t >= starts[4] + 0.5) & (t < starts[5])
+    want = tracking_metrics(t[sel] - t[sel][0], y[sel], np.zeros(sel.sum()), 1.0,
+                            0.5 * (t[sel][-1] - t[sel][0]))
+    got = task_metrics(LOGS, TASKS[0])
+    assert got is not None
+    assert got["overshoot_m"] == pytest.approx(want["overshoot_m"], abs=0.05)
+    assert got["settle_time_s"] == pytest.approx(want["settle_time_s"], abs=0.1)
+    assert got["steady_max_abs_ys_m"] == pytest.approx(want["steady_max_abs_ys_m"], abs=0.05)
+    text = real_autopilot_section(LOGS)
+    assert f"overshoot {want['overshoot_m']:.2f} m" in text

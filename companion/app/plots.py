@@ -3,8 +3,10 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -45,9 +47,59 @@ def path_polyline(mission: Mission) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+# series that may lie on top of one another stay visible: each next one thinner and in
+# another dash pattern, so the ones beneath show through
+STYLES = (("-", 2.4), ("--", 1.8), ("-.", 1.4), (":", 1.2), ("-", 0.8))
+
+
+def _style(k: int) -> dict[str, Any]:
+    ls, lw = STYLES[k % len(STYLES)]
+    return {"ls": ls, "lw": lw}
+
+
 def _draw_path(ax: Axes, mission: Mission) -> None:
+    # wide and light beneath the tracks: the path reads as a corridor, the track as a line
     for i, (e, n) in enumerate(path_polyline(mission)):
-        ax.plot(e, n, "k--", lw=1.0, label="path" if i == 0 else None)
+        ax.plot(e, n, "-", color="0.6", lw=4.0, alpha=0.5, zorder=1,
+                label="path" if i == 0 else None)
+
+
+def _distance_to_path(mission: Mission, n: float, e: float) -> float:
+    best = math.inf
+    for pe, pn in path_polyline(mission):
+        for k in range(len(pe) - 1):
+            ax_, ay, bx, by = pe[k], pn[k], pe[k + 1], pn[k + 1]
+            dx, dy = bx - ax_, by - ay
+            len2 = dx * dx + dy * dy
+            u = 0.0 if len2 == 0 else min(1.0, max(0.0, ((e - ax_) * dx + (n - ay) * dy) / len2))
+            best = min(best, math.hypot(e - ax_ - u * dx, n - ay - u * dy))
+    return best
+
+
+def _zoom_inset(ax: Axes, mission: Mission,
+                tracks: Sequence[tuple[str, np.ndarray, np.ndarray]], colors: list[Any]) -> None:
+    """Where the approach (the track's start, d0 from the path) is under a twentieth of the
+    figure's extent, an inset 8 d0 (at least 200 m) across around the start shows it."""
+    n0, e0 = float(tracks[0][1][0]), float(tracks[0][2][0])
+    if not (math.isfinite(n0) and math.isfinite(e0)):
+        return
+    d0 = _distance_to_path(mission, n0, e0)
+    xl, yl = ax.get_xlim(), ax.get_ylim()
+    extent = max(xl[1] - xl[0], yl[1] - yl[0])
+    half = max(4.0 * d0, 100.0)
+    if not math.isfinite(d0) or extent < 10.0 * half:
+        return
+    ins = ax.inset_axes((0.58, 0.06, 0.38, 0.38))
+    _draw_path(ins, mission)
+    for k, (_, n, e) in enumerate(tracks):
+        n, e = _thin(n, e)
+        ins.plot(e, n, color=colors[k], zorder=2, **_style(k))
+    ins.set_xlim(e0 - half, e0 + half)
+    ins.set_ylim(n0 - half, n0 + half)
+    ins.set_aspect("equal", adjustable="box")
+    ins.tick_params(labelsize=6)
+    ins.set_title(f"start, {2 * half:.0f} m across", fontsize=7)
+    ax.indicate_inset_zoom(ins, edgecolor="0.3")
 
 
 def ground_track(
@@ -57,10 +109,12 @@ def ground_track(
     """tracks: (label, north_m, east_m)."""
     fig, ax = _figure(7, 6)
     _draw_path(ax, mission)
-    for label, n, e in tracks:
+    colors: list[Any] = []
+    for k, (label, n, e) in enumerate(tracks):
         n, e = _thin(n, e)
-        ax.plot(e, n, lw=1.2, label=label)
-        ax.plot(e[:1], n[:1], "o", ms=4, color=ax.lines[-1].get_color())
+        (line,) = ax.plot(e, n, label=label, zorder=2, **_style(k))
+        colors.append(line.get_color())
+        ax.plot(e[:1], n[:1], "o", ms=4, color=colors[-1], zorder=3)
     if zoom_to_tracks and tracks:
         alln = np.concatenate([t[1] for t in tracks])
         alle = np.concatenate([t[2] for t in tracks])
@@ -73,7 +127,10 @@ def ground_track(
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")  # "best" scans every point: slow
-    fig.subplots_adjust(left=0.1, right=0.97, top=0.92, bottom=0.12)
+    if tracks and not zoom_to_tracks:
+        _zoom_inset(ax, mission, tracks, colors)
+    # room on the left for tick labels of 5 digits and the axis label
+    fig.subplots_adjust(left=0.15, right=0.97, top=0.92, bottom=0.1)
     # light zlib compression: a quarter of the drawing time, for files about 1.5x larger
     fig.savefig(path, dpi=100, pil_kwargs={"compress_level": 1})
 
@@ -84,9 +141,9 @@ def time_series(
 ) -> None:
     """series: (label, t_s, values)."""
     fig, ax = _figure(8, 4)
-    for label, t, y in series:
+    for k, (label, t, y) in enumerate(series):
         t, y = _thin(t, y)
-        ax.plot(t, y, lw=1.1, label=label)
+        ax.plot(t, y, label=label, **_style(k))
     if band is not None:
         ax.axhspan(-band, band, color="g", alpha=0.08, label=f"+/-{band:g} m")
     if ylim:
@@ -96,7 +153,7 @@ def time_series(
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")  # "best" scans every point: slow
-    fig.subplots_adjust(left=0.1, right=0.97, top=0.92, bottom=0.12)
+    fig.subplots_adjust(left=0.11, right=0.97, top=0.92, bottom=0.12)
     # light zlib compression: a quarter of the drawing time, for files about 1.5x larger
     fig.savefig(path, dpi=100, pil_kwargs={"compress_level": 1})
 

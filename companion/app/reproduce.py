@@ -65,6 +65,16 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _fmt_col(key: str, v: Any) -> str:
+    """One decimal count per column: metres to the centimetre, seconds and degrees to a
+    tenth; ``never`` for a settle that did not happen."""
+    if v is None:
+        return "never"
+    if isinstance(v, float):
+        return f"{v:.2f}" if key.endswith("_m") else f"{v:.1f}"
+    return str(v)
+
+
 def _pick(results: list[SimResult], name: str, law: str) -> SimResult | None:
     for r in results:
         if r.scenario.name == name and r.law_name == law:
@@ -167,13 +177,15 @@ def _discussion(results: list[SimResult]) -> str:
         f"({m('s1_db4', 'lqr', 'settle_time_s'):.1f} s against "
         f"{m('s1_db4', 'l1', 'settle_time_s'):.1f} s for l1 and "
         f"{_fmt(m('s1_db4', 'linear', 'settle_time_s'))} s for linear), as the paper says.",
-        "- **Against a real autopilot.** ArduPlane's own L1, flown in ArduPilot's SITL on the "
-        "same tasks at 23.5 m/s, overshoots a 50 m line offset by 3.7-4.4 m, settles within "
-        "1 m after 16 s, and holds the 600 m orbit in a 5 m/s wind with a +1.9 m bias. Our "
-        "simulated L1 is better than that because our vehicle is ideal (no navigation lag, no "
-        "roll-controller error); treat the L1 rows as a lower bound on what the real one does.",
+        real_autopilot_section(),
     ]
     return "\n".join(lines) + "\n"
+
+
+def real_autopilot_section() -> str:
+    from companion.app.realref import real_autopilot_section as section
+
+    return section()
 
 
 def write_report(out: Path, results: list[SimResult], figs: list[tuple[str, str]]) -> None:
@@ -182,7 +194,7 @@ def write_report(out: Path, results: list[SimResult], figs: list[tuple[str, str]
     for r in results:
         rows.append("| " + " | ".join(
             [r.scenario.paper, r.scenario.name, f"`{r.law_name}`"]
-            + [_fmt(r.metrics[k]) for k in TABLE_KEYS]) + " |")
+            + [_fmt_col(k, r.metrics[k]) for k in TABLE_KEYS]) + " |")
     text = [
         "# The seed paper reproduced",
         "",
@@ -191,8 +203,14 @@ def write_report(out: Path, results: list[SimResult], figs: list[tuple[str, str]
         "feed-forward, bounded intercept), `lqr-paper` (the paper's formulas as printed, "
         "**slips included on purpose**), `linear` (PD on ys and V_ys) and `l1` (ArduPilot's "
         "form). ys is positive right of the path; on these counter-clockwise circles that is "
-        "outside (the paper's y = d - R). Steady values are over the last half of each run; "
-        "settle is within 1 m.",
+        "outside (the paper's y = d - R).",
+        "",
+        "Metrics (companion/core/metrics.py): **max |ys|** over the run; **settle**: the time "
+        "from the run's start after which |ys| stays within 1 m to the end (`never`: it does "
+        "not); **steady max / mean / rms**: max |ys|, mean ys and rms ys over the steady "
+        "window, the last half of the run; **overshoot**: the largest excursion past the path "
+        "to the side opposite the initial error, after first crossing it; **max |bank|**: the "
+        "largest bank flown. Metres to the centimetre and seconds to a tenth in the table.",
         "",
         *rows,
         "",
