@@ -166,11 +166,18 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    import time
+    from pathlib import Path
+
     from companion.app.reproduce import reproduce_command
 
+    t0 = time.time() - 1.0
     recs = reproduce_command(args.out, args.scenarios, progress=not args.quiet)
     if not args.quiet:
-        print(f"{len(recs)} runs -> {args.out}/report.md, {args.out}/results.json")
+        # the figures this run wrote (an old run's in the same directory are left out)
+        figs = sorted(p.name for p in Path(args.out).glob("*.png") if p.stat().st_mtime >= t0)
+        print(f"{len(recs)} runs; wrote {2 + len(figs)} files in {args.out}/:")
+        print("  " + ", ".join(["report.md", "results.json", *figs]))
     return 0
 
 
