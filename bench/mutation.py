@@ -1,0 +1,225 @@
+"""Mutation testing, module group by module group, each against its own tests only.
+
+    python3 bench/mutation.py                 # every group
+    python3 bench/mutation.py core session    # some groups
+    python3 bench/mutation.py --list          # the groups, their modules and tests
+    python3 bench/mutation.py --named         # issue 10's eight hand-made mutants
+
+mutmut (configured in pyproject.toml, [tool.mutmut]) copies the tree to a scratch directory
+per group (``$MUTATION_DIR``, default /tmp/guidance-mutation/GROUP, kept between runs so
+mutmut's cache re-tests only what changed), sets ``only_mutate`` and the test selection for
+that group, and runs at ``nice -n 15`` with one worker (``--children`` to change): the
+machine is shared. mutmut runs, for each mutant, only the selected tests that reach the
+mutated function.
+
+Score: killed (a test failed, or the mutant timed out) over all mutants, and over all but the
+survivors shown equivalent in bench/mutation-equivalent.md (one ``name`` a line in its table,
+with the reason). A survivor that is not listed there is a missing test. The summary goes to
+stdout and, as JSON, to ``out/mutation/summary.json`` (under the repository, not committed).
+Exit 1 when any group is under the 90% target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TARGET = 0.90
+
+# group: (modules mutated, the tests that exercise them)
+GROUPS: dict[str, tuple[list[str], list[str]]] = {
+    "core": (["companion/core/laws.py", "companion/core/guidance.py", "companion/core/path.py"],
+             ["tests/test_laws.py", "tests/test_path.py", "tests/test_laws_oracle.py",
+              "tests/test_core_edges.py"]),
+    "session": (["companion/mavlink/session.py"],
+                ["tests/test_link.py", "tests/test_session_gaps.py", "tests/test_params.py"]),
+    "missions": (["companion/flight/missions.py"],
+                 ["tests/test_missions.py", "tests/test_mission_files_mavwp.py",
+                  "tests/test_missions_gaps.py"]),
+    "flight": ([f"companion/flight/{m}.py" for m in (
+        "controller", "engage", "failsafes", "plausibility", "shaping", "pathkeeper",
+        "tracking", "modes", "feasibility")],
+        ["tests/test_loop.py", "tests/test_safety.py", "tests/test_flight_gaps.py"]),
+}
+
+# The eight hand-made mutants of issue 10 that the suite once let through: (file, original
+# text, mutated text, the tests that must now fail on it). --named applies each by hand.
+NAMED: list[tuple[str, str, str, str]] = [
+    ("companion/core/laws.py",
+     "direction = 1.0 if err.curvature_1_m > 0.0 else -1.0", "direction = -1.0",
+     "tests/test_laws_oracle.py"),  # L1 loiter forced counter-clockwise
+    ("companion/flight/missions.py",
+     "MAX_JUMP_UNROLL if repeat < 0 else repeat", "repeat",
+     "tests/test_missions_gaps.py"),  # an infinite DO_JUMP not unrolled
+    ("companion/flight/missions.py", "clockwise=r >= 0", "clockwise=r > 0",
+     "tests/test_missions_gaps.py"),  # radius-0 loiters made counter-clockwise
+    ("companion/core/laws.py", "* c if c > 0.0 else 0.0", "* c",
+     "tests/test_laws_oracle.py"),  # the feed-forward's cos(e) gate removed
+    ("companion/flight/plausibility.py",
+     "        if reanchor:\n            self.last_ne_t = None",
+     "        if reanchor:\n            pass", "tests/test_flight_gaps.py"),  # no re-anchor
+    ("companion/flight/failsafes.py", "return now_s < self.wings_level_until_s",
+     "return self.wings_level_until_s > -math.inf",
+     "tests/test_flight_gaps.py"),  # wings level never expiring
+    ("companion/mavlink/session.py", "            if md.expected >= 0:\n                return",
+     "            if False:\n                return",
+     "tests/test_session_gaps.py"),  # a duplicate MISSION_COUNT restarts the download
+    ("companion/mavlink/session.py", "min(p.msg.confirmation + 1, 255)",
+     "p.msg.confirmation", "tests/test_session_gaps.py"),  # confirmation not incremented
+]
+
+
+def run_named(base: Path) -> int:
+    """Apply each NAMED mutant to a scratch copy and run its tests: each must fail."""
+    work = base / "named"
+    work.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "PYTHONPATH": str(work), "HYPOTHESIS_PROFILE": "ci"}
+    sync_tree(work)
+    for tests in sorted({t for *_, t in NAMED}):  # each must pass on the real code first
+        r = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p",
+                            "no:cacheprovider", tests], cwd=work, env=env, capture_output=True,
+                           text=True, check=False)
+        if r.returncode != 0:
+            print(f"{tests} fails without any mutant:\n{r.stdout[-2000:]}")
+            return 1
+    survivors = 0
+    for rel, old, new, tests in NAMED:
+        src = (ROOT / rel).read_text()
+        if src.count(old) != 1:
+            print(f"NOT FOUND {rel}: {old!r} (the code changed: update NAMED)")
+            survivors += 1
+            continue
+        (work / rel).write_text(src.replace(old, new))
+        r = subprocess.run(["nice", "-n", "15", sys.executable, "-m", "pytest", "-x", "-q",
+                            "-p", "no:cacheprovider", tests], cwd=work, env=env,
+                           capture_output=True, text=True, check=False)
+        (work / rel).write_text(src)
+        killed = r.returncode != 0
+        survivors += not killed
+        print(f"{'killed  ' if killed else 'SURVIVED'} {rel}: {old!r} -> {new!r} ({tests})")
+    return 1 if survivors else 0
+
+
+_STATUS = re.compile(r"^\s*(\S+__mutmut_\d+): (.+)$")
+KILLED = {"killed", "timeout"}
+
+
+def equivalents() -> dict[str, str]:
+    """name -> reason, from the table in bench/mutation-equivalent.md."""
+    out = {}
+    path = ROOT / "bench" / "mutation-equivalent.md"
+    for line in path.read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) >= 2 and "__mutmut_" in cells[0]:
+            out[cells[0].strip("`")] = cells[-1]
+    return out
+
+
+def sync_tree(dst: Path) -> None:
+    """Copy the tracked and new (not ignored) files of the work tree into dst."""
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT,
+                           check=True, capture_output=True, text=True).stdout.split()
+    for rel in files:
+        src = ROOT / rel
+        if not src.is_file() or rel.startswith(("mutants/", "out/")):
+            continue
+        target = dst / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if not target.exists() or target.read_bytes() != src.read_bytes():
+            shutil.copy2(src, target)
+
+
+def configure(dst: Path, modules: list[str], tests: list[str]) -> None:
+    """pyproject.toml's [tool.mutmut], with this group's modules and tests."""
+    text = (ROOT / "pyproject.toml").read_text()
+    cfg = tomllib.loads(text)["tool"]["mutmut"]
+    present = [t for t in tests if (ROOT / t).exists()]
+    cfg["only_mutate"] = modules
+    cfg["pytest_add_cli_args_test_selection"] = present
+    head = text.split("[tool.mutmut]")[0]
+    body = "".join(f"{k} = {json.dumps(v)}\n" for k, v in cfg.items())
+    (dst / "pyproject.toml").write_text(head + "[tool.mutmut]\n" + body)
+
+
+def run_group(name: str, children: int, base: Path) -> dict[str, str]:
+    modules, tests = GROUPS[name]
+    work = base / name
+    work.mkdir(parents=True, exist_ok=True)
+    sync_tree(work)
+    configure(work, modules, tests)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["HYPOTHESIS_PROFILE"] = "ci"
+    with open(work / "mutmut-run.log", "w") as log:
+        subprocess.run(["nice", "-n", "15", sys.executable, "-m", "mutmut", "run",
+                        "--max-children", str(children)], cwd=work, env=env, stdout=log,
+                       stderr=subprocess.STDOUT, check=False)
+    res = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"],
+                         cwd=work, env=env, capture_output=True, text=True, check=False)
+    out = {}
+    for line in res.stdout.splitlines():
+        m = _STATUS.match(line)
+        if m:
+            out[m.group(1)] = m.group(2).strip()
+    return out
+
+
+def summarise(name: str, status: dict[str, str], equiv: dict[str, str]) -> dict[str, object]:
+    total = len(status)
+    killed = sum(1 for s in status.values() if s in KILLED)
+    survivors = sorted(k for k, s in status.items() if s not in KILLED)
+    listed = [k for k in survivors if k in equiv]
+    missing = [k for k in survivors if k not in equiv]
+    denom = total - len(listed)
+    return {"group": name, "mutants": total, "killed": killed,
+            "equivalent": len(listed), "score": killed / total if total else 0.0,
+            "score_without_equivalent": killed / denom if denom else 0.0,
+            "unexplained_survivors": {k: status[k] for k in missing}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("groups", nargs="*", default=[], help=f"of {', '.join(GROUPS)}")
+    ap.add_argument("--children", type=int, default=1)
+    ap.add_argument("--list", action="store_true")
+    ap.add_argument("--named", action="store_true",
+                    help="apply issue 10's eight hand-made mutants, each must be killed")
+    args = ap.parse_args(argv)
+    if args.list:
+        for g, (mods, tests) in GROUPS.items():
+            print(f"{g}: {' '.join(mods)}\n    tests: {' '.join(tests)}")
+        return 0
+    unknown = [g for g in args.groups if g not in GROUPS]
+    if unknown:
+        ap.error(f"unknown group(s) {unknown}: choose from {list(GROUPS)}")
+    base = Path(os.environ.get("MUTATION_DIR", "/tmp/guidance-mutation"))
+    if args.named:
+        return run_named(base)
+    equiv = equivalents()
+    results = []
+    for g in args.groups or list(GROUPS):
+        s = summarise(g, run_group(g, args.children, base), equiv)
+        results.append(s)
+        print(f"{g:9s} {s['killed']}/{s['mutants']} killed ({100 * s['score']:.1f}%), "
+              f"{s['equivalent']} equivalent: {100 * s['score_without_equivalent']:.1f}% "
+              f"of the rest; unexplained survivors: {len(s['unexplained_survivors'])}")
+        for k, v in s["unexplained_survivors"].items():
+            print(f"    {k}: {v}")
+    total = sum(int(s["mutants"]) for s in results)
+    killed = sum(int(s["killed"]) for s in results)
+    print(f"all      {killed}/{total} killed ({100 * killed / max(total, 1):.1f}%)")
+    out = ROOT / "out" / "mutation"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(results, indent=2) + "\n")
+    return 0 if all(float(s["score"]) >= TARGET for s in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
