@@ -92,7 +92,9 @@ def test_one_corrupt_record_time_moves_nothing(jump_log, tmp_path, which, bit) -
         clean.metrics["mode_time_s"]["AUTO"], abs=1.0)
 
 
-@pytest.mark.parametrize("start", [0, 1000, -12])
+# (after the last record that carries a boot time, only the 9 neighbours vote: a run there is
+# caught up to 4 long, so the last run here ends well before the log does)
+@pytest.mark.parametrize("start", [0, 1000, -60])
 def test_a_run_of_corrupt_times_is_caught_by_the_boot_clock(jump_log, tmp_path, start) -> None:
     n = len(record_starts(jump_log))
     first = start % n

@@ -18,7 +18,8 @@ outlier is flagged), or when, on a message that carries the sender's ``time_boot
 from that boot time differs by more than ``MAX_BOOT_DEVIATION_US`` from the running median of the
 same sender's 201 nearest offsets (constant but for link delays, and steps at a reboot, which the
 median keeps), or when it lies outside the boot-derived times of the nearest boot-timed records
-on either side.
+on either side (after the last one, or before the first, only the 9 neighbours vote: a run of
+up to 4 corrupt records there is caught).
 A repaired record takes its boot time plus that offset where it has one, else the time
 interpolated between the nearest good records. A small step back (records reordered by the GCS)
 is then held at the last time. Both are counted (``Scan.timestamp_repairs``,
