@@ -201,3 +201,25 @@ def test_fixes_without_a_3d_fix_or_at_0_0_are_left_out(tmp_path) -> None:
     span = math.hypot(np.ptp(r.rows["north_m"]), np.ptp(r.rows["east_m"]))
     assert span == pytest.approx(20.0 * (19.8 - 2.0), abs=1.0)
     assert T0_S > 0
+
+
+def test_a_clean_log_at_a_sitl_speed_up_with_a_sparse_start_needs_no_repair(jump_log,
+                                                                            tmp_path) -> None:
+    # recorded at 10x: record times advance a tenth as fast as the vehicle's boot clock, and
+    # a GCS's 1 Hz heartbeats come first, seconds before the vehicle is heard (as the demo's
+    # own log does)
+    data = jump_log.read_bytes()
+    starts = record_starts(jump_log) + [len(data)]
+    (t0,) = struct.unpack(">Q", data[:8])
+    gcs = mav.MAVLink(None, 255, 190)
+    hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3)
+    out = b"".join(struct.pack(">Q", t0 - (6 - k) * 1_000_000) + hb.pack(gcs) for k in range(6))
+    for a, b in zip(starts, starts[1:], strict=False):
+        (t,) = struct.unpack(">Q", data[a:a + 8])
+        out += struct.pack(">Q", t0 + (t - t0) // 10) + data[a + 8:b]
+    p = tmp_path / "fast.tlog"
+    p.write_bytes(out)
+    s = scan_tlog(p)
+    assert (s.timestamp_repairs, s.timestamp_back_steps) == (0, 0)
+    _, _, t_first, t_last, _ = pymavlink_read(p)
+    assert (s.t_us[-1] - s.t_us[0]) * 1e-6 == pytest.approx(t_last - t_first, abs=1e-3)

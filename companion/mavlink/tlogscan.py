@@ -11,15 +11,18 @@ broken (a record that does not start with a MAVLink magic byte), the file is rea
 pymavlink's own reader instead, so the counts stay identical; that path is slower.
 
 Timestamps (the 8 bytes before each frame are outside its CRC, so a flipped bit there goes
-unnoticed by the frame check): a record time is repaired when it is before 2000 or more than 30
-days from the log's median, when it sits more than ``MAX_TIME_DEVIATION_US`` away from the median
-of its 9 nearest records (a monotonic log, gaps included, is its own running median, so only an
-outlier is flagged), or when, on a message that carries the sender's ``time_boot_ms``, its offset
-from that boot time differs by more than ``MAX_BOOT_DEVIATION_US`` from the running median of the
-same sender's 201 nearest offsets (constant but for link delays, and steps at a reboot, which the
-median keeps), or when it lies outside the boot-derived times of the nearest boot-timed records
-on either side (after the last one, or before the first, only the 9 neighbours vote: a run of
-up to 4 corrupt records there is caught).
+unnoticed by the frame check). A record time is repaired when
+- it is before 2000, or more than 30 days from the log's median;
+- it is more than ``MAX_TIME_DEVIATION_US`` from the median of its 9 nearest records (a
+  monotonic log, gaps included, is its own running median, so only an outlier is flagged); the
+  first and last records are judged by their gap to the next one kept;
+- on a message carrying the sender's ``time_boot_ms``, its offset from that boot time is more
+  than ``MAX_BOOT_DEVIATION_US`` from the running median of the same sender's 201 nearest
+  offsets (constant but for link delays, ramps at a SITL speed-up and steps at a reboot, which
+  the median keeps);
+- it lies outside the boot-derived times of the nearest boot-timed records on either side
+  (after the last one, or before the first, only the 9 neighbours vote: a run of up to 4
+  corrupt records there is caught).
 A repaired record takes its boot time plus that offset where it has one, else the time
 interpolated between the nearest good records. A small step back (records reordered by the GCS)
 is then held at the last time. Both are counted (``Scan.timestamp_repairs``,
@@ -213,20 +216,43 @@ def _boot_ms(a: np.ndarray, off: np.ndarray, ln: np.ndarray, mid: np.ndarray) ->
     return out
 
 
-def _running_median(x: np.ndarray, window: int = _MEDIAN_WINDOW) -> np.ndarray:
-    """The median of each element's ``window`` neighbourhood (odd; edges mirrored, so a
-    corrupt first record is outvoted too). Away from the edges a monotonic series is its own
-    running median, steps included."""
+def _running_median(x: np.ndarray, window: int = _MEDIAN_WINDOW,
+                    mirror: bool = False) -> np.ndarray:
+    """The median of each element's ``window`` neighbourhood (odd). The edges are padded with
+    the end values, so a monotonic series, steps and ramps included, is its own running median
+    right to its ends (:func:`_edge_outliers` judges the end records themselves); or, with
+    ``mirror``, mirrored about the series' median slope, so a steady ramp (a sender's boot-time
+    offsets in a log recorded at a SITL speed-up) stays its own median and a corrupt run at an
+    end is outvoted by its mirror image."""
     h = window // 2
     if x.size <= 2:
         return x.astype(np.float64)
-    padded = np.pad(x.astype(np.float64), h, mode="reflect")
+    k = np.arange(x.size, dtype=np.float64)
+    slope = float(np.median(np.diff(x))) if mirror else 0.0
+    padded = np.pad(x.astype(np.float64) - slope * k, h, mode="reflect" if mirror else "edge")
     out = np.empty(x.size)
     step = max(1, 2_000_000 // window)  # bounded memory: 16 MB of windows at a time
     for lo in range(0, x.size, step):
         win = np.lib.stride_tricks.sliding_window_view(padded[lo: lo + step + 2 * h], window)
         out[lo: lo + win.shape[0]] = np.median(win, axis=1)
-    return out
+    return out + slope * k
+
+
+def _edge_outliers(t: np.ndarray) -> np.ndarray:
+    """The first and the last record, which no median outvotes: corrupt when out of order with
+    the next one in by more than MAX_TIME_DEVIATION_US, or when the gap to it is more than
+    that and ten times the typical interval of the records beyond (a sparse start, such as a
+    GCS's 1 Hz heartbeats before the vehicle appears, keeps its gaps)."""
+    bad = np.zeros(t.size, dtype=bool)
+    if t.size < 3:
+        return bad
+    for end, nxt, beyond in ((0, 1, t[1:_MEDIAN_WINDOW + 1]),
+                             (t.size - 1, t.size - 2, t[-_MEDIAN_WINDOW - 1:-1])):
+        gap = (t[nxt] - t[end]) * (1 if end == 0 else -1)  # > 0 when in order
+        typical = float(np.median(np.abs(np.diff(beyond)))) if beyond.size > 1 else 0.0
+        bad[end] = gap < -MAX_TIME_DEVIATION_US or gap > max(MAX_TIME_DEVIATION_US,
+                                                              10.0 * typical)
+    return bad
 
 
 def _boot_outliers(t: np.ndarray, boot_ms: np.ndarray, source: np.ndarray,
@@ -239,7 +265,7 @@ def _boot_outliers(t: np.ndarray, boot_ms: np.ndarray, source: np.ndarray,
     for src in np.unique(source[carries]).tolist():
         idx = np.nonzero(carries & (source == src))[0]
         offset = t[idx] - boot_ms[idx] * 1000.0
-        med = _running_median(offset, _OFFSET_WINDOW)
+        med = _running_median(offset, _OFFSET_WINDOW, mirror=True)
         bad[idx] = np.abs(offset - med) > MAX_BOOT_DEVIATION_US
         est[idx] = boot_ms[idx] * 1000.0 + med
     return bad, est
@@ -283,6 +309,8 @@ def repair_times(t: np.ndarray, boot_ms: np.ndarray | None = None,
     local = np.full(t.size, np.nan)
     local[ok] = _running_median(t1[ok])
     by_neighbours = np.abs(t1 - local) > MAX_TIME_DEVIATION_US
+    rest = np.nonzero(~coarse & ~by_neighbours)[0]  # the ends, against the records kept
+    by_neighbours[rest] |= _edge_outliers(t1[rest])
     bad = coarse | by_boot | by_neighbours
     out = tf.copy()
     n_fixed = int(np.count_nonzero(bad))
