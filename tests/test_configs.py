@@ -5,19 +5,14 @@ import tomllib
 import pytest
 from conftest import ROOT
 
+from companion.config import run_schema
 from companion.config import settings as config
-from companion.shells import runconfig
 from companion.shells.runconfig import load_run_config
 from companion.sim.scenario import load_scenario
 
 DOC = tomllib.loads((ROOT / "configs" / "companion.toml").read_text())
-SECTIONS = {
-    "connection": runconfig.CONNECTION_SCHEMA, "companion": runconfig.COMPANION_SCHEMA,
-    "telemetry": runconfig.TELEMETRY_SCHEMA, "mission": runconfig.MISSION_SCHEMA,
-    "failsafe": runconfig.FAILSAFE_SCHEMA, "signing": runconfig.SIGNING_SCHEMA,
-    "log": runconfig.LOG_SCHEMA, "guidance": config.GUIDANCE_SCHEMA, "lqr": config.LQR_SCHEMA,
-    "l1": config.L1_SCHEMA, "linear": config.LINEAR_SCHEMA,
-}
+SECTIONS = {**run_schema.SCHEMAS, "lqr": config.LQR_SCHEMA, "l1": config.L1_SCHEMA,
+            "linear": config.LINEAR_SCHEMA}
 
 
 @pytest.mark.parametrize("section", sorted(SECTIONS))

@@ -5,6 +5,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from companion.config.run_schema import (
+    COMPANION_SCHEMA,
+    ENGAGE_SCHEMA,
+    FAILSAFE_SCHEMA,
+    TELEMETRY_SCHEMA,
+    default,
+)
 from companion.core.guidance import BankLimits
 from companion.core.laws import Law, LqrLaw
 from companion.mavlink.wire import M, MissionItem
@@ -12,12 +19,12 @@ from companion.mavlink.wire import M, MissionItem
 DEFAULT_TELEMETRY_HZ = {
     # HEARTBEAT at 10 Hz: a pilot's mode change is seen within 100 ms, not a second
     # (ArduPilot and PX4 both take SET_MESSAGE_INTERVAL for it; a refusal is announced)
-    M.MAVLINK_MSG_ID_HEARTBEAT: 10.0,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 25.0,
-    M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
-    M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
-    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_HEARTBEAT: default(TELEMETRY_SCHEMA, "heartbeat_hz"),
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: default(TELEMETRY_SCHEMA, "extended_sys_state_hz"),
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: default(TELEMETRY_SCHEMA, "position_hz"),
+    M.MAVLINK_MSG_ID_ATTITUDE: default(TELEMETRY_SCHEMA, "attitude_hz"),
+    M.MAVLINK_MSG_ID_VFR_HUD: default(TELEMETRY_SCHEMA, "vfr_hud_hz"),
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: default(TELEMETRY_SCHEMA, "mission_current_hz"),
 }
 
 
@@ -35,13 +42,13 @@ class FailsafeConfig:
       than the speed limit explains plus max_jump_m, is implausible: ignored and counted.
     """
 
-    stale_action: str = "stop"
-    stale_mode: str = "LOITER"
-    wings_level_s: float = 5.0
-    abort_xtrack_m: float = 1000.0
-    abort_mode: str = "LOITER"
-    max_ground_speed_m_s: float = 80.0
-    max_jump_m: float = 100.0
+    stale_action: str = default(FAILSAFE_SCHEMA, "stale_action")
+    stale_mode: str = default(FAILSAFE_SCHEMA, "stale_mode")
+    wings_level_s: float = default(FAILSAFE_SCHEMA, "wings_level_s")
+    abort_xtrack_m: float = default(FAILSAFE_SCHEMA, "abort_xtrack_m")
+    abort_mode: str = default(FAILSAFE_SCHEMA, "abort_mode")
+    max_ground_speed_m_s: float = default(FAILSAFE_SCHEMA, "max_ground_speed_m_s")
+    max_jump_m: float = default(FAILSAFE_SCHEMA, "max_jump_m")
 
 
 @dataclass(frozen=True)
@@ -54,34 +61,33 @@ class EngageConfig:
     and failsafe modes like RTL are never in it by default).
     """
 
-    min_height_m: float = 30.0
-    min_airspeed_frac: float = 0.75
-    climb_done_m_s: float = 1.0
-    modes: tuple[str, ...] = ("AUTO", "LOITER", "TAKEOFF", "AUTO_MISSION", "AUTO_LOITER",
-                              "AUTO_TAKEOFF")
+    min_height_m: float = default(ENGAGE_SCHEMA, "min_height_m")
+    min_airspeed_frac: float = default(ENGAGE_SCHEMA, "min_airspeed_frac")
+    climb_done_m_s: float = default(ENGAGE_SCHEMA, "climb_done_m_s")
+    modes: tuple[str, ...] = tuple(default(ENGAGE_SCHEMA, "modes").split(","))
 
 
 @dataclass(frozen=True)
 class CompanionConfig:
     law: Law = field(default_factory=LqrLaw)
     bank: BankLimits = field(default_factory=BankLimits)
-    setpoint_rate_hz: float = 25.0
-    stale_after_s: float = 0.5
+    setpoint_rate_hz: float = default(COMPANION_SCHEMA, "setpoint_rate_hz")
+    stale_after_s: float = default(COMPANION_SCHEMA, "stale_after_s")
     telemetry_hz: dict[int, float] = field(default_factory=lambda: dict(DEFAULT_TELEMETRY_HZ))
     path_source: str = "autopilot"  # autopilot | items (file) | mission (config, local NED)
     mission_items: tuple[MissionItem, ...] = ()
     local_mission: Any = None  # companion.core.path.Mission for path_source == "mission"
     origin: tuple[float, float, float] | None = None  # lat, lon, alt of the local frame
-    default_loiter_radius_m: float = 80.0
-    engage: bool = False
-    prestream_s: float = 1.0
-    cruise_airspeed_m_s: float = 25.0
+    default_loiter_radius_m: float = default(COMPANION_SCHEMA, "default_loiter_radius_m")
+    engage: bool = default(COMPANION_SCHEMA, "engage")
+    prestream_s: float = default(COMPANION_SCHEMA, "prestream_s")
+    cruise_airspeed_m_s: float = default(COMPANION_SCHEMA, "cruise_airspeed_m_s")
     cruise_alt_m: float | None = None  # PX4 hold; None: the relative altitude at engage
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
     trace_capacity: int = 40_000  # fixes kept for the flight's metrics (27 min at 25 Hz)
-    read_autopilot_params: bool = True  # read them at start: companion.flight.autopilot_params
+    read_autopilot_params: bool = default(COMPANION_SCHEMA, "read_autopilot_params")
     unset: frozenset[str] = frozenset()  # config values left to the autopilot's parameters
-    live_values_hz: float = 5.0  # NAMED_VALUE_FLOAT to the GCS while guiding (0 = none)
+    live_values_hz: float = default(COMPANION_SCHEMA, "live_values_hz")  # 0 = none
     engage_policy: EngageConfig = field(default_factory=EngageConfig)
     # a pilot took the vehicle (this or an earlier process, from the shell's state file):
     # never ask for the guided mode until the pilot hands back

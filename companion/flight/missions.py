@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from companion.config.run_schema import COMPANION_SCHEMA, default
 from companion.core.errors import InputError
 from companion.core.geo import LocalFrame
 from companion.core.path import Line, Mission, Orbit, Segment
@@ -33,6 +34,7 @@ NAV_POINTS = {M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND,
 NAV_LOITERS = {M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_NAV_LOITER_TURNS,
                M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_LOITER_TO_ALT}
 MAX_JUMP_UNROLL = 3
+DEFAULT_LOITER_RADIUS_M: float = default(COMPANION_SCHEMA, "default_loiter_radius_m")
 HOME_FRAME = M.MAV_FRAME_GLOBAL
 
 
@@ -76,7 +78,8 @@ class LocalMission:
 
 
 def items_to_mission(
-    items: Sequence[MissionItem], frame: LocalFrame, default_loiter_radius_m: float = 80.0,
+    items: Sequence[MissionItem], frame: LocalFrame,
+    default_loiter_radius_m: float = DEFAULT_LOITER_RADIUS_M,
     start_ne: tuple[float, float] | None = None, origin: str = "mission",
 ) -> LocalMission:
     nav = execution_order(items)

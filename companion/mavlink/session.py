@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from companion.config.run_schema import COMPANION_SCHEMA, CONNECTION_SCHEMA, default
 from companion.mavlink import wire
 from companion.mavlink.autopilots import Flavour, flavour_from_heartbeat
 from companion.mavlink.wire import M
@@ -111,12 +112,12 @@ Event = (AutopilotFound | HeartbeatReceived | TelemetryUpdated | CommandAcked | 
 
 @dataclass(frozen=True)
 class SessionConfig:
-    own_sysid: int = 1
-    own_compid: int = M.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+    own_sysid: int = default(CONNECTION_SCHEMA, "sysid")
+    own_compid: int = default(CONNECTION_SCHEMA, "compid")  # MAV_COMP_ID_ONBOARD_COMPUTER
     target_sysid: int = 0  # 0: the first autopilot heard
     target_compid: int = 0  # 0: whichever component of it sent the heartbeat
     heartbeat_period_s: float = 1.0
-    link_timeout_s: float = 3.0
+    link_timeout_s: float = default(COMPANION_SCHEMA, "link_timeout_s")
     command_timeout_s: float = 1.0
     command_retries: int = 3
     mission_timeout_s: float = 1.0
