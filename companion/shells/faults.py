@@ -84,6 +84,44 @@ class _Side(asyncio.DatagramProtocol):
         self.on_data(data, addr)
 
 
+class _Proxy:
+    """The two sides of the fault proxy and the seeded models between them."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, spec: FaultSpec) -> None:
+        self.loop = loop
+        self.t0 = loop.time()
+        self.down = FaultModel(spec)
+        self.up = FaultModel(FaultSpec(spec.loss, spec.duplicate, spec.reorder, spec.delay_s,
+                                       spec.jitter_s, spec.seed + 1))
+        self.peer: Any = None  # the last autopilot-side sender
+        self.ap_side = _Side(self._from_autopilot)
+        self.comp_side = _Side(self._from_companion)
+
+    def _schedule(self, pairs: list[tuple[float, bytes]], send: Any) -> None:
+        for t, d in pairs:
+            self.loop.call_at(self.t0 + t, send, d)
+
+    def _to_companion(self, d: bytes) -> None:
+        if self.comp_side.transport is not None:
+            self.comp_side.transport.sendto(d)
+
+    def _to_autopilot(self, d: bytes) -> None:
+        if self.ap_side.transport is not None and self.peer is not None:
+            self.ap_side.transport.sendto(d, self.peer)
+
+    def _from_autopilot(self, data: bytes, addr: Any) -> None:
+        self.peer = addr
+        self._schedule(self.down.feed(data, self.loop.time() - self.t0), self._to_companion)
+
+    def _from_companion(self, data: bytes, addr: Any) -> None:
+        self._schedule(self.up.feed(data, self.loop.time() - self.t0), self._to_autopilot)
+
+    def close(self) -> None:
+        for side in (self.ap_side, self.comp_side):
+            if side.transport is not None:
+                side.transport.close()
+
+
 async def run_proxy(listen: tuple[str, int], to: tuple[str, int], spec: FaultSpec,
                     stop: asyncio.Event, ready: asyncio.Event | None = None
                     ) -> tuple[FaultCounts, FaultCounts]:
@@ -91,45 +129,15 @@ async def run_proxy(listen: tuple[str, int], to: tuple[str, int], spec: FaultSpe
     companion's udpin), replies go back to the last autopilot-side sender. Returns the counts
     (autopilot -> companion, companion -> autopilot)."""
     loop = asyncio.get_running_loop()
-    down = FaultModel(spec)
-    up = FaultModel(FaultSpec(spec.loss, spec.duplicate, spec.reorder, spec.delay_s,
-                              spec.jitter_s, spec.seed + 1))
-    peer: list[Any] = []
-    t0 = loop.time()
-
-    def schedule(pairs: list[tuple[float, bytes]], send: Any) -> None:
-        for t, d in pairs:
-            loop.call_at(t0 + t, send, d)
-
-    def send_to_companion(d: bytes) -> None:
-        if comp_side.transport is not None:
-            comp_side.transport.sendto(d)
-
-    def send_to_autopilot(d: bytes) -> None:
-        if ap_side.transport is not None and peer:
-            ap_side.transport.sendto(d, peer[0])
-
-    def from_autopilot(data: bytes, addr: Any) -> None:
-        if not peer:
-            peer.append(addr)
-        peer[0] = addr
-        schedule(down.feed(data, loop.time() - t0), send_to_companion)
-
-    def from_companion(data: bytes, addr: Any) -> None:
-        schedule(up.feed(data, loop.time() - t0), send_to_autopilot)
-
-    ap_side = _Side(from_autopilot)
-    comp_side = _Side(from_companion)
-    await loop.create_datagram_endpoint(lambda: ap_side, local_addr=listen)
-    await loop.create_datagram_endpoint(lambda: comp_side, remote_addr=to)
+    proxy = _Proxy(loop, spec)
+    await loop.create_datagram_endpoint(lambda: proxy.ap_side, local_addr=listen)
+    await loop.create_datagram_endpoint(lambda: proxy.comp_side, remote_addr=to)
     if ready is not None:
         ready.set()
     try:
         await stop.wait()
     finally:
-        for side in (ap_side, comp_side):
-            if side.transport is not None:
-                side.transport.close()
+        proxy.close()
         with contextlib.suppress(Exception):
             await asyncio.sleep(0)
-    return down.counts, up.counts
+    return proxy.down.counts, proxy.up.counts
