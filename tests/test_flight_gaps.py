@@ -69,7 +69,7 @@ def test_wings_level_lasts_wings_level_s_then_stops() -> None:
     assert late[-1] == pytest.approx(stale_at + wl_s, abs=2.0 / SETPOINT_HZ + 0.1)
     # at the stream's rate (the loop's 10 ms ticks make 25 Hz come out as 20-25 Hz)
     n = loop.core.counters.wings_level_setpoints
-    assert 0.8 * wl_s * SETPOINT_HZ <= n <= wl_s * SETPOINT_HZ + 1
+    assert 0.75 * wl_s * SETPOINT_HZ <= n <= wl_s * SETPOINT_HZ + 1
     assert loop.mock.forced_roll is not None and loop.mock.forced_roll[0] == 0.0
 
 

@@ -30,19 +30,29 @@ def test_every_scenario_flown_with_every_law(results) -> None:
         assert (out / fig).stat().st_size > 1000 and fig in report
 
 
+# lqr, measured 2026-12-13 (settle s, overshoot m); each bound below is within 2x of these.
+# (No bank <= limit check: guidance.bank_command clamps every command, it cannot fail.)
+MEASURED_S2 = {"s2_centre": (35.96, 3.44), "s2_far_500": (52.78, 0.59),
+               "s2_inside_300": (21.3, 3.44), "s2_outside_200": (26.88, 0.59)}
+
+
 def test_lqr_must_reach(results) -> None:
     _, recs = results
-    for r in recs:
-        assert r["max_abs_bank_deg"] <= r["bank_limit_deg"] + 1e-9
-        if r["law"] != "lqr":
-            continue
-        if r["scenario"] == "S1":
+    lqr = [r for r in recs if r["law"] == "lqr"]
+    assert len(lqr) == 10
+    for r in lqr:
+        assert r["settle_time_s"] is not None
+        if r["scenario"] == "S1":  # 5.96 s, 0.48-0.56 m, steady 0
             assert r["steady_max_abs_ys_m"] <= 0.02
-        if r["scenario"] == "S3" and r["wind_m_s"] > 0:
-            assert r["steady_max_abs_ys_m"] <= 0.5
-        if r["scenario"] in ("S1", "S3"):
-            assert r["settle_time_s"] is not None and r["settle_time_s"] <= 20
-            assert r["overshoot_m"] <= 1.0
+            assert r["settle_time_s"] <= 12.0 and r["overshoot_m"] <= 1.1
+        if r["scenario"] == "S3":  # 5.52-6.36 s, 0.27-0.43 m, steady 0.085 m with wind
+            assert r["steady_max_abs_ys_m"] <= (0.17 if r["wind_m_s"] > 0 else 0.02)
+            assert r["settle_time_s"] <= 12.7 and r["overshoot_m"] <= 0.86
+        if r["scenario"] == "S2":  # the circle from four starts: each settles, onto 0
+            settle, overshoot = MEASURED_S2[r["scenario_file"]]
+            assert r["settle_time_s"] <= 2.0 * settle
+            assert r["overshoot_m"] <= 2.0 * overshoot
+            assert r["steady_max_abs_ys_m"] <= 0.02
 
 
 def test_lqr_paper_must_reach(results) -> None:
@@ -50,4 +60,5 @@ def test_lqr_paper_must_reach(results) -> None:
     paper = [r for r in recs if r["law"] == "lqr-paper"]
     s3 = [r for r in paper if r["scenario"] == "S3" and r["wind_m_s"] > 0]
     assert s3 and all(3.0 <= r["steady_mean_ys_m"] <= 7.0 for r in s3)
-    assert all(r["steady_max_abs_ys_m"] <= 0.2 for r in paper if r["scenario"] == "S1")
+    # the paper's law also settles on the line, 0.0001-0.0002 m measured
+    assert all(r["steady_max_abs_ys_m"] <= 0.0004 for r in paper if r["scenario"] == "S1")

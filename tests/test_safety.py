@@ -181,15 +181,16 @@ def test_abort_beyond_the_distance_hands_back() -> None:
 def test_stale_actions(action, expect) -> None:
     loop = engaged_loop("arduplane", failsafe=FailsafeConfig(stale_action=action))
     loop.run(2.0)
-    loop.telemetry_enabled = False
+    loop.telemetry_enabled = False  # cut towards the companion only: the mock still hears it
     loop.run(0.3)
-    loop.to_mock = lambda b: True
     t = loop.t
     loop.run(2.0)
-    # the telemetry is cut towards the companion only: the mock still hears it
     assert loop.mock.mode_name == expect
     if action == "wings_level":
-        assert loop.core.counters.wings_level_setpoints > 10
+        # stale 0.5 s after the cut, then wings level at the setpoint rate (the loop's 10 ms
+        # ticks make 25 Hz 20-25 Hz) until the end of the run: 1.8 s
+        n = loop.core.counters.wings_level_setpoints
+        assert 0.75 * 1.8 * 25 <= n <= 1.8 * 25 + 1
         assert loop.mock.forced_roll is not None and loop.mock.forced_roll[0] == 0.0
         assert loop.mock.forced_roll[1] > t
 

@@ -341,7 +341,10 @@ def _scan_with_pymavlink(path: Path) -> Scan:
         v2 = raw[0] == _MAGIC_V2
         hdr = 10 if v2 else 6
         plen = raw[1]
-        rows.append((int(msg._timestamp * 1e6), off + hdr, plen, msg.get_msgId(),
+        t_us = int(msg._timestamp * 1e6)
+        if not 0 <= t_us < 2**63:
+            t_us = 0  # a corrupt record time beyond int64: repaired below like any other
+        rows.append((t_us, off + hdr, plen, msg.get_msgId(),
                      msg.get_srcSystem(), msg.get_srcComponent(), v2))
         parts.append(raw)
         off += len(raw)
