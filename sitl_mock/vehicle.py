@@ -141,6 +141,7 @@ class MockStats:
     bad_frames: int = 0
     foreign_frames: int = 0
     refused_unsigned_or_forged: int = 0
+    invalid_setpoints: int = 0  # failed wire.decode's checks: never applied
 
 
 class MockAutopilot:
@@ -408,6 +409,9 @@ class MockAutopilot:
     def _on_attitude_target(self, msg: Any, now_s: float) -> None:
         self.stats.setpoints_received += 1
         sp = wire.decode(msg)
+        if isinstance(sp, wire.Invalid):  # NaN thrust, a zero quaternion...: refused
+            self.stats.invalid_setpoints += 1
+            return
         if self.flavour is PX4:
             self._setpoint_times.append(now_s)
             self._setpoint_times = [t for t in self._setpoint_times if now_s - t <= 2.0]
@@ -491,9 +495,10 @@ class MockAutopilot:
 
     def _on_upload_item(self, msg: Any) -> None:
         up = self._upload
-        if up is None or msg.seq != len(up["items"]):
+        item = wire.decode(msg)
+        if up is None or msg.seq != len(up["items"]) or isinstance(item, wire.Invalid):
             return
-        up["items"].append(wire.decode(msg))
+        up["items"].append(item)
         self._request_upload_item()
 
     def _rebuild_mission(self) -> None:

@@ -1,14 +1,22 @@
 import random
 
+import pytest
+
 from companion.mavlink import wire
 from companion.mavlink.session import (
     AutopilotFound,
+    AutopilotRebooted,
+    CancelReason,
     CommandAcked,
+    CommandCancelled,
     CommandTimedOut,
     HeartbeatReceived,
     LinkLost,
     LinkRestored,
     MavlinkSession,
+    OtherControllerGone,
+    OtherControllerSeen,
+    SessionConfig,
     TelemetryUpdated,
 )
 from companion.mavlink.wire import M
@@ -165,3 +173,141 @@ def test_message_intervals_go_one_at_a_time_so_a_refusal_names_its_message() -> 
     assert wire.message_name(ev[0].params) == "MISSION_CURRENT"
     sent = [M.MAVLink(None).parse_char(f) for f in s.outgoing()]
     assert [int(m.param1) for m in sent] == [M.MAVLINK_MSG_ID_ATTITUDE]
+
+
+# ---- issue 9: the link no stranger can disturb ------------------------------------------
+
+def test_a_one_byte_datagram_does_not_swallow_the_next() -> None:
+    # old code: the parser carried the partial frame b"\xfd" into the next datagram
+    s = MavlinkSession()
+    ap = autopilot()
+    assert s.receive_datagram(b"\xfd", 0.0) == []
+    ev = s.receive_datagram(hb(ap), 0.01)
+    assert isinstance(ev[0], AutopilotFound) and s.stats.partial_datagrams == 1
+    half = hb(ap)[:10]
+    s.receive_datagram(half, 0.02)
+    assert isinstance(s.receive_datagram(hb(ap), 0.03)[-1], HeartbeatReceived)
+
+
+def test_a_camera_heartbeat_is_not_taken_for_the_autopilot() -> None:
+    # old code: target_sysid set, target_compid 0: the camera's MANUAL heartbeat replaced the
+    # autopilot's, so the mode flapped between MANUAL and GUIDED
+    s = MavlinkSession(SessionConfig(target_sysid=1))
+    ap, cam = autopilot(1, 1), autopilot(1, 100)
+    cam_hb = frame(cam, wire.heartbeat(M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, 4))
+    assert s.receive(cam_hb, 0.0) == []
+    ev = s.receive(hb(ap, 15), 0.5)
+    assert ev[0] == AutopilotFound(1, 1, ev[0].flavour) and ev[1].mode_name == "GUIDED"
+    # a camera claiming to be an ArduPilot vehicle component still is not compid 1
+    fake = frame(cam, wire.heartbeat(M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0,
+                                     0, 4))
+    for k in range(5):
+        assert s.receive(cam_hb, 1.0 + k) == [] and s.receive(fake, 1.0 + k) == []
+    assert s.heartbeat.custom_mode == 15 and s.stats.foreign_frames == 11
+
+
+def test_a_gimbal_or_gcs_heartbeat_never_pins_the_target() -> None:
+    s = MavlinkSession()
+    gimbal = autopilot(1, 154)
+    for t in (M.MAV_TYPE_GIMBAL, M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER):
+        s.receive(frame(gimbal, wire.heartbeat(t, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4)), 0)
+    assert s.target_sysid == 0 and s.flavour is None
+
+
+def test_pending_mode_request_ends_on_any_mode_change() -> None:
+    s = MavlinkSession()
+    ap = autopilot()
+    s.receive(hb(ap, 10), 0.0)
+    s.command(M.MAV_CMD_DO_SET_MODE, (1.0, 15.0), 0.0)  # GUIDED
+    ev = s.receive(hb(ap, 15), 0.5)
+    assert CommandCancelled(M.MAV_CMD_DO_SET_MODE, CancelReason.MODE_REACHED) in ev
+    s.command(M.MAV_CMD_DO_SET_MODE, (1.0, 12.0), 1.0)  # LOITER; the pilot picks RTL first
+    ev = s.receive(hb(ap, 11), 1.5)
+    assert CommandCancelled(M.MAV_CMD_DO_SET_MODE, CancelReason.MODE_CHANGED) in ev
+    s.outgoing()
+    for k in range(60):
+        s.handle_timer(1.5 + 0.1 * k)
+    assert not any(M.MAVLink(None).parse_char(f).get_type() == "COMMAND_LONG"
+                   for f in s.outgoing())
+
+
+def test_explicit_cancel_stops_the_retries() -> None:
+    s = MavlinkSession()
+    s.receive(hb(autopilot()), 0.0)
+    s.command(M.MAV_CMD_DO_SET_MODE, (1.0, 15.0), 0.0)
+    assert s.cancel_command(M.MAV_CMD_DO_SET_MODE) and not s.cancel_command(176 + 1)
+    s.outgoing()
+    events = [e for k in range(50) for e in s.handle_timer(0.1 * k)]
+    assert not any(isinstance(e, CommandTimedOut) for e in events)
+    assert all(M.MAVLink(None).parse_char(f).get_type() == "HEARTBEAT" for f in s.outgoing())
+
+
+def test_another_controller_commanding_our_autopilot_is_reported() -> None:
+    s = MavlinkSession()
+    s.receive(hb(autopilot()), 0.0)
+    other, twin, elsewhere = autopilot(2, 191), autopilot(1, 191), autopilot(2, 191)
+    sp = M.MAVLink_set_attitude_target_message(0, 1, 1, 0b111, [1, 0, 0, 0], 0, 0, 0, 0.5)
+    ev = s.receive(frame(other, sp), 1.0)
+    assert ev == [OtherControllerSeen(2, 191, "SET_ATTITUDE_TARGET", False)]
+    assert s.receive(frame(other, sp), 1.1) == []  # reported once while it keeps going
+    pos = M.MAVLink_set_position_target_global_int_message(0, 1, 0, 6, 0xFF8, 0, 0, 100, 0,
+                                                          0, 0, 0, 0, 0, 0, 0)
+    ev = s.receive(frame(twin, pos), 1.2)
+    assert ev == [OtherControllerSeen(1, 191, "SET_POSITION_TARGET_GLOBAL_INT", True)]
+    to_other = M.MAVLink_set_attitude_target_message(0, 7, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5)
+    assert s.receive(frame(elsewhere, to_other), 1.3) == []
+    assert set(s.other_controllers) == {(2, 191), (1, 191)}
+    assert s.get_timer() <= 1.1 + 3.0 + 1e-3
+    gone = [e for t in (3.9, 4.2, 4.3) for e in s.handle_timer(t)
+            if not isinstance(e, LinkLost)]
+    assert gone == [OtherControllerGone(2, 191), OtherControllerGone(1, 191)]
+
+
+def gpi(mav, boot_s: float) -> bytes:
+    return frame(mav, wire.global_position_int(boot_s, -35.0, 149.0, 600, 100, 20, 0, 0, 0.0))
+
+
+def test_one_fix_ahead_re_anchors_instead_of_silencing_the_fixes() -> None:
+    # old code (controller): every fix older than one 9 s ahead was thrown away for 9 s
+    s = MavlinkSession()
+    ap = autopilot()
+    s.receive(hb(ap), 0.0)
+    fixes = 0
+    for k in range(100):
+        t = 0.04 * k
+        boot = 100.0 + t + (9.0 if k == 50 else 0.0)
+        fixes += sum(isinstance(e, TelemetryUpdated) for e in s.receive(gpi(ap, boot), t))
+    assert fixes == 100 and s.stats.clock_jumps == 2 and s.stats.reboots == 0
+    assert s.receive(gpi(ap, 100.0 + 0.04 * 98), 4.0) == []  # a real duplicate: dropped
+    assert s.stats.out_of_order == 1
+
+
+def test_an_autopilot_reboot_is_announced() -> None:
+    s = MavlinkSession()
+    ap = autopilot()
+    s.receive(hb(ap), 0.0)
+    for k in range(10):
+        s.receive(gpi(ap, 500.0 + 0.1 * k), 0.1 * k)
+    ev = s.receive(gpi(ap, 2.0), 1.0)
+    assert isinstance(ev[0], AutopilotRebooted) and ev[0].time_boot_s == 2.0
+    assert ev[0].expected_time_boot_s == pytest.approx(501.0)
+    assert isinstance(ev[1], TelemetryUpdated) and s.stats.reboots == 1
+    assert isinstance(s.receive(gpi(ap, 2.1), 1.1)[0], TelemetryUpdated)
+
+
+def test_get_timer_names_the_next_deadline() -> None:
+    s = MavlinkSession()
+    assert s.get_timer() == 0.0
+    s.handle_timer(0.0)
+    assert s.get_timer() == 1.0
+    s.receive(hb(autopilot()), 0.5)
+    s.command(M.MAV_CMD_DO_SET_MODE, (1.0, 15.0), 0.6)
+    assert s.get_timer() == pytest.approx(1.0)
+    s.handle_timer(1.0)
+    assert s.get_timer() == pytest.approx(1.6)
+    s.cancel_command(M.MAV_CMD_DO_SET_MODE)
+    s.handle_timer(2.0)
+    assert s.get_timer() == pytest.approx(3.0)
+    s.handle_timer(3.0)
+    assert s.get_timer() == pytest.approx(3.5, abs=1e-5)  # link loss: 3 s after the heartbeat
+    assert any(isinstance(e, LinkLost) for e in s.handle_timer(s.get_timer()))

@@ -141,9 +141,10 @@ def test_implausible_telemetry_is_ignored_and_counted() -> None:
     core = loop.core
     before = core.counters.rejected_fixes
     spoof = MavlinkSession(SessionConfig(own_sysid=1, own_compid=1))
-    tb = loop.t
+    tb = loop.t + 0.001  # newer than the autopilot's last fix (the session drops repeats)
     spoof.send(wire.global_position_int(tb, -35.0, 150.0, 600, 100, 25, 0, 0, None))  # 90 km
-    spoof.send(wire.global_position_int(tb, -35.363, 149.165, 600, 100, 300, 0, 0, None))
+    spoof.send(wire.global_position_int(tb + 0.001, -35.363, 149.165, 600, 100, 100, 0, 0,
+                                        None))  # 100 m/s: beyond the airframe's 80
     for f in spoof.outgoing():
         core.handle(loop.session.receive(f, loop.t), loop.t)
     assert core.counters.rejected_fixes == before + 2

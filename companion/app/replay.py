@@ -112,6 +112,8 @@ def build_timeline(scan: Scan, sysid: int, compid: int, flavour: Flavour | None)
             tl.gps_fix.append((t, wire.gps_fix_type(scan.payload(i))))
             continue
         rec = wire.decode_payload(mid, scan.payload(i))
+        if isinstance(rec, wire.Invalid):  # failed the validation boundary: never used
+            continue
         if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             tl.fixes.append((t, rec))
         elif mid == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT:

@@ -105,4 +105,5 @@ class CompanionCounters:
     stale_events: int = 0
     aborts: int = 0
     wings_level_setpoints: int = 0
+    setpoints_refused: int = 0  # failed the check just before encoding: never sent
     commanded_s: float = 0.0  # time spent commanding

@@ -41,7 +41,10 @@ from companion.mavlink import wire
 from companion.mavlink.autopilots import Flavour
 from companion.mavlink.session import (
     AutopilotFound,
+    AutopilotRebooted,
+    CancelReason,
     CommandAcked,
+    CommandCancelled,
     CommandTimedOut,
     Event,
     HeartbeatReceived,
@@ -51,13 +54,17 @@ from companion.mavlink.session import (
     MavlinkSession,
     MissionDownloaded,
     MissionDownloadFailed,
+    OtherControllerGone,
+    OtherControllerSeen,
     ParamsRead,
     StatusText,
     TelemetryUpdated,
 )
 from companion.mavlink.wire import M
 
-OWN_STOPS = (StopReason.STALE, StopReason.LINK_LOST)  # stops that were ours, not the pilot's
+# stops that were ours, not the pilot's
+OWN_STOPS = (StopReason.STALE, StopReason.LINK_LOST, StopReason.SETPOINT_REFUSED)
+REFUSED_STOP_S = 1.0  # after a setpoint fails its check: stop this long (the stale failsafe)
 
 
 def rate_hz(times: deque[float], now_s: float) -> float:
@@ -78,6 +85,15 @@ def link_event_text(ev: Event) -> str | None:
         return "link restored"
     if isinstance(ev, StatusText):
         return f"autopilot says: {ev.text}"
+    if isinstance(ev, AutopilotRebooted):
+        return (f"the autopilot rebooted (time_boot {ev.time_boot_s:.1f} s, expected "
+                f"{ev.expected_time_boot_s:.1f} s)")
+    if isinstance(ev, OtherControllerSeen):
+        ids = " (our own sysid/compid!)" if ev.same_ids else ""
+        return (f"another controller, sysid {ev.sysid} compid {ev.compid}{ids}, is sending "
+                f"{ev.msg_type} to the autopilot")
+    if isinstance(ev, OtherControllerGone):
+        return f"the other controller sysid {ev.sysid} compid {ev.compid} went quiet"
     return None
 
 
@@ -121,6 +137,7 @@ class CompanionCore:
         self._own_stop = False  # the last stop was ours (stale telemetry, link loss)
         self.params = ParamsAdoption(config, self._notice)
         self.live = LiveValues(session, config.live_values_hz)
+        self._refused_until = -math.inf  # a setpoint failed its check: not commanding until
 
     @property
     def mission(self) -> LocalMission | None:
@@ -164,6 +181,11 @@ class CompanionCore:
                 self.paths.on_download_failed(ev.reason, now_s)
             elif isinstance(ev, CommandAcked):
                 self._on_ack(ev, now_s)
+            elif isinstance(ev, CommandCancelled):
+                if (ev.command == M.MAV_CMD_DO_SET_MODE and ev.reason is CancelReason.MODE_CHANGED
+                        and self.engage.on_mode_changed_elsewhere()):
+                    self._notice("the mode changed while asking for guided: not asking again",
+                                 gcs=False)
             elif (text := link_event_text(ev)) is not None:
                 self._notice(text, gcs=False)
                 self.link_up = self.link_up and not isinstance(ev, LinkLost)
@@ -273,7 +295,7 @@ class CompanionCore:
         elif self.commanding and reason is not None:
             self._notice(f"stopped commanding: {reason.describe(self.mode_name)}")
             self._own_stop = reason in OWN_STOPS
-            if reason is StopReason.STALE:
+            if reason in (StopReason.STALE, StopReason.SETPOINT_REFUSED):
                 self._on_stale(now_s)
         self.commanding = reason is None
         self.stop_cause = reason
@@ -332,8 +354,34 @@ class CompanionCore:
             return
         sp = self.shaper.shape(0.0 if wings_level else self.result.bank_cmd_rad, self.vehicle,
                                self.flavour)
-        self.stream.send(sp, self.flavour, now_s, guided=self.guided, prestream=prestream,
-                         wings_level=wings_level)
+        why = self.stream.send(sp, self.flavour, now_s, guided=self.guided,
+                               roll_limit_rad=self.cfg.bank.limit_rad, prestream=prestream,
+                               wings_level=wings_level)
+        if why is not None:  # never sent: stop for a while, the stale failsafe acts
+            if now_s >= self._refused_until:
+                self._notice(f"setpoint refused ({why}): not sent")
+            self._refused_until = now_s + REFUSED_STOP_S
+            self._update_commanding(now_s)
+
+    def get_timer(self) -> float | None:
+        """When :meth:`tick` must next run (session time), or None: the instants at which a
+        timer in tick could act (staleness, the gap-filling setpoint, wings level, the PX4
+        pre-stream and resume streams, the engage waits, live values). Only instants after
+        the last tick count: what tick already saw and left can change only with an event,
+        and the shell ticks after every event too. Conservative: an early tick is harmless."""
+        if self._last_tick_s is None:
+            return 0.0
+        period = self.stream.period_s
+        t = [self._refused_until, *self.engage.deadlines()]
+        if self.fixes.last_fix_s is not None:
+            t.append(self.fixes.last_fix_s + self.cfg.stale_after_s + 1e-6)
+        if self.commanding:
+            t += [self.stream.last_s + 1.25 * period + 1e-6, self.live.next_s]
+        if self.engage.streaming or self.failsafes.wings_level_until_s > self.stream.last_s:
+            t.append(self.stream.last_s + period + 1e-6)
+        last = self._last_tick_s
+        future = [x for x in t if x > last and math.isfinite(x)]
+        return min(future) if future else None
 
     def _grounded(self) -> bool:
         """Not (yet) flying its mission; the reason is kept for the status line."""
@@ -369,6 +417,8 @@ def why_not(c: CompanionCore, now_s: float) -> StopReason | None:
         return StopReason.NOT_GUIDED
     if c.failsafes.aborted or c.result is None:
         return StopReason.ABORTED if c.failsafes.aborted else StopReason.NO_GUIDANCE
+    if now_s < c._refused_until:
+        return StopReason.SETPOINT_REFUSED
     return None
 
 

@@ -66,6 +66,26 @@ class EngagePolicy:
         self._t0 = now_s + REFUSED_BACKOFF_S
         return True
 
+    def on_mode_changed_elsewhere(self) -> bool:
+        """The mode changed to another than we asked for while our request was pending (the
+        session cancelled it: a pilot, a failsafe): never ask again. True if it mattered."""
+        if self.state in (EngageState.ASKED, EngageState.ACCEPTED):
+            self.state = EngageState.OFF
+            return True
+        return False
+
+    def deadlines(self) -> tuple[float, ...]:
+        """The instants (session time) at which :meth:`step` or :meth:`resume_step` may act
+        without any new input."""
+        return (self._t0, self._t0 + self.prestream_s + 1e-6,
+                self._t0 + ACCEPTED_WAIT_S + 1e-6, self._resume_t0 + RESUME_WINDOW_S + 1e-6)
+
+    @property
+    def streaming(self) -> bool:
+        """A (pre-)stream may be running outside commanding."""
+        return self.resume_pending or self.state in (EngageState.PRESTREAM, EngageState.ASKED,
+                                                     EngageState.ACCEPTED)
+
     def on_mode_timeout(self) -> None:
         if self.state is EngageState.ASKED:
             self.state = EngageState.IDLE

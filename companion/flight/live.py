@@ -17,6 +17,11 @@ class LiveValues:
         self.rate_hz = rate_hz
         self._next_s = -math.inf
 
+    @property
+    def next_s(self) -> float:
+        """When the next values are due (session time)."""
+        return self._next_s
+
     def step(self, now_s: float, result: GuidanceResult | None, leg: int) -> None:
         if self.rate_hz <= 0 or result is None or now_s < self._next_s:
             return

@@ -61,16 +61,7 @@ class FixGate:
         self.fs = failsafe
         self.last_ne_t: tuple[float, float, float] | None = None
         self.rejected_in_a_row = 0
-        self.last_time_boot_s: float | None = None
 
-    def is_new(self, time_boot_s: float) -> bool:
-        """False for a duplicate, or an older fix overtaken on the link; an autopilot reboot
-        (boot time more than 10 s behind) is taken as a new start. Remembers a new one."""
-        last = self.last_time_boot_s
-        if last is not None and time_boot_s <= last and last - time_boot_s < 10.0:
-            return False
-        self.last_time_boot_s = time_boot_s
-        return True
 
     def check(self, fix: wire.GlobalPosition, ne: tuple[float, float] | None,
               now_s: float) -> FixVerdict:
@@ -113,8 +104,8 @@ class FixTracker:
             if verdict.reanchored:
                 self.notify("position re-anchored after a sustained jump")
             return None
-        if not self.gate.is_new(fix.time_boot_s):
-            return None
+        # duplicates and fixes overtaken on the link never get here: the session's boot
+        # clock drops them, and re-anchors on time_boot jumps and reboots
         self.counters.fixes += 1
         self.times.append(now_s)
         dt = 0.0 if self.last_fix_s is None else now_s - self.last_fix_s

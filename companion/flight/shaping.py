@@ -91,10 +91,16 @@ class SetpointStream:
         return now_s - self.last_s >= periods * self.period_s
 
     def send(self, sp: Setpoint, flavour: Flavour, now_s: float, *, guided: bool,
-             prestream: bool = False, wings_level: bool = False) -> None:
-        self.session.send(wire.set_attitude_target(
-            now_s, self.session.target_sysid, self.session.target_compid, flavour.type_mask,
-            sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust))
+             roll_limit_rad: float, prestream: bool = False,
+             wings_level: bool = False) -> str | None:
+        """Send it, checked just before encoding (the session's send_attitude_target); None
+        when sent, else why not (nothing was sent; the caller's failsafe must act)."""
+        why = self.session.send_attitude_target(now_s, flavour.type_mask, sp.roll_rad,
+                                                sp.pitch_rad, sp.yaw_rad, sp.thrust,
+                                                roll_limit_rad)
+        if why is not None:
+            self.counters.setpoints_refused += 1
+            return why
         self.last_s = now_s
         self.times.append(now_s)
         c = self.counters
@@ -105,3 +111,4 @@ class SetpointStream:
             c.prestream_setpoints += 1
         elif not guided:
             c.setpoints_outside_guided += 1
+        return None

@@ -32,6 +32,7 @@ class StopReason(Enum):
     NOT_GUIDED = "not in guided mode"
     ABORTED = "aborted (cross-track beyond the abort distance)"
     NO_GUIDANCE = "no guidance yet"
+    SETPOINT_REFUSED = "setpoint refused"  # failed its check before encoding: 1 s stop
 
     def describe(self, mode_name: str, detail: str = "") -> str:
         if self is StopReason.NOT_GUIDED:

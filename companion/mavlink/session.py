@@ -1,18 +1,26 @@
 """The sans-IO MAVLink session: fed bytes and the current time, it hands back typed events and
-queues the bytes to send. No sockets, no clock reads, no sleeping (the h11 / aioquic pattern).
+queues the bytes to send. No sockets, no clock reads, no sleeping (the h11 / aioquic pattern):
+:meth:`MavlinkSession.get_timer` says when it next needs to run, and the shell calls
+:meth:`MavlinkSession.handle_timer` then (or earlier; it is idempotent).
 
 It owns the MAVLink 2 codec (pymavlink's, robust parsing), sequence numbers, the 1 Hz
-heartbeat, command retries, the mission download state machine and the link-loss timer.
-Flight, replay and the tests drive the same object; the asyncio shells in
-:mod:`companion.shells.transport` only move bytes.
+heartbeat, command retries, the mission download state machine, the link-loss timer and the
+autopilot's boot clock. Flight, replay and the tests drive the same object; the asyncio shells
+in :mod:`companion.shells.transport` only move bytes.
 
-Who may talk to us: once the target autopilot is chosen (configured sysid/compid, or the first
-autopilot heartbeat when sysid is 0), frames from any other system or component are dropped and
-counted, never turned into events.
+Who may talk to us: the target autopilot is pinned (configured sysid/compid, or the first
+autopilot-type HEARTBEAT: a vehicle type, not a GCS, onboard computer, camera, gimbal...,
+autopilot not INVALID); frames from any other system or component are dropped and counted,
+never turned into events, with one exception: a setpoint addressed to our autopilot by someone
+else is reported (:class:`OtherControllerSeen`). Every decoded message passes the validation
+boundary (:func:`companion.mavlink.wire.decode`); one that fails is dropped and counted in
+``stats.dropped`` under its reason. Every setpoint is checked before it is encoded
+(:meth:`MavlinkSession.send_attitude_target`).
 """
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,6 +31,20 @@ from companion.mavlink.autopilots import Flavour, flavour_from_heartbeat
 from companion.mavlink.wire import M
 
 ONBOARD_CONTROLLER = M.MAV_TYPE_ONBOARD_CONTROLLER
+
+# HEARTBEAT types that are a component, not the vehicle: never pinned as the autopilot
+NOT_A_VEHICLE = frozenset(getattr(M, f"MAV_TYPE_{n}") for n in (
+    "GCS", "ONBOARD_CONTROLLER", "GIMBAL", "ADSB", "CAMERA", "CHARGING_STATION", "FLARM",
+    "SERVO", "ODID", "BATTERY", "PARACHUTE", "LOG", "OSD", "IMU", "GPS", "WINCH", "GENERIC",
+    "ANTENNA_TRACKER", "GRIPPER", "ILLUMINATOR"))
+
+# someone else commanding the vehicle: setpoint messages addressed to our autopilot
+SETPOINT_MSG_IDS = frozenset((M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+                              M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+                              M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT))
+
+TIMED_MSG_IDS = frozenset((M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE,
+                           M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT))
 
 
 # ---- events ----------------------------------------------------------------------------
@@ -44,8 +66,9 @@ class HeartbeatReceived:
 
 @dataclass(frozen=True, slots=True)
 class TelemetryUpdated:
-    """record: a wire record (GlobalPosition, Attitude, VfrHud, NavOutput, MissionCurrent,
-    PositionTarget); t_s: the session time it arrived."""
+    """record: a validated wire record (GlobalPosition, Attitude, VfrHud, NavOutput,
+    MissionCurrent, PositionTarget, SysStatus, ExtendedSysState, HomePosition); t_s: the
+    session time it arrived."""
 
     record: Any
     t_s: float
@@ -65,6 +88,22 @@ class CommandAcked:
 class CommandTimedOut:
     command: int
     params: tuple[float, ...] = ()
+
+
+class CancelReason(enum.Enum):
+    MODE_REACHED = "the requested mode is shown"
+    MODE_CHANGED = "the mode changed for another reason (a pilot, a failsafe)"
+    REQUESTED = "cancelled by the flight logic"
+
+
+@dataclass(frozen=True, slots=True)
+class CommandCancelled:
+    """A pending command's retries stopped before an ack. For DO_SET_MODE: the HEARTBEAT showed
+    the requested mode (MODE_REACHED), or another mode change came first (MODE_CHANGED: a
+    pilot's or a failsafe's; a retry must never undo it)."""
+
+    command: int
+    reason: CancelReason
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,9 +142,40 @@ class ParamsRead:
     missing: tuple[str, ...]
 
 
+@dataclass(frozen=True, slots=True)
+class OtherControllerSeen:
+    """Another controller is commanding our autopilot: a setpoint message (msg_type) addressed
+    to it from sysid/compid, e.g. a second companion seen through a router. Reported when a
+    source is first seen, and again after it was silent for the link-loss time. The flight
+    logic must not engage (or keep commanding) while one is active: see
+    ``MavlinkSession.other_controllers``. same_ids: it uses our own sysid/compid (two
+    companions with the default ids); we never hear our own frames, so it is not us."""
+
+    sysid: int
+    compid: int
+    msg_type: str
+    same_ids: bool
+
+
+@dataclass(frozen=True, slots=True)
+class OtherControllerGone:
+    sysid: int
+    compid: int
+
+
+@dataclass(frozen=True, slots=True)
+class AutopilotRebooted:
+    """time_boot_ms went back: the autopilot restarted (its missions, modes and streams may
+    have changed)."""
+
+    time_boot_s: float
+    expected_time_boot_s: float
+
+
 Event = (AutopilotFound | HeartbeatReceived | TelemetryUpdated | CommandAcked | CommandTimedOut
-         | MissionDownloaded | MissionDownloadFailed | LinkLost | LinkRestored | StatusText
-         | ParamsRead)
+         | CommandCancelled | MissionDownloaded | MissionDownloadFailed | LinkLost
+         | LinkRestored | StatusText | OtherControllerSeen | OtherControllerGone
+         | AutopilotRebooted | ParamsRead)
 
 
 # ---- configuration and counters ------------------------------------------------------------
@@ -115,7 +185,7 @@ class SessionConfig:
     own_sysid: int = default(CONNECTION_SCHEMA, "sysid")
     own_compid: int = default(CONNECTION_SCHEMA, "compid")  # MAV_COMP_ID_ONBOARD_COMPUTER
     target_sysid: int = 0  # 0: the first autopilot heard
-    target_compid: int = 0  # 0: whichever component of it sent the heartbeat
+    target_compid: int = 0  # 0: the component of the first autopilot-type heartbeat
     heartbeat_period_s: float = 1.0
     link_timeout_s: float = default(COMPANION_SCHEMA, "link_timeout_s")
     command_timeout_s: float = 1.0
@@ -124,6 +194,7 @@ class SessionConfig:
     mission_retries: int = 5
     param_timeout_s: float = 3.0  # read_params: the deadline for all answers
     param_retry_s: float = 0.5  # re-request the missing ones this often until then
+    boot_clock_tolerance_s: float = 1.0  # time_boot off the expected by more: a jump
     signing_key: bytes | None = None  # MAVLink 2 signing: sign everything we send
     require_signing: bool = True  # with a key: refuse unsigned frames (forged ones always)
     signing_unix_time_s: float = 0.0  # the signing clock's start, handed in by the shell
@@ -140,6 +211,17 @@ class LinkStats:
     forged_frames: int = 0  # signed with another key, or a bad signature
     unsigned_refused: int = 0
     unsigned_accepted: int = 0
+    partial_datagrams: int = 0  # a datagram ending inside a frame (dropped, never carried)
+    dropped: dict[str, int] = field(default_factory=dict)  # invalid fields, by reason
+    out_of_order: int = 0  # time_boot at or before the last of its kind (a duplicate)
+    clock_jumps: int = 0  # time_boot off the expected: re-anchored
+    reboots: int = 0
+    setpoints_refused: dict[str, int] = field(default_factory=dict)  # by reason
+    other_controller_frames: int = 0
+
+    @property
+    def dropped_total(self) -> int:
+        return sum(self.dropped.values())
 
 
 @dataclass
@@ -158,14 +240,116 @@ class _ParamRead:
     values: dict[str, float] = field(default_factory=dict)
 
 
-@dataclass
+class BootClock:
+    """The autopilot's time_boot against session time. A message is expected at
+    anchor_boot + (now - anchor_now), within ``tolerance_s`` (link delay and jitter). One off by
+    more re-anchors instead of being thrown away: a single frame 9 s ahead then costs one
+    re-anchor and the next real one restores the old anchor, rather than silencing the
+    companion for 9 s. Behind the expected and not the old anchor's either: a reboot."""
+
+    def __init__(self, tolerance_s: float) -> None:
+        self.tolerance_s = tolerance_s
+        self._anchor: tuple[float, float] | None = None  # boot_s, now_s
+        self._previous: tuple[float, float] | None = None
+        self._last: dict[int, float] = {}
+        self.expected_s = math.nan
+
+    def _off(self, anchor: tuple[float, float] | None, boot_s: float, now_s: float) -> float:
+        return math.inf if anchor is None else boot_s - (anchor[0] + now_s - anchor[1])
+
+    def check(self, kind: int, boot_s: float, now_s: float) -> str:
+        """"ok", "out of order" (drop it), "jump" (re-anchored) or "reboot" (re-anchored).
+        ``expected_s`` keeps the time_boot that was expected for this message."""
+        off = self._off(self._anchor, boot_s, now_s)
+        self.expected_s = boot_s - off
+        if self._anchor is not None and abs(off) <= self.tolerance_s:
+            last = self._last.get(kind)
+            if last is not None and boot_s <= last:
+                return "out of order"
+            self._last[kind] = boot_s
+            return "ok"
+        verdict = "ok" if self._anchor is None else "jump"
+        if abs(self._off(self._previous, boot_s, now_s)) <= self.tolerance_s:
+            self._anchor, self._previous = self._previous, None  # the jump was the outlier
+        elif self._anchor is not None and off < 0.0:
+            verdict = "reboot"
+            self._anchor, self._previous = (boot_s, now_s), None
+        else:
+            self._anchor, self._previous = (boot_s, now_s), self._anchor
+        self._last = {kind: boot_s}
+        return verdict
+
+
 class _MissionDownload:
-    expected: int = -1  # -1: waiting for MISSION_COUNT
-    count: int = 0
-    items: list[wire.MissionItem] = field(default_factory=list)
-    deadline_s: float = 0.0
-    tries_left: int = 0
-    last_request: Any = None
+    """MISSION_REQUEST_LIST, then MISSION_REQUEST_INT item by item, each retried on a timer."""
+
+    def __init__(self, session: MavlinkSession, now_s: float) -> None:
+        self.s = session
+        self.cfg = session.config
+        self.expected = -1  # -1: waiting for MISSION_COUNT
+        self.count = 0
+        self.items: list[wire.MissionItem] = []
+        self.tries_left = self.cfg.mission_retries
+        self.invalid = ""
+        self.request = M.MAVLink_mission_request_list_message(
+            session.target_sysid, session.target_compid, M.MAV_MISSION_TYPE_MISSION)
+        self.deadline_s = now_s + self.cfg.mission_timeout_s
+        self.s.send(self.request)
+
+    def _request_item(self, now_s: float) -> None:
+        self.request = M.MAVLink_mission_request_int_message(
+            self.s.target_sysid, self.s.target_compid, self.expected, M.MAV_MISSION_TYPE_MISSION)
+        self.deadline_s = now_s + self.cfg.mission_timeout_s
+        self.tries_left = self.cfg.mission_retries
+        self.s.send(self.request)
+
+    def timer(self, now_s: float) -> Event | None:
+        if now_s < self.deadline_s:
+            return None
+        if self.tries_left <= 0:
+            if self.expected < 0:
+                return MissionDownloadFailed("no MISSION_COUNT")
+            why = f" ({self.invalid})" if self.invalid else ""
+            return MissionDownloadFailed(f"item {self.expected} never came{why}")
+        self.tries_left -= 1
+        self.deadline_s = now_s + self.cfg.mission_timeout_s
+        self.s.send(self.request)
+        return None
+
+    def on_count(self, rec: wire.MissionCount, now_s: float) -> Event | None:
+        if rec.mission_type != M.MAV_MISSION_TYPE_MISSION or self.expected >= 0:
+            return None  # another mission type, or a duplicate: already downloading
+        self.count = rec.count
+        if self.count == 0:
+            return self._finish()
+        self.expected = 0
+        self._request_item(now_s)
+        return None
+
+    def on_item(self, msg: Any, rec: Any, now_s: float) -> Event | None:
+        if getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
+            return None
+        if msg.seq != self.expected:
+            return None  # duplicate or out of order: the timer re-requests the expected one
+        if isinstance(rec, wire.Invalid):
+            self.invalid = rec.reason  # dropped; re-requested, and named if it never comes
+            return None
+        self.items.append(rec)
+        self.expected += 1
+        if self.expected >= self.count:
+            return self._finish()
+        self._request_item(now_s)
+        return None
+
+    def _finish(self) -> Event:
+        self.s.send(M.MAVLink_mission_ack_message(self.s.target_sysid, self.s.target_compid,
+                                                  M.MAV_MISSION_ACCEPTED,
+                                                  M.MAV_MISSION_TYPE_MISSION))
+        return MissionDownloaded(tuple(self.items))
+
+    @property
+    def next_deadline_s(self) -> float:
+        return self.deadline_s
 
 
 class MavlinkSession:
@@ -190,6 +374,8 @@ class MavlinkSession:
         self.target_compid = self.config.target_compid
         self.flavour: Flavour | None = None
         self.heartbeat: wire.Heartbeat | None = None
+        self.boot_clock = BootClock(self.config.boot_clock_tolerance_s)
+        self.other_controllers: dict[tuple[int, int], float] = {}  # (sysid, compid): last seen
         self._last_target_hb_s: float | None = None
         self._link_up = False
         self._next_heartbeat_s = 0.0
@@ -203,7 +389,7 @@ class MavlinkSession:
     # -- bytes in -------------------------------------------------------------------------
 
     def receive(self, data: bytes, now_s: float) -> list[Event]:
-        """Feed received bytes (a datagram, or any slice of a stream)."""
+        """Feed received bytes from a stream (TCP, serial): a frame may span calls."""
         self.stats.rx_bytes += len(data)
         msgs = wire.parse(self.mav, data)
         if msgs is None:
@@ -214,41 +400,55 @@ class MavlinkSession:
             self._handle(msg, now_s, events)
         return events
 
+    def receive_datagram(self, data: bytes, now_s: float) -> list[Event]:
+        """Feed one UDP datagram. A datagram holds whole frames: it is parsed on its own, and a
+        partial frame at its end is dropped (counted), never joined to the next datagram."""
+        self.reset_parser()
+        events = self.receive(data, now_s)
+        if self.mav.buf_len() > 0:
+            self.stats.partial_datagrams += 1
+            self.reset_parser()
+        return events
+
+    def reset_parser(self) -> None:
+        """Forget any partial frame (a new datagram, a new TCP connection)."""
+        for mav in (self.mav, self._plain):
+            if mav is not None:
+                mav.buf = bytearray()
+                mav.buf_index = 0
+                mav.expected_length = M.HEADER_LEN_V1 + 2
+                mav.have_prefix_error = False
+
+    def _unsigned(self, msg: Any, now_s: float, events: list[Event]) -> bool:
+        """A BAD_DATA from the signing check: forged, refused, or accepted unsigned."""
+        if self.config.signing_key is None or "signature" not in str(msg.reason):
+            return False
+        data = bytes(msg.data)
+        if data[:1] == b"\xfd" and len(data) > 2 and data[2] & 1:
+            self.stats.forged_frames += 1
+            return True
+        if self._plain is None:
+            self.stats.unsigned_refused += 1
+            return True
+        plain = self._plain.parse_buffer(data) or []
+        if plain and plain[0].get_type() != "BAD_DATA":
+            self.stats.unsigned_accepted += 1
+            self._handle(plain[0], now_s, events)
+            return True
+        return False
+
     def _handle(self, msg: Any, now_s: float, events: list[Event]) -> None:
-        msg_type = msg.get_type()
-        if msg_type == "BAD_DATA":
-            if self.config.signing_key is not None and "signature" in str(msg.reason):
-                data = bytes(msg.data)
-                signed = data[:1] == b"\xfd" and len(data) > 2 and data[2] & 1
-                if signed:
-                    self.stats.forged_frames += 1
-                    return
-                if self._plain is None:
-                    self.stats.unsigned_refused += 1
-                    return
-                plain = self._plain.parse_buffer(data) or []
-                if plain and plain[0].get_type() != "BAD_DATA":
-                    self.stats.unsigned_accepted += 1
-                    self._handle(plain[0], now_s, events)
-                    return
-            self.stats.bad_frames += 1
+        if msg.get_type() == "BAD_DATA":
+            if not self._unsigned(msg, now_s, events):
+                self.stats.bad_frames += 1
             return
         if self.record_raw:
             self.rx_raw.append(bytes(msg.get_msgbuf()))
-        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
         msg_id = msg.get_msgId()
-        if self.target_sysid == 0:
-            if msg_id != M.MAVLINK_MSG_ID_HEARTBEAT:
-                self.stats.foreign_frames += 1
-                return
-            fl = flavour_from_heartbeat(msg.autopilot)
-            if fl is None or msg.type in (M.MAV_TYPE_GCS, ONBOARD_CONTROLLER):
-                self.stats.foreign_frames += 1
-                return
-            self.target_sysid = src_sys
-            if self.target_compid == 0:
-                self.target_compid = src_comp
-        if src_sys != self.target_sysid or (self.target_compid and src_comp != self.target_compid):
+        if msg_id in SETPOINT_MSG_IDS:
+            self._other_controller(msg, now_s, events)
+            return
+        if not self._from_target(msg, msg_id):
             self.stats.foreign_frames += 1
             return
         # acks and mission traffic addressed to a GCS or another component are not ours
@@ -258,36 +458,91 @@ class MavlinkSession:
             self.stats.not_for_us += 1
             if msg_id == M.MAVLINK_MSG_ID_MISSION_ACK:
                 # someone else's upload finished: the mission on the vehicle may have changed
-                events.append(TelemetryUpdated(wire.decode(msg), now_s))
+                rec = wire.decode(msg)
+                if isinstance(rec, wire.MissionAck):
+                    events.append(TelemetryUpdated(rec, now_s))
+            return
+        rec = wire.decode(msg)
+        if isinstance(rec, wire.Invalid):
+            self.stats.dropped[rec.reason] = self.stats.dropped.get(rec.reason, 0) + 1
+            if msg_id in (M.MAVLINK_MSG_ID_MISSION_ITEM_INT, M.MAVLINK_MSG_ID_MISSION_ITEM) \
+                    and self._mission is not None:
+                self._mission.on_item(msg, rec, now_s)
+            return
+        if msg_id in TIMED_MSG_IDS and not self._on_time(msg_id, rec.time_boot_s, now_s, events):
             return
         self.stats.rx_packets += 1
-        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            self._on_heartbeat(msg, now_s, events)
-            return
-        if msg_id == M.MAVLINK_MSG_ID_COMMAND_ACK:
-            if msg.result == M.MAV_RESULT_IN_PROGRESS:
-                return  # a final ack follows (MAVLink command protocol)
-            p = self._commands.pop(msg.command, None)
-            events.append(CommandAcked(msg.command, msg.result, p.params if p else ()))
-            self._next_queued(msg.command, now_s)
-            return
-        if msg_id == M.MAVLINK_MSG_ID_STATUSTEXT:
-            text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
-            events.append(StatusText(msg.severity, text.rstrip("\x00")))
-            return
-        if msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE:
-            self._on_param_value(msg, events)
-            return
-        if msg_id in (M.MAVLINK_MSG_ID_MISSION_COUNT, M.MAVLINK_MSG_ID_MISSION_ITEM_INT,
-                      M.MAVLINK_MSG_ID_MISSION_ITEM, M.MAVLINK_MSG_ID_MISSION_ACK):
-            self._on_mission(msg, now_s, events)
-            return
-        record = wire.decode(msg)
-        if record is not None:
-            events.append(TelemetryUpdated(record, now_s))
+        self._dispatch(msg, rec, now_s, events)
 
-    def _on_heartbeat(self, msg: Any, now_s: float, events: list[Event]) -> None:
-        hb: wire.Heartbeat = wire.decode(msg)
+    def _dispatch(self, msg: Any, rec: Any, now_s: float, events: list[Event]) -> None:
+        if isinstance(rec, wire.Heartbeat):
+            self._on_heartbeat(rec, now_s, events)
+        elif isinstance(rec, wire.CommandAck):
+            if rec.result == M.MAV_RESULT_IN_PROGRESS:
+                return  # a final ack follows (MAVLink command protocol)
+            p = self._commands.pop(rec.command, None)
+            events.append(CommandAcked(rec.command, rec.result, p.params if p else ()))
+            self._next_queued(rec.command, now_s)
+        elif isinstance(rec, wire.ParamValue):
+            self._on_param_value(rec, events)
+        elif isinstance(rec, wire.StatusTextRecord):
+            events.append(StatusText(rec.severity, rec.text))
+        elif isinstance(rec, wire.MissionCount | wire.MissionItem):
+            md = self._mission
+            if md is not None:
+                ev = (md.on_count(rec, now_s) if isinstance(rec, wire.MissionCount)
+                      else md.on_item(msg, rec, now_s))
+                if ev is not None:
+                    self._mission = None
+                    events.append(ev)
+        elif isinstance(rec, wire.MissionAck):
+            pass
+        elif rec is not None:
+            events.append(TelemetryUpdated(rec, now_s))
+
+    def _from_target(self, msg: Any, msg_id: int) -> bool:
+        """Pins the autopilot on its first autopilot-type heartbeat; True for its frames."""
+        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if self.target_sysid and src_sys != self.target_sysid:
+            return False
+        if self.target_sysid and self.target_compid:
+            if src_comp != self.target_compid:
+                return False
+            return msg_id != M.MAVLINK_MSG_ID_HEARTBEAT or _autopilot_type(msg)
+        if msg_id != M.MAVLINK_MSG_ID_HEARTBEAT or not _autopilot_type(msg):
+            return False
+        self.target_sysid = src_sys
+        self.target_compid = self.target_compid or src_comp
+        return src_comp == self.target_compid
+
+    def _on_time(self, msg_id: int, boot_s: float, now_s: float, events: list[Event]) -> bool:
+        verdict = self.boot_clock.check(msg_id, boot_s, now_s)
+        if verdict == "out of order":
+            self.stats.out_of_order += 1
+            return False
+        if verdict == "jump":
+            self.stats.clock_jumps += 1
+        elif verdict == "reboot":
+            self.stats.reboots += 1
+            events.append(AutopilotRebooted(boot_s, self.boot_clock.expected_s))
+        return True
+
+    def _other_controller(self, msg: Any, now_s: float, events: list[Event]) -> None:
+        """A setpoint not from us (we never hear our own) addressed to our autopilot."""
+        tsys = getattr(msg, "target_system", 0)
+        tcomp = getattr(msg, "target_component", 0)
+        if not self.target_sysid or tsys != self.target_sysid or (
+                tcomp and self.target_compid and tcomp != self.target_compid):
+            self.stats.foreign_frames += 1
+            return
+        self.stats.other_controller_frames += 1
+        key = (msg.get_srcSystem(), msg.get_srcComponent())
+        if key not in self.other_controllers:
+            same = key == (self.config.own_sysid, self.config.own_compid)
+            events.append(OtherControllerSeen(key[0], key[1], msg.get_type(), same))
+        self.other_controllers[key] = now_s
+
+    def _on_heartbeat(self, hb: wire.Heartbeat, now_s: float, events: list[Event]) -> None:
         if self.flavour is None:
             fl = flavour_from_heartbeat(hb.autopilot)
             if fl is None:
@@ -301,15 +556,43 @@ class MavlinkSession:
             self._link_up = True
             if prev is not None:
                 events.append(LinkRestored())
-        events.append(HeartbeatReceived(
-            hb, self.flavour.mode_name(hb.custom_mode),
-            prev is None or prev.custom_mode != hb.custom_mode,
-            prev is None or prev.armed != hb.armed))
+        mode_changed = prev is None or prev.custom_mode != hb.custom_mode
+        if mode_changed and prev is not None:
+            self._mode_changed(hb.custom_mode, events)
+        events.append(HeartbeatReceived(hb, self.flavour.mode_name(hb.custom_mode),
+                                        mode_changed, prev is None or prev.armed != hb.armed))
+
+    def _mode_changed(self, custom_mode: int, events: list[Event]) -> None:
+        """Any mode change ends a pending DO_SET_MODE: it either shows what we asked for, or
+        somebody else (a pilot, a failsafe) chose another mode, which a retry must not undo."""
+        p = self._commands.get(M.MAV_CMD_DO_SET_MODE)
+        if p is None or self.flavour is None:
+            return
+        asked = self.flavour.custom_mode_from_params(p.msg.param2, p.msg.param3)
+        del self._commands[M.MAV_CMD_DO_SET_MODE]
+        reason = CancelReason.MODE_REACHED if asked == custom_mode else CancelReason.MODE_CHANGED
+        events.append(CommandCancelled(M.MAV_CMD_DO_SET_MODE, reason))
 
     # -- timers ---------------------------------------------------------------------------
 
-    def poll(self, now_s: float) -> list[Event]:
-        """Run the timers: heartbeat, link loss, command and mission retries."""
+    def get_timer(self) -> float | None:
+        """The session time at which :meth:`handle_timer` must next run (heartbeat, link loss,
+        command and mission retries, other controllers going quiet); never None once
+        created, since the heartbeat is periodic."""
+        t = [self._next_heartbeat_s]
+        if self._link_up and self._last_target_hb_s is not None:
+            t.append(self._last_target_hb_s + self.config.link_timeout_s + 1e-6)
+        t += [p.deadline_s for p in self._commands.values()]
+        if self._mission is not None:
+            t.append(self._mission.next_deadline_s)
+        if self._params is not None:
+            t.append(min(self._params.deadline_s, self._params.next_retry_s))
+        if self.other_controllers:
+            t.append(min(self.other_controllers.values()) + self.config.link_timeout_s + 1e-6)
+        return min(t)
+
+    def handle_timer(self, now_s: float) -> list[Event]:
+        """Run the timers that are due: heartbeat, link loss, command and mission retries."""
         events: list[Event] = []
         if now_s >= self._next_heartbeat_s:
             self.send(wire.heartbeat(ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0,
@@ -332,17 +615,18 @@ class MavlinkSession:
                     p.msg.confirmation = min(p.msg.confirmation + 1, 255)
                     self.send(p.msg)
         self._poll_params(now_s, events)
-        md = self._mission
-        if md is not None and now_s >= md.deadline_s:
-            if md.tries_left <= 0:
+        if self._mission is not None:
+            ev = self._mission.timer(now_s)
+            if ev is not None:
                 self._mission = None
-                events.append(MissionDownloadFailed(
-                    "no MISSION_COUNT" if md.expected < 0 else f"item {md.expected} never came"))
-            else:
-                md.tries_left -= 1
-                md.deadline_s = now_s + self.config.mission_timeout_s
-                self.send(md.last_request)
+                events.append(ev)
+        for key, t in list(self.other_controllers.items()):
+            if now_s - t > self.config.link_timeout_s:
+                del self.other_controllers[key]
+                events.append(OtherControllerGone(*key))
         return events
+
+    poll = handle_timer  # the older name
 
     @property
     def link_up(self) -> bool:
@@ -354,6 +638,26 @@ class MavlinkSession:
         self.mav.send(msg)
         self.stats.tx_packets += 1
 
+    def send_attitude_target(self, now_s: float, type_mask: int, roll_rad: float,
+                             pitch_rad: float, yaw_rad: float, thrust: float,
+                             roll_limit_rad: float) -> str | None:
+        """SET_ATTITUDE_TARGET to the target, checked just before it is encoded
+        (:func:`wire.check_attitude_setpoint`). Returns None when sent, else why it was not:
+        nothing is sent, ``stats.setpoints_refused`` counts it, and the flight logic must act
+        as on stale telemetry (stop commanding; its failsafe)."""
+        q = wire.euler_to_quaternion(roll_rad, pitch_rad, yaw_rad)
+        why = wire.check_attitude_setpoint(roll_rad, pitch_rad, yaw_rad, thrust, q,
+                                           roll_limit_rad)
+        if why is None and not math.isfinite(now_s):
+            why = "time not finite"
+        if why is not None:
+            self.stats.setpoints_refused[why] = self.stats.setpoints_refused.get(why, 0) + 1
+            return why
+        self.send(M.MAVLink_set_attitude_target_message(
+            wire.ms(now_s), self.target_sysid, self.target_compid, type_mask, q,
+            0.0, 0.0, 0.0, thrust))
+        return None
+
     def outgoing(self) -> list[bytes]:
         """The frames queued since the last call, one MAVLink packet each."""
         return self._outbox.take()
@@ -362,10 +666,11 @@ class MavlinkSession:
 
     def command(self, command: int, params: tuple[float, ...], now_s: float,
                 queue: bool = False) -> None:
-        """COMMAND_LONG to the target, resent until acknowledged (CommandAcked) or the retries
-        run out (CommandTimedOut). A newer request for the same command replaces the old,
-        unless ``queue``: then it waits until the pending one is answered, so that each
-        COMMAND_ACK (which names only the command) is known to answer these params."""
+        """COMMAND_LONG to the target, resent until acknowledged (CommandAcked), cancelled
+        (CommandCancelled, see :meth:`cancel_command`; DO_SET_MODE also by any mode change) or
+        the retries run out (CommandTimedOut). A newer request for the same command replaces
+        the old, unless ``queue``: then it waits until the pending one is answered, so that
+        each COMMAND_ACK (which names only the command) is known to answer these params."""
         if queue and command in self._commands:
             self._queued.setdefault(command, []).append(params)
             return
@@ -393,55 +698,11 @@ class MavlinkSession:
         return command in self._commands
 
     def start_mission_download(self, now_s: float) -> None:
-        md = _MissionDownload(tries_left=self.config.mission_retries)
-        md.last_request = M.MAVLink_mission_request_list_message(
-            self.target_sysid, self.target_compid, M.MAV_MISSION_TYPE_MISSION)
-        md.deadline_s = now_s + self.config.mission_timeout_s
-        self._mission = md
-        self.send(md.last_request)
+        self._mission = _MissionDownload(self, now_s)
 
     @property
     def mission_download_active(self) -> bool:
         return self._mission is not None
-
-    def _request_item(self, md: _MissionDownload, now_s: float) -> None:
-        md.last_request = M.MAVLink_mission_request_int_message(
-            self.target_sysid, self.target_compid, md.expected, M.MAV_MISSION_TYPE_MISSION)
-        md.deadline_s = now_s + self.config.mission_timeout_s
-        md.tries_left = self.config.mission_retries
-        self.send(md.last_request)
-
-    def _on_mission(self, msg: Any, now_s: float, events: list[Event]) -> None:
-        md = self._mission
-        if md is None or getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
-            return
-        msg_id = msg.get_msgId()
-        if msg_id == M.MAVLINK_MSG_ID_MISSION_COUNT:
-            if md.expected >= 0:
-                return  # a duplicate: already downloading
-            md.count = msg.count
-            if md.count == 0:
-                self._finish_mission(md, events)
-                return
-            md.expected = 0
-            self._request_item(md, now_s)
-        elif msg_id in (M.MAVLINK_MSG_ID_MISSION_ITEM_INT, M.MAVLINK_MSG_ID_MISSION_ITEM):
-            if msg.seq != md.expected:
-                return  # duplicate or out of order: the timer re-requests the expected one
-            record = wire.decode(msg)
-            md.items.append(record)
-            md.expected += 1
-            if md.expected >= md.count:
-                self._finish_mission(md, events)
-            else:
-                self._request_item(md, now_s)
-
-    def _finish_mission(self, md: _MissionDownload, events: list[Event]) -> None:
-        self.send(M.MAVLink_mission_ack_message(self.target_sysid, self.target_compid,
-                                                M.MAV_MISSION_ACCEPTED,
-                                                M.MAV_MISSION_TYPE_MISSION))
-        self._mission = None
-        events.append(MissionDownloaded(tuple(md.items)))
 
     # -- parameters -----------------------------------------------------------------------
 
@@ -460,12 +721,9 @@ class MavlinkSession:
     def params_pending(self) -> bool:
         return self._params is not None
 
-    def _on_param_value(self, msg: Any, events: list[Event]) -> None:
+    def _on_param_value(self, pv: wire.ParamValue, events: list[Event]) -> None:
         pr = self._params
-        if pr is None:
-            return
-        pv = wire.decode(msg)
-        if pv.name not in pr.names or not math.isfinite(pv.value):
+        if pr is None or pv.name not in pr.names or not math.isfinite(pv.value):
             return
         bytewise = self.flavour is not None and self.flavour.name == "px4"
         pr.values[pv.name] = wire.param_as_number(pv, bytewise)
@@ -485,3 +743,9 @@ class MavlinkSession:
             pr.next_retry_s = now_s + self.config.param_retry_s
             for name in missing:
                 self.send(wire.param_request_read(self.target_sysid, self.target_compid, name))
+
+
+def _autopilot_type(msg: Any) -> bool:
+    """A HEARTBEAT from the vehicle's autopilot, not from a camera, gimbal, GCS, companion..."""
+    return (msg.autopilot != M.MAV_AUTOPILOT_INVALID and msg.type not in NOT_A_VEHICLE
+            and flavour_from_heartbeat(msg.autopilot) is not None)

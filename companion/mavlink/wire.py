@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from pymavlink.quaternion import QuaternionBase
 
 M = mavlink2  # the dialect, for callers that need its constants
 
@@ -156,27 +157,80 @@ class AttitudeSetpoint:
     thrust: float
 
 
+@dataclass(frozen=True, slots=True)
+class SysStatus:
+    """SYS_STATUS: sensor bitmasks (MAV_SYS_STATUS_SENSOR), battery voltage (None: unknown)
+    and remaining charge (None: unknown)."""
+
+    sensors_present: int
+    sensors_enabled: int
+    sensors_health: int
+    voltage_v: float | None
+    remaining_pct: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class ExtendedSysState:
+    """EXTENDED_SYS_STATE: MAV_VTOL_STATE and MAV_LANDED_STATE (0 undefined, 1 on ground,
+    2 in air, 3 taking off, 4 landing)."""
+
+    vtol_state: int
+    landed_state: int
+
+
+@dataclass(frozen=True, slots=True)
+class CommandAck:
+    command: int
+    result: int  # MAV_RESULT
+    target_system: int
+    target_component: int
+
+
+@dataclass(frozen=True, slots=True)
+class StatusTextRecord:
+    severity: int  # MAV_SEVERITY, 0 emergency .. 7 debug
+    text: str  # printable characters only
+
+
+@dataclass(frozen=True, slots=True)
+class MissionCount:
+    count: int
+    mission_type: int
+
+
+@dataclass(frozen=True, slots=True)
+class Invalid:
+    """A decoded message that failed the boundary checks: never used, only counted.
+    ``reason`` is ``MSG.field: problem``, the key the session counts drops under."""
+
+    msg_type: str
+    field: str
+    problem: str
+
+    @property
+    def reason(self) -> str:
+        return f"{self.msg_type}.{self.field}: {self.problem}"
+
+
 def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
-    """ZYX (yaw, pitch, roll) Euler angles -> quaternion [w, x, y, z], MAVLink's order."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
+    """ZYX (yaw, pitch, roll) Euler angles (rad) -> quaternion [w, x, y, z], MAVLink's order
+    (pymavlink.quaternion, the same rotation ArduPilot's Quaternion::from_euler builds).
+    Non-finite angles give non-finite components; :func:`check_attitude_setpoint` refuses
+    those before anything is encoded."""
+    if not all(math.isfinite(v) for v in (roll, pitch, yaw)):
+        return [math.nan] * 4
+    return [float(v) for v in QuaternionBase([roll, pitch, yaw]).q]
 
 
 def quaternion_to_euler(q: Any) -> tuple[float, float, float]:
-    """[w, x, y, z] -> (roll, pitch, yaw) rad, ZYX."""
-    w, x, y, z = (float(v) for v in q)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    s = 2.0 * (w * y - z * x)
-    pitch = math.asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
+    """[w, x, y, z] -> (roll, pitch, yaw) rad, ZYX (pymavlink.quaternion; a quaternion that is
+    not unit length is normalised first)."""
+    w = [float(v) for v in q]
+    norm = math.sqrt(sum(v * v for v in w))
+    if not math.isfinite(norm) or norm < 1e-6:
+        raise ValueError("not a rotation quaternion")
+    roll, pitch, yaw = QuaternionBase([v / norm for v in w]).euler
+    return float(roll), float(pitch), float(yaw)
 
 
 # ---- the codec's byte plumbing -------------------------------------------------------------
@@ -207,12 +261,100 @@ def parse(mav: Any, data: bytes) -> list[Any] | None:
         return None
 
 
-# ---- decoding ---------------------------------------------------------------------------
+# ---- decoding and the validation boundary ----------------------------------------------
 
 def decode(msg: Any) -> Any:
-    """A pymavlink message -> one of the records above, or None for the rest."""
+    """A pymavlink message -> one of the records above, :class:`Invalid` when a field the
+    companion consumes is not finite or outside its physical range, or None for messages
+    without a record. This is the one place decoded values are checked: nothing downstream
+    sees a record that failed."""
     fn = _DECODERS.get(msg.get_msgId())
-    return fn(msg) if fn else None
+    if fn is None:
+        return None
+    try:
+        rec = fn(msg)
+    except (ValueError, OverflowError, UnicodeError) as exc:  # a field no record can hold
+        return Invalid(msg.get_type(), "*", str(exc) or type(exc).__name__)
+    return check_record(rec) or rec
+
+
+# Physical ranges, SI. Sources: MAVLink common.xml (ATTITUDE roll/yaw -pi..pi, pitch
+# -pi/2..pi/2; VFR_HUD heading 0..360 deg, throttle 0..100 %; landed/vtol states as the
+# enums); the rest are generous airframe bounds for a fixed wing (airspeed and ground speed
+# below 150 m/s, |climb| below 100 m/s, MSL altitude -1 km..30 km: beyond any of these a
+# value is a fault, not flight). Angles get 1e-3 rad of slack for float32 rounding.
+_PI = math.pi + 1e-3
+_ALT = (-1000.0, 30000.0)
+_RANGES: dict[type, tuple[tuple[str, float, float], ...]] = {}
+
+
+def _ranges(cls: type, *spec: tuple[str, float, float]) -> None:
+    _RANGES[cls] = spec
+
+
+_ranges(GlobalPosition, ("time_boot_s", 0.0, 2**32 / 1000.0), ("lat_deg", -90.0, 90.0),
+        ("lon_deg", -180.0, 180.0), ("alt_m", *_ALT), ("relative_alt_m", -30000.0, 30000.0),
+        ("v_n_m_s", -150.0, 150.0), ("v_e_m_s", -150.0, 150.0), ("v_d_m_s", -100.0, 100.0),
+        ("heading_rad", 0.0, 2.0 * math.pi))
+_ranges(Attitude, ("time_boot_s", 0.0, 2**32 / 1000.0), ("roll_rad", -_PI, _PI),
+        ("pitch_rad", -_PI / 2.0, _PI / 2.0), ("yaw_rad", -2.0 * _PI, 2.0 * _PI))
+_ranges(VfrHud, ("airspeed_m_s", 0.0, 150.0), ("groundspeed_m_s", 0.0, 150.0),
+        ("heading_rad", 0.0, 2.0 * math.pi), ("throttle_frac", 0.0, 1.0), ("alt_m", *_ALT),
+        ("climb_m_s", -100.0, 100.0))
+# NAV_CONTROLLER_OUTPUT's bearings are int16 (always finite) and not flown on; some ArduPilot
+# builds send target_bearing in cdeg (quadplane logs in ../shared), so they are not ranged
+_ranges(NavOutput, ("nav_roll_rad", -_PI, _PI), ("nav_pitch_rad", -_PI / 2.0, _PI / 2.0),
+        ("wp_dist_m", 0.0, 65535.0),
+        ("alt_error_m", -30000.0, 30000.0), ("xtrack_error_m", -1e7, 1e7))
+_ranges(PositionTarget, ("lat_deg", -90.0, 90.0), ("lon_deg", -180.0, 180.0),
+        ("alt_m", -30000.0, 30000.0))
+_ranges(HomePosition, ("lat_deg", -90.0, 90.0), ("lon_deg", -180.0, 180.0), ("alt_m", *_ALT))
+_ranges(Heartbeat, ("vehicle_type", 0, M.MAV_TYPE_ENUM_END - 1),
+        ("autopilot", 0, M.MAV_AUTOPILOT_ENUM_END - 1),
+        ("system_status", 0, M.MAV_STATE_ENUM_END - 1))
+_ranges(ExtendedSysState, ("vtol_state", 0, M.MAV_VTOL_STATE_ENUM_END - 1),
+        ("landed_state", 0, M.MAV_LANDED_STATE_ENUM_END - 1))
+_ranges(SysStatus, ("voltage_v", 0.0, 65.0), ("remaining_pct", 0, 100))
+_ranges(CommandAck, ("result", 0, M.MAV_RESULT_ENUM_END - 1))
+_ranges(StatusTextRecord, ("severity", 0, M.MAV_SEVERITY_ENUM_END - 1))
+_ranges(MissionAck, ("result", 0, M.MAV_MISSION_RESULT_ENUM_END - 1))
+_ranges(AttitudeSetpoint, ("roll_rad", -_PI, _PI), ("pitch_rad", -_PI / 2.0, _PI / 2.0),
+        ("yaw_rad", -2.0 * _PI, 2.0 * _PI), ("thrust", -1.0, 1.0))
+
+
+def check_record(rec: Any) -> Invalid | None:
+    """Why a record must not be used (the first failing field), or None. Optional fields
+    (None: the autopilot does not know) are not checked."""
+    for name, lo, hi in _RANGES.get(type(rec), ()):
+        v = getattr(rec, name)
+        if v is None:
+            continue
+        if not math.isfinite(v):
+            return Invalid(_RECORD_NAMES[type(rec)], name, "not finite")
+        if not lo <= v <= hi:
+            return Invalid(_RECORD_NAMES[type(rec)], name, "out of range")
+    if isinstance(rec, MissionItem):
+        return _check_mission_item(rec)
+    return None
+
+
+def _check_mission_item(it: MissionItem) -> Invalid | None:
+    """MISSION_ITEM(_INT): params 1-3 finite; param4 finite or NaN (the spec's "unchanged",
+    e.g. yaw); in a global frame latitude, longitude and altitude in range."""
+    name = "MISSION_ITEM"
+    for k, v in enumerate((it.param1, it.param2, it.param3, it.param4), 1):
+        if not (math.isfinite(v) or (k == 4 and math.isnan(v))):
+            return Invalid(name, f"param{k}", "not finite")
+    if not math.isfinite(it.lat_deg) or not math.isfinite(it.lon_deg):
+        return Invalid(name, "x/y", "not finite")
+    if not math.isfinite(it.alt_m):
+        return Invalid(name, "z", "not finite")
+    if _is_global_frame(it.frame):
+        if not -90.0 <= it.lat_deg <= 90.0 or not -180.0 <= it.lon_deg <= 180.0:
+            return Invalid(name, "x/y", "out of range")
+        if not -30000.0 <= it.alt_m <= 30000.0:
+            return Invalid(name, "z", "out of range")
+    return None
 
 
 def _heartbeat(m: Any) -> Heartbeat:
@@ -272,10 +414,47 @@ def _mission_item(m: Any) -> MissionItem:
                        m.param3, m.param4, m.x, m.y, m.z)
 
 
-def _attitude_target(m: Any) -> AttitudeSetpoint:
-    roll, pitch, yaw = quaternion_to_euler(m.q)
+def _attitude_target(m: Any) -> AttitudeSetpoint | Invalid:
+    q = [float(v) for v in m.q]
+    if not all(math.isfinite(v) for v in q):
+        return Invalid("SET_ATTITUDE_TARGET", "q", "not finite")
+    if abs(math.sqrt(sum(v * v for v in q)) - 1.0) > 1e-3:
+        if m.type_mask & M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+            q = [1.0, 0.0, 0.0, 0.0]  # attitude ignored: a zero q is what senders put there
+        else:
+            return Invalid("SET_ATTITUDE_TARGET", "q", "not a unit quaternion")
+    roll, pitch, yaw = quaternion_to_euler(q)
     return AttitudeSetpoint(m.time_boot_ms * 1e-3, m.target_system, m.target_component,
                             m.type_mask, roll, pitch, yaw, m.thrust)
+
+
+def _sys_status(m: Any) -> SysStatus:
+    volt = None if m.voltage_battery == UINT16_MAX else m.voltage_battery * 1e-3
+    rem = None if m.battery_remaining == -1 else m.battery_remaining
+    return SysStatus(m.onboard_control_sensors_present, m.onboard_control_sensors_enabled,
+                     m.onboard_control_sensors_health, volt, rem)
+
+
+
+
+def _extended_sys_state(m: Any) -> ExtendedSysState:
+    return ExtendedSysState(m.vtol_state, m.landed_state)
+
+
+def _command_ack(m: Any) -> CommandAck:
+    return CommandAck(m.command, m.result, getattr(m, "target_system", 0),
+                      getattr(m, "target_component", 0))
+
+
+def _statustext(m: Any) -> StatusTextRecord:
+    text = m.text if isinstance(m.text, str) else bytes(m.text).decode(errors="replace")
+    # printable only: a STATUSTEXT is shown on a terminal, escape sequences must not reach it
+    clean = "".join(c if c.isprintable() else " " for c in text.split("\x00", 1)[0])
+    return StatusTextRecord(m.severity, clean.rstrip())
+
+
+def _mission_count(m: Any) -> MissionCount:
+    return MissionCount(m.count, getattr(m, "mission_type", 0))
 
 
 _DECODERS = {
@@ -285,18 +464,56 @@ _DECODERS = {
     M.MAVLINK_MSG_ID_VFR_HUD: _vfr_hud,
     M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: _nav_output,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: _mission_current,
-    M.MAVLINK_MSG_ID_HOME_POSITION: _home_position,
-    M.MAVLINK_MSG_ID_MISSION_ACK: _mission_ack,
     M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: _position_target,
     M.MAVLINK_MSG_ID_MISSION_ITEM_INT: _mission_item_int,
     M.MAVLINK_MSG_ID_MISSION_ITEM: _mission_item,
     M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _attitude_target,
+    M.MAVLINK_MSG_ID_SYS_STATUS: _sys_status,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _extended_sys_state,
+    M.MAVLINK_MSG_ID_HOME_POSITION: _home_position,
+    M.MAVLINK_MSG_ID_COMMAND_ACK: _command_ack,
+    M.MAVLINK_MSG_ID_STATUSTEXT: _statustext,
+    M.MAVLINK_MSG_ID_MISSION_COUNT: _mission_count,
+    M.MAVLINK_MSG_ID_MISSION_ACK: _mission_ack,
 }
+
+_RECORD_NAMES = {GlobalPosition: "GLOBAL_POSITION_INT", Attitude: "ATTITUDE", VfrHud: "VFR_HUD",
+                 NavOutput: "NAV_CONTROLLER_OUTPUT", PositionTarget: "POSITION_TARGET_GLOBAL_INT",
+                 HomePosition: "HOME_POSITION", Heartbeat: "HEARTBEAT",
+                 ExtendedSysState: "EXTENDED_SYS_STATE", SysStatus: "SYS_STATUS",
+                 CommandAck: "COMMAND_ACK", StatusTextRecord: "STATUSTEXT",
+                 MissionAck: "MISSION_ACK", AttitudeSetpoint: "SET_ATTITUDE_TARGET"}
+
+
+def check_attitude_setpoint(roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float,
+                            q: list[float], roll_limit_rad: float,
+                            pitch_limit_rad: float = math.pi / 4.0) -> str | None:
+    """Why a SET_ATTITUDE_TARGET must not leave, or None: every value finite, roll within the
+    bank limit, pitch within +/-pitch_limit_rad (45 deg: well past PX4's FW_P_LIM_MAX and
+    ArduPlane's PTCH_LIM_MAX_DEG defaults), thrust 0..1 and q a unit quaternion."""
+    for name, v in (("roll", roll_rad), ("pitch", pitch_rad), ("yaw", yaw_rad),
+                    ("thrust", thrust)):
+        if not math.isfinite(v):
+            return f"{name} not finite"
+    if not all(math.isfinite(v) for v in q):
+        return "q not finite"
+    if abs(math.sqrt(sum(v * v for v in q)) - 1.0) > 1e-6:
+        return "q not a unit quaternion"
+    if abs(roll_rad) > roll_limit_rad + 1e-9:
+        return f"roll {math.degrees(roll_rad):.1f} deg beyond the bank limit"
+    if abs(pitch_rad) > pitch_limit_rad + 1e-9:
+        return f"pitch {math.degrees(pitch_rad):.1f} deg beyond the pitch limit"
+    if not 0.0 <= thrust <= 1.0:
+        return f"thrust {thrust:g} outside 0..1"
+    if abs(yaw_rad) > 2.0 * _PI:
+        return "yaw out of range"
+    return None
 
 
 # ---- encoding ---------------------------------------------------------------------------
 
-def _ms(t_s: float) -> int:
+def ms(t_s: float) -> int:
+    """Seconds -> uint32 milliseconds (time_boot_ms), wrapping as the field does."""
     return int(t_s * 1000.0) & 0xFFFFFFFF
 
 
@@ -320,14 +537,14 @@ def global_position_int(time_boot_s: float, lat_deg: float, lon_deg: float, alt_
     hdg = UINT16_MAX if heading_rad is None else int(round(
         math.degrees(heading_rad) % 360.0 * 100.0)) % 36000
     return M.MAVLink_global_position_int_message(
-        _ms(time_boot_s), _i32(lat_deg * 1e7), _i32(lon_deg * 1e7), _i32(alt_m * 1000.0),
+        ms(time_boot_s), _i32(lat_deg * 1e7), _i32(lon_deg * 1e7), _i32(alt_m * 1000.0),
         _i32(relative_alt_m * 1000.0), _i16(v_n_m_s * 100.0), _i16(v_e_m_s * 100.0),
         _i16(v_d_m_s * 100.0), hdg)
 
 
 def attitude(time_boot_s: float, roll_rad: float, pitch_rad: float, yaw_rad: float,
              rollspeed: float = 0.0, pitchspeed: float = 0.0, yawspeed: float = 0.0) -> Any:
-    return M.MAVLink_attitude_message(_ms(time_boot_s), roll_rad, pitch_rad, yaw_rad,
+    return M.MAVLink_attitude_message(ms(time_boot_s), roll_rad, pitch_rad, yaw_rad,
                                       rollspeed, pitchspeed, yawspeed)
 
 
@@ -403,7 +620,7 @@ def mission_result_name(result: int) -> str:
 def position_target_global_int(time_boot_s: float, lat_deg: float, lon_deg: float,
                                alt_m: float) -> Any:
     return M.MAVLink_position_target_global_int_message(
-        _ms(time_boot_s), M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0xFF8, _i32(lat_deg * 1e7),
+        ms(time_boot_s), M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0xFF8, _i32(lat_deg * 1e7),
         _i32(lon_deg * 1e7), alt_m, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
@@ -419,7 +636,7 @@ def set_attitude_target(time_boot_s: float, target_system: int, target_component
                         type_mask: int, roll_rad: float, pitch_rad: float, yaw_rad: float,
                         thrust: float) -> Any:
     return M.MAVLink_set_attitude_target_message(
-        _ms(time_boot_s), target_system, target_component, type_mask,
+        ms(time_boot_s), target_system, target_component, type_mask,
         euler_to_quaternion(roll_rad, pitch_rad, yaw_rad), 0.0, 0.0, 0.0, thrust)
 
 
@@ -469,7 +686,7 @@ def statustext_chunks(severity: int, text: str, text_id: int) -> list[Any]:
 def named_value_float(time_boot_s: float, name: str, value: float) -> Any:
     """NAMED_VALUE_FLOAT: name up to 10 characters (what MAVProxy's graph and QGroundControl's
     MAVLink Inspector show)."""
-    return M.MAVLink_named_value_float_message(_ms(time_boot_s), name.encode()[:10], value)
+    return M.MAVLink_named_value_float_message(ms(time_boot_s), name.encode()[:10], value)
 
 
 # ---- the parameter protocol -------------------------------------------------------------
@@ -555,7 +772,7 @@ _SIMPLE = _simple_layouts()
 def decode_payload(msgid: int, payload: bytes) -> Any:
     """A raw payload (as in a tlog) -> the record :func:`decode` would give, through the
     dialect's own struct layout (zero-padded as MAVLink 2 truncation requires). None for
-    messages without a record here."""
+    messages without a record here; :class:`Invalid` for records that fail the checks."""
     cls = _SIMPLE.get(msgid)
     if cls is None:
         return None
@@ -565,8 +782,12 @@ def decode_payload(msgid: int, payload: bytes) -> Any:
     values = cls.unpacker.unpack(payload[:size])
     f = _Fields(msgid, cls.ordered_fieldnames, values)
     if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
-        return _heartbeat(f)
-    return _DECODERS[msgid](f)
+        return _heartbeat(f)  # tlogscan reads every heartbeat, a GCS's and a camera's too
+    try:
+        rec = _DECODERS[msgid](f)
+    except (ValueError, OverflowError, UnicodeError) as exc:
+        return Invalid(cls.msgname, "*", str(exc) or type(exc).__name__)
+    return check_record(rec) or rec
 
 
 def decode_param_value(payload: bytes) -> tuple[str, float]:
