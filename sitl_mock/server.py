@@ -16,39 +16,53 @@ from sitl_mock.vehicle import MockAutopilot
 async def serve(mock: MockAutopilot, endpoints: Sequence[Endpoint], speedup: float = 1.0,
                 duration_s: float | None = None, stop: asyncio.Event | None = None,
                 ready: asyncio.Event | None = None) -> None:
+    """Event-driven: sleeps until a datagram or the mock's next telemetry deadline
+    (:meth:`MockAutopilot.next_deadline_s`), no fixed-interval wake-ups."""
     clock = ScaledClock(speedup)
     stop = stop or asyncio.Event()
     links: list[Link] = []
+    loop = asyncio.get_running_loop()
+    timer: list[asyncio.TimerHandle] = []
 
-    def flush() -> None:
+    def after(now: float) -> None:
         for frame in mock.outgoing():
             for ln in links:
                 ln.send(frame)
+        if duration_s is not None and now >= duration_s:
+            stop.set()
+            return
+        deadline = mock.next_deadline_s()
+        if duration_s is not None:
+            deadline = min(deadline, duration_s)
+        if timer:
+            timer.pop().cancel()
+        timer.append(loop.call_later(max(0.0, (deadline - now) / speedup), on_timer))
+
+    def on_timer() -> None:
+        now = clock.now()
+        mock.advance(now)
+        after(now)
 
     def on_data(data: bytes) -> None:
-        mock.receive(data, mock.state.t_s)
-        flush()
+        now = clock.now()
+        mock.advance(now)  # the vehicle up to now first: the setpoint acts from here on
+        mock.receive(data, now)
+        after(now)
 
     for ep in endpoints:
         links.append(make_link(ep, on_data, fan_out=True))
-    loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
-    tick_wall = max(0.001, min(0.01, 0.005 / speedup))
     try:
         for ln in links:
             await ln.start()
         if ready is not None:
             ready.set()
-        while not stop.is_set():
-            now = clock.now()
-            mock.advance(now)
-            flush()
-            if duration_s is not None and now >= duration_s:
-                break
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(stop.wait(), tick_wall)
+        on_timer()
+        await stop.wait()
     finally:
+        if timer:
+            timer.pop().cancel()
         for ln in links:
             await ln.close()

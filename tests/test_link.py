@@ -311,3 +311,15 @@ def test_get_timer_names_the_next_deadline() -> None:
     s.handle_timer(3.0)
     assert s.get_timer() == pytest.approx(3.5, abs=1e-5)  # link loss: 3 s after the heartbeat
     assert any(isinstance(e, LinkLost) for e in s.handle_timer(s.get_timer()))
+
+
+def test_a_stalled_burst_of_late_fixes_is_neither_a_reboot_nor_dropped() -> None:
+    s = MavlinkSession()
+    ap = autopilot()
+    s.receive(hb(ap), 0.0)
+    got = 0
+    for k in range(50):  # 2 s of fixes; those of 0.4..1.9 s arrive together at 2.0 s
+        boot = 100.0 + 0.04 * k
+        t = 2.0 if 10 <= k < 48 else 0.04 * k
+        got += sum(isinstance(e, TelemetryUpdated) for e in s.receive(gpi(ap, boot), t))
+    assert got == 50 and s.stats.reboots == 0 and s.stats.clock_jumps == 0

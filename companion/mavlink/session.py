@@ -241,43 +241,48 @@ class _ParamRead:
 
 
 class BootClock:
-    """The autopilot's time_boot against session time. A message is expected at
-    anchor_boot + (now - anchor_now), within ``tolerance_s`` (link delay and jitter). One off by
-    more re-anchors instead of being thrown away: a single frame 9 s ahead then costs one
-    re-anchor and the next real one restores the old anchor, rather than silencing the
-    companion for 9 s. Behind the expected and not the old anchor's either: a reboot."""
+    """The autopilot's time_boot against session time, as an offset (time_boot - now) taken
+    from the least delayed message: a message may arrive late (link delay, a stalled
+    process), never early. Early by more than ``tolerance_s`` is a jump: re-anchored, not
+    thrown away (a single frame 9 s ahead costs one re-anchor, and the next real one, which
+    fits the old offset, restores it, instead of silencing the companion for 9 s). Going back
+    behind the last of its kind by more than the tolerance, and not fitting the old offset:
+    a reboot. At or just behind the last of its kind: a duplicate or a reordering, dropped."""
 
-    def __init__(self, tolerance_s: float) -> None:
+    def __init__(self, tolerance_s: float, late_s: float = 3.0) -> None:
         self.tolerance_s = tolerance_s
-        self._anchor: tuple[float, float] | None = None  # boot_s, now_s
-        self._previous: tuple[float, float] | None = None
+        self.late_s = late_s  # how late a message may be and still fit an offset
+        self._offset: float | None = None
+        self._previous: float | None = None
         self._last: dict[int, float] = {}
-        self.expected_s = math.nan
-
-    def _off(self, anchor: tuple[float, float] | None, boot_s: float, now_s: float) -> float:
-        return math.inf if anchor is None else boot_s - (anchor[0] + now_s - anchor[1])
+        self.expected_s = math.nan  # the time_boot expected for the last message checked
 
     def check(self, kind: int, boot_s: float, now_s: float) -> str:
-        """"ok", "out of order" (drop it), "jump" (re-anchored) or "reboot" (re-anchored).
-        ``expected_s`` keeps the time_boot that was expected for this message."""
-        off = self._off(self._anchor, boot_s, now_s)
-        self.expected_s = boot_s - off
-        if self._anchor is not None and abs(off) <= self.tolerance_s:
-            last = self._last.get(kind)
-            if last is not None and boot_s <= last:
-                return "out of order"
-            self._last[kind] = boot_s
+        """"ok", "out of order" (drop it), "jump" (re-anchored) or "reboot" (re-anchored)."""
+        off = boot_s - now_s
+        if self._offset is None:
+            self._offset, self._last = off, {kind: boot_s}
             return "ok"
-        verdict = "ok" if self._anchor is None else "jump"
-        if abs(self._off(self._previous, boot_s, now_s)) <= self.tolerance_s:
-            self._anchor, self._previous = self._previous, None  # the jump was the outlier
-        elif self._anchor is not None and off < 0.0:
-            verdict = "reboot"
-            self._anchor, self._previous = (boot_s, now_s), None
-        else:
-            self._anchor, self._previous = (boot_s, now_s), self._anchor
-        self._last = {kind: boot_s}
-        return verdict
+        self.expected_s = now_s + self._offset
+        last = self._last.get(kind)
+        if last is not None and boot_s <= last:
+            if last - boot_s <= self.tolerance_s:
+                return "out of order"
+            if self._fits(self._previous, off):
+                self._offset, self._previous = self._previous, None  # the jump was an outlier
+                self._last = {kind: boot_s}
+                return "jump"
+            self._offset, self._previous, self._last = off, None, {kind: boot_s}
+            return "reboot"
+        if off - self._offset > self.tolerance_s:
+            self._previous, self._offset, self._last = self._offset, off, {kind: boot_s}
+            return "jump"
+        self._offset = max(self._offset, off)
+        self._last[kind] = boot_s
+        return "ok"
+
+    def _fits(self, offset: float | None, off: float) -> bool:
+        return offset is not None and -self.late_s <= off - offset <= self.tolerance_s
 
 
 class _MissionDownload:

@@ -12,16 +12,18 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TextIO
 
+from companion.core.errors import InputError
 from companion.flight.controller import CompanionCore
-from companion.mavlink.session import MavlinkSession
+from companion.mavlink.session import Event, MavlinkSession
 from companion.mavlink.tlog import TlogWriter, default_tlog_dir, default_tlog_path
 from companion.shells.clock import ScaledClock
 from companion.shells.runconfig import RunConfig
 from companion.shells.takeover import PilotLatch
-from companion.shells.transport import make_link
+from companion.shells.transport import Link, make_link
 
 log = logging.getLogger("companion.run")
 
@@ -34,6 +36,8 @@ class RunOutcome:
     sim_duration_s: float
     wall_duration_s: float
     resources: list[dict[str, float]]  # samples: t_s, rss_mb, tasks, fds
+    interrupted: str | None = None  # the signal that stopped the run (SIGINT, SIGTERM)
+    ignored_datagrams: int = 0  # UDP datagrams from other addresses than the autopilot's
 
 
 def resource_sample(t_s: float) -> dict[str, float]:
@@ -96,76 +100,48 @@ async def run_companion(
     tlog_dir: str | None = None,
 ) -> RunOutcome:
     """tlog_dir: where a tlog goes when the config names none (default: the per-user data
-    directory, :func:`companion.mavlink.tlog.default_tlog_dir`)."""
+    directory, :func:`companion.mavlink.tlog.default_tlog_dir`).
+
+    Event-driven, no polling: the loop sleeps until a datagram (or TCP bytes) arrives or the
+    earliest deadline of the session, the flight logic, the resource sampler and the
+    duration; after either it runs the session and the flight logic, then re-arms one timer.
+    """
     clock = ScaledClock(speedup)
     session = MavlinkSession(cfg.session)
     latch = PilotLatch(cfg)
     core = CompanionCore(latch.companion_config(), session)
     stop = stop or asyncio.Event()
-    tlog: TlogWriter | None = None
-    if cfg.record:
-        directory = tlog_dir if tlog_dir is not None else default_tlog_dir(os.environ)
-        path = cfg.tlog or str(default_tlog_path(directory, time.time()))
-        tlog = TlogWriter(path)
+    tlog = _open_tlog(cfg, tlog_dir)
+    if tlog is not None:
         session.record_raw = True
     status = StatusLine(sys.stderr, not quiet)
     for text in latch.take_notices():
         status.say(f"companion: {text}")
     if tlog is not None:
         status.say(f"companion: recording {tlog.path}"
-                   + (f" ({path} already exists: never overwritten)" if tlog.renamed else ""))
-
-    def flush() -> None:
-        for frame in session.outgoing():
-            if tlog is not None:
-                tlog.write(clock.epoch(clock.now()), frame)
-            link.send(frame)
-
-    def on_data(data: bytes) -> None:
-        now = clock.now()
-        events = session.receive(data, now)
-        if tlog is not None and session.rx_raw:
-            t = clock.epoch(now)
-            for pkt in session.rx_raw:
-                tlog.write(t, pkt)
-            session.rx_raw.clear()
-        core.handle(events, now)
-        latch.keep(core.pilot_has_control)
-        flush()
-
-    link = make_link(cfg.endpoint, on_data)
+                   + (" (the name asked for already exists: never overwritten)"
+                      if tlog.renamed else ""))
     loop = asyncio.get_running_loop()
+    shell = _Shell(clock, session, core, status, tlog, duration_s, stop, loop)
+    shell.latch = latch
+    datagrams = cfg.endpoint.kind in ("udpin", "udpout")
+    link = make_link(cfg.endpoint, shell.on_datagram if datagrams else shell.on_bytes,
+                     pin_silence_s=cfg.session.link_timeout_s / speedup,
+                     on_event=shell.announce, on_reset=session.reset_parser)
+    shell.link = link
+    interrupted: list[str] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
-            loop.add_signal_handler(sig, stop.set)
+            loop.add_signal_handler(sig, _on_signal, sig, interrupted, stop)
     wall0 = time.monotonic()
-    resources = [resource_sample(0.0)]
-    next_sample = 60.0
-    tick_wall = max(0.001, min(0.01, 0.25 / (cfg.companion.setpoint_rate_hz * speedup)))
     try:
         await link.start()
         status.say(f"companion: {cfg.endpoint} (law {cfg.companion.law.name}"
                    f"{', engage' if cfg.companion.engage else ''})")
-        while not stop.is_set():
-            now = clock.now()
-            core.handle(session.poll(now), now)
-            core.tick(now)
-            latch.keep(core.pilot_has_control)
-            for text in latch.take_notices():
-                status.say(f"[{now:8.2f} s] {text}")
-            flush()
-            for n in core.take_notices():
-                log.info(n)
-                status.say(f"[{now:8.2f} s] {n}")
-            status.show(core.status_line(now))
-            if now >= next_sample:
-                resources.append(resource_sample(now))
-                next_sample += 60.0
-            if duration_s is not None and now >= duration_s:
-                break
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(stop.wait(), tick_wall)
+        shell.on_timer()
+        await stop.wait()
     finally:
+        shell.cancel()
         status.end()
         await link.close()
         if tlog is not None:
@@ -173,6 +149,107 @@ async def run_companion(
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.remove_signal_handler(sig)
-    resources.append(resource_sample(clock.now()))
+    shell.resources.append(resource_sample(clock.now()))
     return RunOutcome(core, session, str(tlog.path) if tlog else None, clock.now(),
-                      time.monotonic() - wall0, resources)
+                      time.monotonic() - wall0, shell.resources,
+                      interrupted[0] if interrupted else None, getattr(link, "ignored", 0))
+
+
+def _on_signal(sig: signal.Signals, interrupted: list[str], stop: asyncio.Event) -> None:
+    interrupted.append(sig.name)
+    stop.set()
+
+
+def _open_tlog(cfg: RunConfig, tlog_dir: str | None) -> TlogWriter | None:
+    """The run's tlog, or None; an unwritable place is bad input (one line, exit 2)."""
+    if not cfg.record:
+        return None
+    directory = tlog_dir if tlog_dir is not None else default_tlog_dir(os.environ)
+    path = cfg.tlog or str(default_tlog_path(directory, time.time()))
+    try:
+        return TlogWriter(path)
+    except OSError as exc:
+        raise InputError(f"tlog {path}: cannot write it ({exc.strerror or exc})") from None
+
+
+class _Shell:
+    """The callbacks of one run: bytes in, the timer, bytes out, announcements."""
+
+    def __init__(self, clock: ScaledClock, session: MavlinkSession, core: CompanionCore,
+                 status: StatusLine, tlog: TlogWriter | None, duration_s: float | None,
+                 stop: asyncio.Event, loop: asyncio.AbstractEventLoop) -> None:
+        self.clock, self.session, self.core, self.status = clock, session, core, status
+        self.tlog, self.duration_s, self.stop, self.loop = tlog, duration_s, stop, loop
+        self.link: Link | None = None
+        self.latch: PilotLatch | None = None  # the pilot-took-over latch across processes
+        self.resources = [resource_sample(0.0)]
+        self.next_sample_s = 60.0
+        self._handle: asyncio.TimerHandle | None = None
+
+    def on_bytes(self, data: bytes) -> bool:
+        return self._received(data, self.session.receive)
+
+    def on_datagram(self, data: bytes) -> bool:
+        return self._received(data, self.session.receive_datagram)
+
+    def _received(self, data: bytes, receive: Callable[[bytes, float], list[Event]]) -> bool:
+        """True when the bytes carried frames from the autopilot (the UDP link pins it)."""
+        now = self.clock.now()
+        before = self.session.stats.rx_packets
+        events = receive(data, now)
+        self._record_rx(now)
+        self.core.handle(events, now)
+        self._after(now)
+        return self.session.stats.rx_packets > before
+
+    def _record_rx(self, now: float) -> None:
+        if self.tlog is not None and self.session.rx_raw:
+            t = self.clock.epoch(now)
+            for pkt in self.session.rx_raw:
+                self.tlog.write(t, pkt)
+        self.session.rx_raw.clear()
+
+    def on_timer(self) -> None:
+        now = self.clock.now()
+        self.core.handle(self.session.handle_timer(now), now)
+        if now >= self.next_sample_s:
+            self.resources.append(resource_sample(now))
+            self.next_sample_s += 60.0
+        self._after(now)
+        if self.duration_s is not None and now >= self.duration_s:
+            self.stop.set()
+
+    def _after(self, now: float) -> None:
+        """After any input: the flight logic's timers, bytes out, notices, the next wake-up."""
+        self.core.tick(now)
+        if self.latch is not None:
+            self.latch.keep(self.core.pilot_has_control)
+            for text in self.latch.take_notices():
+                self.status.say(f"[{now:8.2f} s] {text}")
+        for frame in self.session.outgoing():
+            if self.tlog is not None:
+                self.tlog.write(self.clock.epoch(now), frame)
+            if self.link is not None:
+                self.link.send(frame)
+        for n in self.core.take_notices():
+            log.info(n)
+            self.status.say(f"[{now:8.2f} s] {n}")
+        self.status.show(self.core.status_line(now))
+        self._arm(now)
+
+    def _arm(self, now: float) -> None:
+        due = [self.session.get_timer(), self.core.get_timer(), self.next_sample_s,
+               self.duration_s]
+        deadline = min(d for d in due if d is not None)
+        if self._handle is not None:
+            self._handle.cancel()
+        delay = max(0.0, (deadline - now) / self.clock.speedup)
+        self._handle = self.loop.call_later(delay, self.on_timer)
+
+    def announce(self, text: str) -> None:
+        log.info(text)
+        self.status.say(f"[{self.clock.now():8.2f} s] {text}")
+
+    def cancel(self) -> None:
+        if self._handle is not None:
+            self._handle.cancel()

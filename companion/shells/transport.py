@@ -1,7 +1,8 @@
 """asyncio shells that only move bytes: UDP (udpin / udpout), TCP client, serial.
 
 Connection strings, as pymavlink and MAVProxy users know them:
-  udpin:HOST:PORT    listen on HOST:PORT; reply to whoever sent the last datagram
+  udpin:HOST:PORT    listen on HOST:PORT; reply to the autopilot once found (to whoever
+                     sent last until then)
   udpout:HOST:PORT   send to HOST:PORT from an ephemeral port
   tcp:HOST:PORT      TCP client (ArduPilot SITL serves 5760)
   tcpin:HOST:PORT    TCP server (accepts one peer at a time; used by the mock)
@@ -13,13 +14,18 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
+import math
+import socket
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from companion.core.errors import InputError
 
-OnData = Callable[[bytes], None]
+OnData = Callable[[bytes], "bool | None"]  # True: the bytes carried the autopilot's frames
+OnEvent = Callable[[str], None]  # a one-line announcement (connection lost, restored)
 
 
 @dataclass(frozen=True)
@@ -69,27 +75,53 @@ class _UdpProtocol(asyncio.DatagramProtocol):
         self.owner.errors += 1
 
 
-class UdpLink:
-    """udpin: replies go to the last sender (and to every sender seen, as MAVProxy's
-    multi-client udpin does not, but a mock serving a companion and a GCS needs)."""
+def _bind_error(ep: Endpoint, exc: OSError) -> Exception:
+    """A one-line error for a socket that cannot be opened: a bad address is bad input (exit 2),
+    a busy port a failure (exit 1)."""
+    if exc.errno == errno.EADDRINUSE:
+        return ConnectionError(f"cannot listen on {ep}: the port is in use by another process")
+    if exc.errno == errno.EADDRNOTAVAIL:
+        return InputError(f"connection {ep}: {ep.host} is not an address of this machine")
+    if isinstance(exc, socket.gaierror):
+        return InputError(f"connection {ep}: cannot resolve {ep.host!r} ({exc.strerror})")
+    if exc.errno == errno.EACCES:
+        return InputError(f"connection {ep}: port {ep.port} needs privileges")
+    return ConnectionError(f"cannot open {ep}: {exc.strerror or exc}")
 
-    def __init__(self, ep: Endpoint, on_data: OnData, fan_out: bool = False) -> None:
+
+class UdpLink:
+    """udpin: until the autopilot is found, replies go to whoever sent last. Once ``on_data``
+    says a datagram carried the autopilot's frames (returns True), its address is pinned:
+    replies go only there, and datagrams from any other address are ignored (counted in
+    ``ignored``) until the pinned one has been silent for ``pin_silence_s`` (wall seconds:
+    the link-loss time). With ``fan_out`` (the mock serving a companion and a GCS) every
+    sender gets every frame and nothing is pinned."""
+
+    def __init__(self, ep: Endpoint, on_data: OnData, fan_out: bool = False,
+                 pin_silence_s: float = 3.0) -> None:
         self.ep = ep
         self.on_data = on_data
         self.fan_out = fan_out
+        self.pin_silence_s = pin_silence_s
         self.transport: asyncio.DatagramTransport | None = None
         self.peers: list[Any] = []
+        self.pinned: Any = None
+        self._pinned_rx = -math.inf
+        self.ignored = 0
         self.errors = 0
 
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
-        if self.ep.kind == "udpin":
-            t, _ = await loop.create_datagram_endpoint(
-                lambda: _UdpProtocol(self), local_addr=(self.ep.host, self.ep.port))
-        else:
-            t, _ = await loop.create_datagram_endpoint(
-                lambda: _UdpProtocol(self), remote_addr=(self.ep.host, self.ep.port))
-            self.peers = [(self.ep.host, self.ep.port)]
+        try:
+            if self.ep.kind == "udpin":
+                t, _ = await loop.create_datagram_endpoint(
+                    lambda: _UdpProtocol(self), local_addr=(self.ep.host, self.ep.port))
+            else:
+                t, _ = await loop.create_datagram_endpoint(
+                    lambda: _UdpProtocol(self), remote_addr=(self.ep.host, self.ep.port))
+                self.peers = [(self.ep.host, self.ep.port)]
+        except OSError as exc:
+            raise _bind_error(self.ep, exc) from None
         self.transport = t
 
     @property
@@ -98,26 +130,37 @@ class UdpLink:
         return int(self.transport.get_extra_info("sockname")[1])
 
     def _received(self, data: bytes, addr: Any) -> None:
-        if self.ep.kind == "udpin":
-            if addr in self.peers:
-                if not self.fan_out and self.peers[-1] != addr:
-                    self.peers.remove(addr)
-                    self.peers.append(addr)
-            else:
+        if self.ep.kind != "udpin":
+            self.on_data(data)
+            return
+        if self.fan_out:
+            if addr not in self.peers:
                 self.peers.append(addr)
                 if len(self.peers) > 8:
                     self.peers.pop(0)
-        self.on_data(data)
+            self.on_data(data)
+            return
+        now = time.monotonic()
+        pinned = self.pinned is not None and now - self._pinned_rx < self.pin_silence_s
+        if pinned and addr != self.pinned:
+            self.ignored += 1
+            return
+        if not pinned:
+            self.peers = [addr]  # before on_data: what it sends in reply goes here
+        if self.on_data(data):
+            self.pinned, self._pinned_rx = addr, now
 
     def send(self, frame: bytes) -> None:
-        if self.transport is None or not self.peers:
+        if self.transport is None:
             return
         if self.ep.kind == "udpout":
             self.transport.sendto(frame)
         elif self.fan_out:
             for p in self.peers:
                 self.transport.sendto(frame, p)
-        else:
+        elif self.pinned is not None and time.monotonic() - self._pinned_rx < self.pin_silence_s:
+            self.transport.sendto(frame, self.pinned)
+        elif self.peers:
             self.transport.sendto(frame, self.peers[-1])
 
     async def close(self) -> None:
@@ -126,27 +169,68 @@ class UdpLink:
 
 
 class TcpClientLink:
-    def __init__(self, ep: Endpoint, on_data: OnData, connect_timeout_s: float = 10.0) -> None:
+    """A TCP client that survives the server going away: end of stream or a reset is
+    detected, announced (``on_event``), and the connection re-made with backoff (0.1 s
+    doubling to ``max_backoff_s``), announced again when it is back. ``on_reset`` runs before
+    the first bytes of a new connection (the parser must forget a partial frame)."""
+
+    def __init__(self, ep: Endpoint, on_data: OnData, connect_timeout_s: float = 10.0,
+                 on_event: OnEvent | None = None, on_reset: Callable[[], None] | None = None,
+                 max_backoff_s: float = 1.0) -> None:
         self.ep = ep
         self.on_data = on_data
         self.timeout = connect_timeout_s
+        self.on_event = on_event or (lambda _text: None)
+        self.on_reset = on_reset or (lambda: None)
+        self.max_backoff_s = max_backoff_s
         self.writer: asyncio.StreamWriter | None = None
+        self.reconnects = 0
         self._task: asyncio.Task[None] | None = None
 
-    async def start(self) -> None:
+    async def _connect(self) -> asyncio.StreamReader:
         try:
             reader, self.writer = await asyncio.wait_for(
                 asyncio.open_connection(self.ep.host, self.ep.port), self.timeout)
-        except (OSError, TimeoutError) as exc:
+        except OSError as exc:
+            if exc.errno in (errno.EADDRNOTAVAIL,) or isinstance(exc, socket.gaierror):
+                raise _bind_error(self.ep, exc) from None
             raise ConnectionError(f"cannot connect to {self.ep}: {exc}") from None
-        self._task = asyncio.create_task(self._pump(reader))
+        except TimeoutError:
+            raise ConnectionError(f"cannot connect to {self.ep}: timed out") from None
+        return reader
 
-    async def _pump(self, reader: asyncio.StreamReader) -> None:
+    async def start(self) -> None:
+        reader = await self._connect()
+        self._task = asyncio.create_task(self._run(reader))
+
+    async def _run(self, reader: asyncio.StreamReader) -> None:
         while True:
-            data = await reader.read(4096)
-            if not data:
-                break
-            self.on_data(data)
+            try:
+                while data := await reader.read(4096):
+                    self.on_data(data)
+                why = "closed by the other end"
+            except (ConnectionError, OSError) as exc:
+                why = f"reset ({exc.strerror or exc})"
+            if self.writer is not None:
+                self.writer.close()
+                self.writer = None
+            self.on_event(f"TCP {self.ep}: connection {why}; reconnecting")
+            reader = await self._reconnect()
+
+    async def _reconnect(self) -> asyncio.StreamReader:
+        delay, tries = 0.1, 0
+        while True:
+            await asyncio.sleep(delay)  # backoff: the shell's own wait, not a test's
+            tries += 1
+            try:
+                reader = await self._connect()
+            except (ConnectionError, InputError):
+                delay = min(2.0 * delay, self.max_backoff_s)
+                continue
+            self.reconnects += 1
+            self.on_reset()
+            self.on_event(f"TCP {self.ep}: reconnected after {tries} attempt(s)")
+            return reader
 
     def send(self, frame: bytes) -> None:
         if self.writer is not None and not self.writer.is_closing():
@@ -172,7 +256,10 @@ class TcpServerLink:
         self.writers: list[asyncio.StreamWriter] = []
 
     async def start(self) -> None:
-        self.server = await asyncio.start_server(self._client, self.ep.host, self.ep.port)
+        try:
+            self.server = await asyncio.start_server(self._client, self.ep.host, self.ep.port)
+        except OSError as exc:
+            raise _bind_error(self.ep, exc) from None
 
     async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         self.writers.append(writer)
@@ -235,11 +322,15 @@ class SerialLink:
 Link = UdpLink | TcpClientLink | TcpServerLink | SerialLink
 
 
-def make_link(ep: Endpoint, on_data: OnData, fan_out: bool = False) -> Link:
+def make_link(ep: Endpoint, on_data: OnData, fan_out: bool = False,
+              pin_silence_s: float = 3.0, on_event: OnEvent | None = None,
+              on_reset: Callable[[], None] | None = None) -> Link:
+    """pin_silence_s: UDP, how long the pinned autopilot may be silent (wall s); on_event,
+    on_reset: TCP client, announcements and the parser reset on a new connection."""
     if ep.kind in ("udpin", "udpout"):
-        return UdpLink(ep, on_data, fan_out=fan_out)
+        return UdpLink(ep, on_data, fan_out=fan_out, pin_silence_s=pin_silence_s)
     if ep.kind == "tcp":
-        return TcpClientLink(ep, on_data)
+        return TcpClientLink(ep, on_data, on_event=on_event, on_reset=on_reset)
     if ep.kind == "tcpin":
         return TcpServerLink(ep, on_data)
     return SerialLink(ep, on_data)
