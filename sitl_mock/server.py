@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import signal
 from collections.abc import Sequence
 
@@ -36,7 +37,8 @@ async def serve(mock: MockAutopilot, endpoints: Sequence[Endpoint], speedup: flo
             deadline = min(deadline, duration_s)
         if timer:
             timer.pop().cancel()
-        timer.append(loop.call_later(max(0.0, (deadline - now) / speedup), on_timer))
+        if math.isfinite(deadline):
+            timer.append(loop.call_later(max(0.0, (deadline - now) / speedup), on_timer))
 
     def on_timer() -> None:
         now = clock.now()

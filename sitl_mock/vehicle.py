@@ -574,11 +574,12 @@ class MockAutopilot:
         return M.MAV_LANDED_STATE_IN_AIR
 
     def next_deadline_s(self) -> float:
-        """When :meth:`advance` next has telemetry to send (the heartbeat or a stream falling
-        due). The vehicle integrates lazily up to whatever time advance is given, so nothing
-        else needs a wake-up: the shell sleeps until this or a datagram."""
+        """When :meth:`advance` next has telemetry to send (a stream, the heartbeat among
+        them, falling due; inf if none). The vehicle integrates lazily up to whatever time
+        advance is given, so nothing else needs a wake-up: the shell sleeps until this or a
+        datagram."""
         due = [t for mid, t in self._next_due.items() if self.rates_hz.get(mid, 0.0) > 0.0]
-        return min([self._next_heartbeat, *due])
+        return min(due, default=math.inf)
 
     def _gust_draw(self) -> tuple[float, float]:
         if self.cfg.wind.gust_sigma_m_s <= 0.0:

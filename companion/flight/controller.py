@@ -377,7 +377,9 @@ class CompanionCore:
             t.append(self.fixes.last_fix_s + self.cfg.stale_after_s + 1e-6)
         if self.commanding:
             t += [self.stream.last_s + 1.25 * period + 1e-6, self.live.next_s]
-        if self.engage.streaming or self.failsafes.wings_level_until_s > self.stream.last_s:
+        prestream = self.flavour is not None and self.flavour.needs_prestream
+        if (self.engage.streaming(prestream)
+                or self.failsafes.wings_level_until_s > self.stream.last_s):
             t.append(self.stream.last_s + period + 1e-6)
         last = self._last_tick_s
         future = [x for x in t if x > last and math.isfinite(x)]

@@ -80,11 +80,12 @@ class EngagePolicy:
         return (self._t0, self._t0 + self.prestream_s + 1e-6,
                 self._t0 + ACCEPTED_WAIT_S + 1e-6, self._resume_t0 + RESUME_WINDOW_S + 1e-6)
 
-    @property
-    def streaming(self) -> bool:
-        """A (pre-)stream may be running outside commanding."""
-        return self.resume_pending or self.state in (EngageState.PRESTREAM, EngageState.ASKED,
-                                                     EngageState.ACCEPTED)
+    def streaming(self, needs_prestream: bool) -> bool:
+        """A (pre-)stream may be running outside commanding (then the shell must wake at the
+        setpoint rate): asking, resuming, or PX4 offering setpoints to the pilot."""
+        offer = needs_prestream and (not self.enabled or self.pilot_has_control)
+        return offer or self.resume_pending or self.state in (
+            EngageState.PRESTREAM, EngageState.ASKED, EngageState.ACCEPTED)
 
     def on_mode_timeout(self) -> None:
         if self.state is EngageState.ASKED:
