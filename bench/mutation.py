@@ -156,7 +156,7 @@ def run_group(name: str, children: int, base: Path) -> dict[str, str]:
     sync_tree(work)
     configure(work, modules, tests)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["HYPOTHESIS_PROFILE"] = "ci"
+    env["HYPOTHESIS_PROFILE"] = "mutation"  # 40 derandomised examples (tests/conftest.py)
     with open(work / "mutmut-run.log", "w") as log:
         subprocess.run(["nice", "-n", "15", sys.executable, "-m", "mutmut", "run",
                         "--max-children", str(children)], cwd=work, env=env, stdout=log,

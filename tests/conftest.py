@@ -10,6 +10,8 @@ from hypothesis import settings
 settings.register_profile("ci", derandomize=True, max_examples=200, deadline=None,
                           print_blob=True)
 settings.register_profile("bench", max_examples=2000, deadline=None, print_blob=True)
+# bench/mutation.py: the same derandomised draws, fewer of them, run once per mutant
+settings.register_profile("mutation", derandomize=True, max_examples=40, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 ROOT = Path(__file__).resolve().parents[1]

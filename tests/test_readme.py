@@ -3,8 +3,10 @@ run as shown (the quick start's install and test lines are what .ci/run runs).""
 
 import re
 import shlex
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import ROOT
@@ -48,12 +50,48 @@ def test_every_documented_command_parses(cmd) -> None:
     parser.parse_args(argv[1:])
 
 
+def in_tmp(argv: list[str], tmp: Path) -> list[str] | None:
+    """The command's arguments with its outputs under ``tmp`` (the README's ``out/...``) and
+    its inputs resolved against the repository; None when an input is a shared log that is
+    not beside this clone."""
+    out = []
+    for a in argv:
+        if a.startswith("out/"):
+            out.append(str(tmp / a))
+        elif a.startswith("../shared/"):
+            p = (ROOT / a).resolve()
+            if not p.exists():
+                return None
+            out.append(str(p))
+        elif (ROOT / a).exists() and not a.startswith("-"):
+            out.append(str(ROOT / a))
+        else:
+            out.append(a)
+    return out
+
+
 @pytest.mark.parametrize("cmd", FAST)
-def test_fast_readme_commands_run_as_shown(cmd) -> None:
-    argv = shlex.split(cmd)
-    r = subprocess.run([sys.executable, "-m", argv[0].replace("-", "_"), *argv[1:]], cwd=ROOT,
-                       capture_output=True, text=True, timeout=300)
+def test_fast_readme_commands_run_as_shown(cmd, tmp_path, jump_log) -> None:
+    # everything the command writes goes to tmp_path, never into the repository's out/
+    words = shlex.split(cmd)
+    args = in_tmp(words[1:], tmp_path)
+    if args is None:
+        pytest.skip(f"{cmd}: needs the shared logs beside the clone (../shared)")
+    if "out/demo/flight.tlog" in cmd:
+        # the README replays the demo's own log; test_demo checks that log replays to the
+        # demo's metrics, so here a log the mock flew stands in for it
+        (tmp_path / "out" / "demo").mkdir(parents=True)
+        shutil.copy(jump_log, tmp_path / "out" / "demo" / "flight.tlog")
+    r = subprocess.run([sys.executable, "-m", words[0].replace("-", "_"), *args],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-1500:]
+
+
+def test_the_readme_replay_example_needs_nothing_beside_the_clone() -> None:
+    replays = [c for c in commands(README.split("With the project's shared logs")[0])
+               if c.split()[1] == "replay"]
+    assert replays and all("../shared" not in c for c in replays)
+    assert "companion replay out/demo/flight.tlog" in README
 
 
 @pytest.mark.parametrize("sub", ["run", "demo", "simulate", "replay", "reproduce-paper",
