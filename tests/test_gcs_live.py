@@ -33,6 +33,11 @@ def _capture(loop: Loop) -> list:
     return got
 
 
+def got2_id(got: list) -> int:
+    """The id of the last chunked text (the refusal)."""
+    return [m.id for _, m in got if m.get_type() == "STATUSTEXT" and m.id][-1]
+
+
 def _texts(got: list) -> list[str]:
     """STATUSTEXT reassembled as a GCS does (chunks of one id in chunk_seq order)."""
     out: list[str] = []
@@ -111,8 +116,10 @@ def test_statustext_on_engage_stop_and_failsafe_long_ones_chunked():
     loop2.run(3.0)
     want = ("companion: refusing to engage: config bank limit 50 deg exceeds the autopilot's "
             "ROLL_LIMIT_DEG 45 deg")
-    assert _texts(got2) == [want]
-    chunks = [m for _, m in got2 if m.get_type() == "STATUSTEXT"]
+    texts2 = _texts(got2)
+    assert texts2 == ["companion: config bank limit 50 deg differs from the autopilot's "
+                      "ROLL_LIMIT_DEG 45 deg", want]
+    chunks = [m for _, m in got2 if m.get_type() == "STATUSTEXT" and m.id == got2_id(got2)]
     n = math.ceil(len(want.encode()) / 50)
     assert len(chunks) == n and len({m.id for m in chunks}) == 1 and chunks[0].id > 0
     assert [m.chunk_seq for m in chunks] == list(range(n))

@@ -62,7 +62,8 @@ class ParamsAdoption:
                                        cfg.unset)
         agreed = autopilot_params.reconcile(flavour_name, want, ev.values)
         for text in agreed.notices:
-            self.notify(text, gcs=False)
+            # disagreements go to the GCS as well: the pilot should see them before engaging
+            self.notify(text, gcs=text.startswith("config ") or text.startswith("the autopilot"))
         if agreed.refusal is not None:
             self.refusal = agreed.refusal
             self.notify(agreed.refusal)
