@@ -138,3 +138,29 @@ def test_report_real_autopilot_numbers_are_the_logs_own(tmp_path) -> None:
     assert got["steady_max_abs_ys_m"] == pytest.approx(want["steady_max_abs_ys_m"], abs=0.05)
     text = real_autopilot_section(LOGS)
     assert f"overshoot {want['overshoot_m']:.2f} m" in text
+
+
+@need_logs
+def test_column_decoding_equals_dfreaders_own_records() -> None:
+    """companion.app.dfcolumns decodes every record of a type at once; each value equals the
+    one DFReader's recv_match gives for that record."""
+    from pymavlink import DFReader
+
+    from companion.app.dataflash import WANTED
+    from companion.app.dfcolumns import columns
+
+    cols = {n: columns(DFReader.DFReader_binary(str(BIN)), n) for n in WANTED}
+    ref: dict[str, list] = {n: [] for n in WANTED}
+    r = DFReader.DFReader_binary(str(BIN))
+    while (m := r.recv_match(type=WANTED)) is not None:
+        ref[m.get_type()].append(m)
+    for name, msgs in ref.items():
+        c = cols[name]
+        assert len(msgs) == len(c["TimeUS"]) > 0, name
+        for col, got in c.items():
+            want = [getattr(m, col) for m in msgs]
+            if got.dtype == object:
+                assert list(got) == want, (name, col)
+            else:
+                np.testing.assert_allclose(np.asarray(got, float), np.asarray(want, float),
+                                           rtol=0, atol=1e-9, err_msg=f"{name}.{col}")

@@ -1,7 +1,8 @@
 """ArduPilot DataFlash logs (``.bin`` from the autopilot's SD card) as a replay timeline.
 
 Read with pymavlink's ``DFReader`` (the format is self-describing: FMT records give each
-message's fields). What is taken, per ArduPlane's logging (ArduPlane/Log.cpp, AP_Logger):
+message's fields), decoded by columns (:mod:`companion.app.dfcolumns`). What is taken, per
+ArduPlane's logging (ArduPlane/Log.cpp, AP_Logger):
 
 - POS (Lat, Lng deg, Alt m AMSL, RelHomeAlt m): the position fixes; the NED velocity from the
   EKF's XKF1 (core C 0: VN, VE, VD m/s), interpolated to each POS time.
@@ -75,33 +76,40 @@ def is_dataflash(head: bytes) -> bool:
     return head[:3] == b"\xa3\x95\x80"
 
 
-def _collect(path: str) -> tuple[dict[str, list[Any]], int]:
+Cols = dict[str, dict[str, np.ndarray]]
+
+
+def _collect(path: str) -> tuple[Cols, int]:
+    """The wanted messages as columns (:mod:`companion.app.dfcolumns`), and how many records
+    of every type DFReader indexed."""
     from pymavlink import DFReader
 
-    out: dict[str, list[Any]] = {k: [] for k in WANTED}
-    count = 0
+    from companion.app.dfcolumns import columns
+
     # DFReader prints what it skips ("bad header", "unknown msg type", partly from compiled
     # code, straight to the file descriptors): keep that off the user's terminal; the
     # records it could read are what counts
     with quiet_output():
         try:
             reader = DFReader.DFReader_binary(path, zero_time_base=True)
+            out = {k: columns(reader, k) for k in WANTED}
         except Exception as exc:  # a truncated or foreign file makes DFReader raise anything
             raise InputError(f"{path}: not a readable DataFlash log "
                              f"({type(exc).__name__})") from None
-        while True:
-            try:
-                m = reader.recv_match(type=WANTED)
-            except Exception as exc:
-                raise InputError(f"{path}: DataFlash log damaged after {count} records "
-                                 f"({type(exc).__name__})") from None
-            if m is None:
-                break
-            count += 1
-            if m.get_type() == "XKF1" and getattr(m, "C", 0) != 0:
-                continue
-            out[m.get_type()].append(m)
+    count = int(sum(len(o) for o in reader.offsets))
+    kf = out["XKF1"]
+    if kf and "C" in kf:  # the first EKF core only
+        keep = kf["C"] == 0
+        out["XKF1"] = {k: v[keep] for k, v in kf.items()}
     return out, count
+
+
+def _rows(table: dict[str, np.ndarray]) -> list[Any]:
+    """A small table (MODE, MSG, CMD) as records with attributes, in log order."""
+    from types import SimpleNamespace
+
+    n = len(table.get("TimeUS", ()))
+    return [SimpleNamespace(**{k: v[i] for k, v in table.items()}) for i in range(n)]
 
 
 def read_dataflash(path: str) -> tuple[Any, float, LogStats]:
@@ -109,63 +117,72 @@ def read_dataflash(path: str) -> tuple[Any, float, LogStats]:
     from companion.app.replay import Timeline
 
     recs, count = _collect(path)
-    if not recs["POS"]:
+    pos = recs["POS"]
+    if not pos or not len(pos["TimeUS"]):
         raise InputError(f"{path}: no POS records (not an ArduPilot vehicle log?)")
-    t0_us = min(int(recs[k][0].TimeUS) for k in WANTED if recs[k] and hasattr(recs[k][0],
-                                                                             "TimeUS"))
+    t0_us = int(min(int(recs[k]["TimeUS"].min()) for k in WANTED
+                    if recs[k] and len(recs[k]["TimeUS"])))
     tl = Timeline(t0_us, ARDUPLANE, 1, 1)
 
-    def ts(m: Any) -> float:
-        return (int(m.TimeUS) - t0_us) * 1e-6
+    def ts(table: dict[str, np.ndarray]) -> np.ndarray:
+        return (table["TimeUS"].astype(np.int64) - t0_us) * 1e-6
 
     _fixes(tl, recs, ts)
-    tl.attitude = [(ts(m), math.radians(m.Roll)) for m in recs["ATT"]]
+    if recs["ATT"]:
+        tl.attitude = list(zip(ts(recs["ATT"]).tolist(),
+                               np.radians(recs["ATT"]["Roll"]).tolist(), strict=True))
     _nav(tl, recs, ts)
-    _modes_and_mission(tl, recs, ts)
-    for m in recs["PARM"]:
-        tl.params[m.Name] = float(m.Value)
-    t_end = max(ts(m) for k in ("POS", "NTUN") for m in recs[k][-1:])
+    _modes_and_mission(tl, recs, t0_us)
+    if recs["PARM"]:
+        for name, value in zip(recs["PARM"]["Name"], recs["PARM"]["Value"], strict=True):
+            tl.params[str(name)] = float(value)
+    t_end = max(float(ts(recs[k])[-1]) for k in ("POS", "NTUN") if recs[k])
     stats = LogStats("DataFlash (.bin)", count, used_pymavlink=True)
     return tl, t_end, stats
 
 
-def _fixes(tl: Any, recs: dict[str, list[Any]], ts: Any) -> None:
+def _fixes(tl: Any, recs: Cols, ts: Any) -> None:
     pos = recs["POS"]
-    t = np.array([ts(m) for m in pos])
+    t = ts(pos)
     kf = recs["XKF1"]
-    if kf:
-        tk = np.array([ts(m) for m in kf])
-        vel = [np.interp(t, tk, [getattr(m, f) for m in kf]) for f in ("VN", "VE", "VD")]
+    if kf and len(kf["TimeUS"]):
+        tk = ts(kf)
+        vel = [np.interp(t, tk, kf[f]) for f in ("VN", "VE", "VD")]
     else:
         vel = [np.full(t.size, np.nan)] * 3
-    for k, m in enumerate(pos):
-        if not (abs(m.Lat) <= 90.0 and abs(m.Lng) <= 180.0 and math.isfinite(m.Alt)):
-            continue  # a damaged record
-        v_n, v_e, v_d = (float(vel[0][k]), float(vel[1][k]), float(vel[2][k]))
+    lat, lon, alt = pos["Lat"], pos["Lng"], pos["Alt"]
+    rel = pos.get("RelHomeAlt", np.full(t.size, np.nan))
+    ok = (np.abs(lat) <= 90.0) & (np.abs(lon) <= 180.0) & np.isfinite(alt)  # damaged records
+    for k in np.nonzero(ok)[0].tolist():
         tl.fixes.append((float(t[k]), wire.GlobalPosition(
-            float(t[k]), float(m.Lat), float(m.Lng), float(m.Alt),
-            float(getattr(m, "RelHomeAlt", math.nan)), v_n, v_e, v_d, None)))
+            float(t[k]), float(lat[k]), float(lon[k]), float(alt[k]), float(rel[k]),
+            float(vel[0][k]), float(vel[1][k]), float(vel[2][k]), None)))
 
 
-def _nav(tl: Any, recs: dict[str, list[Any]], ts: Any) -> None:
+def _nav(tl: Any, recs: Cols, ts: Any) -> None:
     nt = recs["NTUN"]
-    if not nt:
+    if not nt or not len(nt["TimeUS"]):
         return
-    t = np.array([ts(m) for m in nt])
+    t = ts(nt)
     ct = recs["CTUN"]
-    nav_roll = (np.interp(t, [ts(m) for m in ct], [m.NavRoll for m in ct]) if ct
+    nav_roll = (np.interp(t, ts(ct), ct["NavRoll"]) if ct and len(ct["TimeUS"])
                 else np.full(t.size, np.nan))
-    for k, m in enumerate(nt):
-        tl.nav.append((float(t[k]), wire.NavOutput(
-            math.radians(float(nav_roll[k])), math.nan, math.radians(m.NavBrg),
-            math.radians(m.TBrg), float(m.Dist), float(m.AltE), float(m.XT))))
-        tl.targets.append((float(t[k]), wire.PositionTarget(float(t[k]), float(m.TLat),
-                                                            float(m.TLng), float(m.TAW))))
+    nav_roll, brg, tbrg = np.radians(nav_roll), np.radians(nt["NavBrg"]), np.radians(nt["TBrg"])
+    for k in range(t.size):
+        tk = float(t[k])
+        tl.nav.append((tk, wire.NavOutput(
+            float(nav_roll[k]), math.nan, float(brg[k]), float(tbrg[k]), float(nt["Dist"][k]),
+            float(nt["AltE"][k]), float(nt["XT"][k]))))
+        tl.targets.append((tk, wire.PositionTarget(tk, float(nt["TLat"][k]),
+                                                   float(nt["TLng"][k]), float(nt["TAW"][k]))))
 
 
-def _modes_and_mission(tl: Any, recs: dict[str, list[Any]], ts: Any) -> None:
-    events: list[tuple[float, int, Any]] = [(ts(m), 0, m) for m in recs["MODE"]]
-    events += [(ts(m), 1, m) for m in recs["MSG"]]
+def _modes_and_mission(tl: Any, recs: Cols, t0_us: int) -> None:
+    def ts(m: Any) -> float:
+        return (int(m.TimeUS) - t0_us) * 1e-6
+
+    events: list[tuple[float, int, Any]] = [(ts(m), 0, m) for m in _rows(recs["MODE"])]
+    events += [(ts(m), 1, m) for m in _rows(recs["MSG"])]
     events.sort(key=lambda e: (e[0], e[1]))
     armed, mode = False, None
     for t, kind, m in events:
@@ -182,10 +199,11 @@ def _modes_and_mission(tl: Any, recs: dict[str, list[Any]], ts: Any) -> None:
                 tl.mission_current.append((t, int(hit.group(1))))
         if mode is not None and (not tl.modes or tl.modes[-1][1:] != (mode, armed)):
             tl.modes.append((t, mode, armed))
-    for m in recs["CMD"]:  # the last upload wins, item by item
+    cmds = _rows(recs["CMD"])
+    for m in cmds:  # the last upload wins, item by item
         tl.items[int(m.CNum)] = wire.MissionItem(
             int(m.CNum), int(m.Frame), int(m.CId), 0, 1, float(m.Prm1), float(m.Prm2),
             float(m.Prm3), float(m.Prm4), float(m.Lat), float(m.Lng), float(m.Alt))
-    if recs["CMD"]:
-        total = int(recs["CMD"][-1].CTot)
+    if cmds:
+        total = int(cmds[-1].CTot)
         tl.items = {k: v for k, v in tl.items.items() if k < total}
