@@ -63,8 +63,8 @@ def test_named_values_at_the_configured_rate_match_the_guidance(hz):
     loop.run(30.0)
     nv = [(t, m) for t, m in got if m.get_type() == "NAMED_VALUE_FLOAT"]
     names = {m.name for _, m in nv}
-    assert names == {"ys_m", "v_ys_m_s", "q1", "bank_deg", "leg"}
-    ys = [(t, m.value) for t, m in nv if m.name == "ys_m"]
+    assert names == {"YS_M", "V_YS_M_S", "Q1", "BANK_DEG", "LEG"}
+    ys = [(t, m.value) for t, m in nv if m.name == "YS_M"]
     span = ys[-1][0] - ys[0][0]
     assert (len(ys) - 1) / span == pytest.approx(hz, rel=0.05)
     tr = loop.core.trace.columns()
@@ -72,7 +72,7 @@ def test_named_values_at_the_configured_rate_match_the_guidance(hz):
     for t, v in ys[::10]:
         k = int(np.searchsorted(tr["t_s"], t, side="right")) - 1
         assert v == pytest.approx(float(tr["ys_m"][k]), abs=1e-4)
-    bank = [(t, m.value) for t, m in nv if m.name == "bank_deg"]
+    bank = [(t, m.value) for t, m in nv if m.name == "BANK_DEG"]
     for t, v in bank[::10]:
         k = int(np.searchsorted(tr["t_s"], t, side="right")) - 1
         assert v == pytest.approx(math.degrees(float(tr["bank_cmd_rad"][k])), abs=1e-3)
@@ -123,3 +123,32 @@ def test_statustext_on_engage_stop_and_failsafe_long_ones_chunked():
     n = math.ceil(len(want.encode()) / 50)
     assert len(chunks) == n and len({m.id for m in chunks}) == 1 and chunks[0].id > 0
     assert [m.chunk_seq for m in chunks] == list(range(n))
+
+
+def test_mavproxy_graph_plots_the_live_values(monkeypatch):
+    """MAVProxy's own graph code takes ``graph NAMED_VALUE_FLOAT[YS_M].value`` (its pattern
+    wants upper-case names) and evaluates it, as it does on every packet, to the value the
+    companion sent; its plotting window is replaced by a stub (no display in tests)."""
+    graph_mod = pytest.importorskip("MAVProxy.modules.mavproxy_graph",
+                                    reason="MAVProxy (pip install MAVProxy) not installed")
+    from types import SimpleNamespace
+
+    from pymavlink import mavutil
+
+    monkeypatch.setattr(graph_mod.live_graph, "LiveGraph", lambda *a, **k: None)
+    loop = Loop(MockConfig(flavour="arduplane", mission=MISSION, start_east_m=40.0),
+                CompanionConfig(engage=True))
+    got = _capture(loop)
+    loop.run(15.0)
+    messages: dict = {}
+    last: dict[str, float] = {}
+    for _, m in got:
+        if m.get_type() == "NAMED_VALUE_FLOAT":
+            mavutil.add_message(messages, "NAMED_VALUE_FLOAT", m)
+            last[m.name] = m.value
+    state = SimpleNamespace(legend={}, timespan=20.0, tickresolution=0.2)
+    fields = [f"NAMED_VALUE_FLOAT[{n}].value" for n in ("YS_M", "V_YS_M_S", "Q1", "BANK_DEG",
+                                                         "LEG")]
+    g = graph_mod.Graph(state, fields)
+    for f, name in zip(g.fields, ("YS_M", "V_YS_M_S", "Q1", "BANK_DEG", "LEG"), strict=True):
+        assert mavutil.evaluate_expression(f, messages) == pytest.approx(last[name])

@@ -1,6 +1,10 @@
-"""Live values for the GCS while guiding: NAMED_VALUE_FLOAT ys_m, v_ys_m_s, q1 (LQR laws
-only), bank_deg (the command) and leg, at live_values_hz. MAVProxy: ``graph
-NAMED_VALUE_FLOAT[ys_m].value``; QGroundControl: the MAVLink Inspector."""
+"""Live values for the GCS while guiding: NAMED_VALUE_FLOAT YS_M, V_YS_M_S, Q1 (LQR laws
+only), BANK_DEG (the command) and LEG, at live_values_hz. MAVProxy: ``graph
+NAMED_VALUE_FLOAT[YS_M].value``; QGroundControl: the MAVLink Inspector.
+
+The names are upper case because MAVProxy's graph recognises ``NAMED_VALUE_FLOAT[NAME]``
+only for ``[A-Z0-9_]+`` (MAVProxy/modules/mavproxy_graph.py), and within the 10 characters
+the message allows."""
 
 from __future__ import annotations
 
@@ -27,8 +31,8 @@ class LiveValues:
             return
         self._next_s = max(self._next_s + 1.0 / self.rate_hz, now_s)
         r = result
-        values = [("ys_m", r.error.ys_m), ("v_ys_m_s", r.error.v_ys_m_s), ("q1", r.q1),
-                  ("bank_deg", math.degrees(r.bank_cmd_rad)), ("leg", float(leg))]
+        values = [("YS_M", r.error.ys_m), ("V_YS_M_S", r.error.v_ys_m_s), ("Q1", r.q1),
+                  ("BANK_DEG", math.degrees(r.bank_cmd_rad)), ("LEG", float(leg))]
         for name, v in values:
             if math.isfinite(v):
                 self.session.send(wire.named_value_float(now_s, name, v))
