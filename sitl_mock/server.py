@@ -16,9 +16,12 @@ from sitl_mock.vehicle import MockAutopilot
 
 async def serve(mock: MockAutopilot, endpoints: Sequence[Endpoint], speedup: float = 1.0,
                 duration_s: float | None = None, stop: asyncio.Event | None = None,
-                ready: asyncio.Event | None = None) -> None:
+                ready: asyncio.Event | None = None,
+                bound: list[int] | None = None) -> None:
     """Event-driven: sleeps until a datagram or the mock's next telemetry deadline
-    (:meth:`MockAutopilot.next_deadline_s`), no fixed-interval wake-ups."""
+    (:meth:`MockAutopilot.next_deadline_s`), no fixed-interval wake-ups. ``bound``, if given,
+    receives the local port of each listening endpoint (udpin, tcpin) once bound, before
+    ``ready`` is set: listen on port 0 and read the port the OS chose."""
     clock = ScaledClock(speedup)
     stop = stop or asyncio.Event()
     links: list[Link] = []
@@ -59,6 +62,8 @@ async def serve(mock: MockAutopilot, endpoints: Sequence[Endpoint], speedup: flo
     try:
         for ln in links:
             await ln.start()
+            if bound is not None and ln.ep.kind in ("udpin", "tcpin"):
+                bound.append(ln.local_port)  # type: ignore[union-attr]
         if ready is not None:
             ready.set()
         on_timer()

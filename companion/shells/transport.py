@@ -261,6 +261,12 @@ class TcpServerLink:
         except OSError as exc:
             raise _bind_error(self.ep, exc) from None
 
+    @property
+    def local_port(self) -> int:
+        """The port listened on (the one the OS chose for port 0)."""
+        assert self.server is not None
+        return int(self.server.sockets[0].getsockname()[1])
+
     async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         self.writers.append(writer)
         try:
