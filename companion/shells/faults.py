@@ -123,14 +123,17 @@ class _Proxy:
 
 
 async def run_proxy(listen: tuple[str, int], to: tuple[str, int], spec: FaultSpec,
-                    stop: asyncio.Event, ready: asyncio.Event | None = None
-                    ) -> tuple[FaultCounts, FaultCounts]:
+                    stop: asyncio.Event, ready: asyncio.Event | None = None,
+                    bound: list[int] | None = None) -> tuple[FaultCounts, FaultCounts]:
     """UDP proxy: datagrams arriving on ``listen`` (from the autopilot side) go to ``to`` (the
     companion's udpin), replies go back to the last autopilot-side sender. Returns the counts
-    (autopilot -> companion, companion -> autopilot)."""
+    (autopilot -> companion, companion -> autopilot). ``bound``, if given, receives the port
+    listened on before ``ready`` is set (listen on port 0 and read the one the OS chose)."""
     loop = asyncio.get_running_loop()
     proxy = _Proxy(loop, spec)
-    await loop.create_datagram_endpoint(lambda: proxy.ap_side, local_addr=listen)
+    t, _ = await loop.create_datagram_endpoint(lambda: proxy.ap_side, local_addr=listen)
+    if bound is not None:
+        bound.append(int(t.get_extra_info("sockname")[1]))
     await loop.create_datagram_endpoint(lambda: proxy.comp_side, remote_addr=to)
     if ready is not None:
         ready.set()
