@@ -252,7 +252,7 @@ class TcpServerLink:
     def __init__(self, ep: Endpoint, on_data: OnData) -> None:
         self.ep = ep
         self.on_data = on_data
-        self.server: asyncio.AbstractServer | None = None
+        self.server: asyncio.Server | None = None
         self.writers: list[asyncio.StreamWriter] = []
 
     async def start(self) -> None:
