@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import random
 import re
 import shutil
 import subprocess
@@ -149,18 +151,7 @@ def configure(dst: Path, modules: list[str], tests: list[str]) -> None:
     (dst / "pyproject.toml").write_text(head + "[tool.mutmut]\n" + body)
 
 
-def run_group(name: str, children: int, base: Path) -> dict[str, str]:
-    modules, tests = GROUPS[name]
-    work = base / name
-    work.mkdir(parents=True, exist_ok=True)
-    sync_tree(work)
-    configure(work, modules, tests)
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["HYPOTHESIS_PROFILE"] = "mutation"  # 40 derandomised examples (tests/conftest.py)
-    with open(work / "mutmut-run.log", "w") as log:
-        subprocess.run(["nice", "-n", "15", sys.executable, "-m", "mutmut", "run",
-                        "--max-children", str(children)], cwd=work, env=env, stdout=log,
-                       stderr=subprocess.STDOUT, check=False)
+def results(work: Path, env: dict[str, str]) -> dict[str, str]:
     res = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"],
                          cwd=work, env=env, capture_output=True, text=True, check=False)
     out = {}
@@ -171,6 +162,28 @@ def run_group(name: str, children: int, base: Path) -> dict[str, str]:
     return out
 
 
+def run_group(name: str, children: int, base: Path, sample: int = 0) -> dict[str, str]:
+    """mutmut's verdict on every mutant of the group, or, with ``sample``, on that many drawn
+    at random (seed 10) from the mutants a previous run generated."""
+    modules, tests = GROUPS[name]
+    work = base / name
+    work.mkdir(parents=True, exist_ok=True)
+    sync_tree(work)
+    configure(work, modules, tests)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["HYPOTHESIS_PROFILE"] = "mutation"  # 40 derandomised examples (tests/conftest.py)
+    names: list[str] = []
+    if sample:
+        everything = sorted(results(work, env))
+        names = random.Random(10).sample(everything, min(sample, len(everything)))
+    with open(work / "mutmut-run.log", "w") as log:
+        subprocess.run(["nice", "-n", "15", sys.executable, "-m", "mutmut", "run",
+                        "--max-children", str(children), *names], cwd=work, env=env,
+                       stdout=log, stderr=subprocess.STDOUT, check=False)
+    out = results(work, env)
+    return {k: out[k] for k in names} if names else out
+
+
 def summarise(name: str, status: dict[str, str], equiv: dict[str, str]) -> dict[str, object]:
     total = len(status)
     killed = sum(1 for s in status.values() if s in KILLED)
@@ -178,7 +191,12 @@ def summarise(name: str, status: dict[str, str], equiv: dict[str, str]) -> dict[
     listed = [k for k in survivors if k in equiv]
     missing = [k for k in survivors if k not in equiv]
     denom = total - len(listed)
+    p, z = (killed / total if total else 0.0), 1.96  # Wilson 95% interval (for a sample)
+    half = z * math.sqrt(p * (1 - p) / total + z * z / (4 * total * total)) if total else 0.0
+    centre = (p + z * z / (2 * total)) / (1 + z * z / total) if total else 0.0
     return {"group": name, "mutants": total, "killed": killed,
+            "ci95": [round(centre - half / (1 + z * z / total), 3),
+                     round(centre + half / (1 + z * z / total), 3)] if total else None,
             "equivalent": len(listed), "score": killed / total if total else 0.0,
             "score_without_equivalent": killed / denom if denom else 0.0,
             "unexplained_survivors": {k: status[k] for k in missing}}
@@ -188,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("groups", nargs="*", default=[], help=f"of {', '.join(GROUPS)}")
     ap.add_argument("--children", type=int, default=1)
+    ap.add_argument("--sample", type=int, default=0,
+                    help="test N mutants drawn at random (seed 10) of those a run generated")
     ap.add_argument("--list", action="store_true")
     ap.add_argument("--named", action="store_true",
                     help="apply issue 10's eight hand-made mutants, each must be killed")
@@ -205,11 +225,12 @@ def main(argv: list[str] | None = None) -> int:
     equiv = equivalents()
     results = []
     for g in args.groups or list(GROUPS):
-        s = summarise(g, run_group(g, args.children, base), equiv)
+        s = summarise(g, run_group(g, args.children, base, args.sample), equiv)
         results.append(s)
         print(f"{g:9s} {s['killed']}/{s['mutants']} killed ({100 * s['score']:.1f}%), "
-              f"{s['equivalent']} equivalent: {100 * s['score_without_equivalent']:.1f}% "
-              f"of the rest; unexplained survivors: {len(s['unexplained_survivors'])}")
+              f"95% CI {s['ci95']}, {s['equivalent']} equivalent: "
+              f"{100 * s['score_without_equivalent']:.1f}% of the rest; unexplained "
+              f"survivors: {len(s['unexplained_survivors'])}")
         for k, v in s["unexplained_survivors"].items():
             print(f"    {k}: {v}")
     total = sum(int(s["mutants"]) for s in results)
