@@ -24,7 +24,7 @@ their sources are in :mod:`companion.mavlink.autopilots`):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -33,8 +33,7 @@ from companion.core.geo import LocalFrame
 from companion.core.guidance import BankLimits, guidance_update
 from companion.core.hold import HoldGains, altitude_airspeed_hold
 from companion.core.laws import L1Law
-from companion.core.path import Line, Mission, Orbit
-from companion.flight.missions import execution_order, items_to_mission
+from companion.core.path import Mission, Orbit
 from companion.mavlink import wire
 from companion.mavlink.autopilots import (
     ARDUPLANE,
@@ -67,6 +66,7 @@ from companion.sim.dynamics import (
     step,
 )
 from sitl_mock.ground import TKOFF_ALT_M, TKOFF_DIST_M, GroundPhase
+from sitl_mock.mission_exec import RULES, MissionExec, px4_from_file_numbering
 from sitl_mock.params import ParamStore, boot_values
 
 DEFAULT_RATES_HZ = {
@@ -126,7 +126,8 @@ class MockConfig:
     offboard_loss_s: float = 1.0  # PX4 COM_OF_LOSS_T
     offboard_min_rate_hz: float = 2.0  # PX4's required prior setpoint stream
     roll_limit_rad: float = math.radians(45.0)  # ArduPlane ROLL_LIMIT_DEG / PX4 FW_R_LIM
-    mission: tuple[MissionItem, ...] = ()
+    mission: tuple[MissionItem, ...] = ()  # a file's (ArduPilot) numbering, home first
+    home_after_s: float = 0.0  # no home before this: ArduPlane's item 0 reads lat 0 / lon 0
     signing_key: bytes | None = None  # as ArduPilot with a key: refuse unsigned frames
     signing_unix_time_s: float = 0.0
     on_ground: bool = False  # start parked at home on the runway: see sitl_mock.ground
@@ -172,11 +173,12 @@ class MockAutopilot:
         self._dt = 1.0 / cfg.integration_hz
         self._nav_every = max(1, int(round(cfg.integration_hz / cfg.nav_hz)))
         self._k = 0
-        self.items: list[MissionItem] = list(cfg.mission)
-        self._mission: Mission | None = None
-        self._mission_seqs: tuple[int, ...] = ()
+        self.rules = RULES[cfg.flavour]
+        # PX4 holds no home item: a file-numbered mission is stored as QGC uploads it
+        self.items: list[MissionItem] = (list(cfg.mission) if cfg.flavour == "arduplane"
+                                         else px4_from_file_numbering(cfg.mission))
+        self._exec: MissionExec | None = None
         self._rebuild_mission()
-        self.nav_leg = 0
         self._nav_memory = 0.0
         self.bank_cmd = 0.0
         self._controls = Controls(0.0, 0.0, cfg.airframe.throttle_trim)
@@ -286,10 +288,9 @@ class MockAutopilot:
             self._loiter = Orbit(o.centre_n_m, o.centre_e_m, self.loiter_radius_m,
                                  clockwise=self.loiter_clockwise)
         if name in ("WP_LOITER_RAD", "NAV_LOITER_RAD", "WP_RADIUS", "NAV_ACC_RAD"):
-            leg = self.nav_leg
-            self._rebuild_mission()
-            if self._mission is not None:
-                self.nav_leg = min(leg, len(self._mission.segments) - 1)
+            ex = self._exec
+            if ex is not None:
+                ex.loiter_radius_m, ex.acceptance_m = self.loiter_radius_m, self.acceptance_radius_m
 
     # ---- modes --------------------------------------------------------------------------
 
@@ -473,6 +474,9 @@ class MockAutopilot:
                                                      M.MAV_MISSION_INVALID_SEQUENCE, 0))
             return
         it = self.items[seq]
+        if seq == 0 and self.rules.first_seq == 1 and not self.has_home:
+            # ArduPilot before its home is set: item 0 holds zeros (AP_Mission home slot)
+            it = MissionItem(0, it.frame, it.command, 0, 1, 0, 0, 0, 0, 0.0, 0.0, 0.0)
         if msg.get_type() == "MISSION_REQUEST":
             self._send(M.MAVLink_mission_item_message(
                 msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command,
@@ -485,6 +489,11 @@ class MockAutopilot:
         up = self._upload
         assert up is not None
         seq = len(up["items"])
+        if up["items"] and up["items"][-1].command in self.rules.rejects:
+            # PX4 parse_mavlink_mission_item: an unknown command ends the upload
+            self._send(M.MAVLink_mission_ack_message(*up["src"], M.MAV_MISSION_UNSUPPORTED, 0))
+            self._upload = None
+            return
         if seq >= up["count"]:
             self.items = up["items"]
             self._rebuild_mission()
@@ -502,19 +511,16 @@ class MockAutopilot:
         self._request_upload_item()
 
     def _rebuild_mission(self) -> None:
-        self._mission = None
-        self._mission_seqs = ()
+        """A new mission starts from its first item, the leg from where the vehicle is."""
+        self._exec = None
         if self.items:
-            try:
-                lm = items_to_mission(self.items, self.frame, self.loiter_radius_m)
-            except Exception:
-                return
-            acc = self.acceptance_radius_m
-            self._mission = Mission(tuple(
-                replace(seg, acceptance_radius_m=acc) if isinstance(seg, Line) else seg
-                for seg in lm.mission.segments))
-            self._mission_seqs = lm.item_seq
-            self.nav_leg = 0
+            self._exec = MissionExec(self.rules, self.items, self.frame, self.loiter_radius_m,
+                                     self.acceptance_radius_m,
+                                     (self.state.north_m, self.state.east_m))
+
+    @property
+    def has_home(self) -> bool:
+        return self.state.t_s >= self.cfg.home_after_s
 
     # ---- time ---------------------------------------------------------------------------
 
@@ -534,9 +540,10 @@ class MockAutopilot:
     # ---- the ground phase (sitl_mock.ground) ----------------------------------------------
 
     def _takeoff_seq(self) -> int | None:
-        """The mission's take-off item, if its first navigation item is one."""
-        nav = execution_order(self.items)
-        return nav[0].seq if nav and nav[0].command == M.MAV_CMD_NAV_TAKEOFF else None
+        """The current mission item, if it is a take-off."""
+        ex = self._exec
+        it = ex.items.get(ex.seq) if ex is not None else None
+        return it.seq if it is not None and it.command == M.MAV_CMD_NAV_TAKEOFF else None
 
     def _ground_step(self, dt: float) -> None:
         g = self.ground
@@ -553,7 +560,8 @@ class MockAutopilot:
             self.state = start_state(g.north_m, g.east_m, g.height_m, g.heading_rad,
                                      self.cfg.airframe, self.state.t_s)._replace(
                                          airspeed_m_s=g.speed_m_s)
-            self.nav_leg = 0
+            if self._exec is not None and self._takeoff_seq() is not None:
+                self._exec.complete_current((g.north_m, g.east_m))  # verify_takeoff: at altitude
             self._enter_mode_nav()
 
     def _sync_ground_state(self, t_s: float) -> None:
@@ -612,7 +620,10 @@ class MockAutopilot:
         else:
             bank = self._own_navigation(s, v_n, v_e, dt_nav)
         self.bank_cmd = bank
-        pitch, thr = altitude_airspeed_hold(-s.down_m, -v_d, s.airspeed_m_s, cfg.alt_m,
+        target_alt = cfg.alt_m
+        if self._exec is not None and self._nav_kind() == "mission":
+            target_alt = self._exec.target_alt_m(cfg.alt_m)  # LOITER_TO_ALT
+        pitch, thr = altitude_airspeed_hold(-s.down_m, -v_d, s.airspeed_m_s, target_alt,
                                             self.cruise_airspeed_m_s, s.bank_rad,
                                             self._hold)
         if forced_pitch is not None:
@@ -642,19 +653,19 @@ class MockAutopilot:
     def _own_navigation(self, s: VehicleState, v_n: float, v_e: float, dt: float) -> float:
         kind = self._nav_kind()
         mission: Mission | None = None
-        if kind == "mission" and self._mission is not None:
-            mission = self._mission
+        if kind == "mission" and self._exec is not None:
+            seg = self._exec.update(s.north_m, s.east_m, v_n, v_e, -s.down_m, s.t_s)
+            if self._exec.changed:
+                self._nav_memory = 0.0
+            mission = Mission((seg,)) if seg is not None else None
         elif kind in ("loiter", "home") and self._loiter is not None:
             mission = Mission((self._loiter,))
         if mission is None:
             self.nav_xtrack_m = 0.0
             return 0.0
-        leg = self.nav_leg if mission is self._mission else 0
-        res = guidance_update(mission, leg, s.north_m, s.east_m, v_n, v_e, self._nav_law(),
+        res = guidance_update(mission, 0, s.north_m, s.east_m, v_n, v_e, self._nav_law(),
                               self._nav_memory, self.bank_cmd, dt,
                               BankLimits(self.roll_limit_rad, math.radians(90.0)))
-        if mission is self._mission:
-            self.nav_leg = res.error.leg_index
         self._nav_memory = res.memory
         self.nav_xtrack_m = ardupilot_xtrack_sign(res.error.curvature_1_m) * res.error.ys_m
         return res.bank_cmd_rad
@@ -679,6 +690,8 @@ class MockAutopilot:
         for mid, rate in self.rates_hz.items():
             if rate <= 0.0 or now_s < self._next_due[mid]:
                 continue
+            if mid == M.MAVLINK_MSG_ID_HOME_POSITION and not self.has_home:
+                continue  # no home yet: neither autopilot sends one
             # keep the schedule, but never burst after a stall
             self._next_due[mid] = max(self._next_due[mid] + 1.0 / rate, now_s)
             self._send(self._telemetry_message(mid, now_s))
@@ -718,10 +731,8 @@ class MockAutopilot:
                                               s.heading_rad, s.heading_rad, 0.0,
                                               cfg.alt_m + s.down_m, self.nav_xtrack_m)
         if mid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            seq = self._mission_seqs[self.nav_leg] if self._mission_seqs else 0
-            if self.ground is not None and not self.ground.flying:
-                seq = self._takeoff_seq() or seq
-            return wire.mission_current(seq, len(self.items))
+            seq = self._exec.seq if self._exec is not None else 0
+            return wire.mission_current(seq, self.rules.mission_current_total(len(self.items)))
         tn, te = self._nav_target()
         lat, lon, _ = self.frame.to_geodetic(tn, te, 0.0)
         return wire.position_target_global_int(now_s, lat, lon, cfg.alt_m)
@@ -730,8 +741,8 @@ class MockAutopilot:
         """Where the autopilot's navigation is heading: the end of the active leg, or the
         centre of the orbit it holds (what POSITION_TARGET_GLOBAL_INT reports)."""
         kind = self._nav_kind()
-        if kind == "mission" and self._mission is not None:
-            seg = self._mission.segments[min(self.nav_leg, len(self._mission.segments) - 1)]
+        if kind == "mission" and self._exec is not None and self._exec.segment is not None:
+            seg = self._exec.segment
             if isinstance(seg, Orbit):
                 return seg.centre_n_m, seg.centre_e_m
             return seg.n2_m, seg.e2_m

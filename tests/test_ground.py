@@ -51,7 +51,10 @@ def test_parked_disarmed_then_takes_off_in_the_mission(flavour) -> None:
         M.MAV_LANDED_STATE_ON_GROUND}
     home = of(parked, "HOME_POSITION")[-1][1]
     assert (home.latitude, home.longitude) == (round(cfg.lat_deg * 1e7), round(cfg.lon_deg * 1e7))
-    assert {m.seq for _, m in of(parked, "MISSION_CURRENT")} == {1}  # the take-off item
+    # the take-off item: seq 1 on ArduPlane (0 is home), 0 on PX4, which holds no home item
+    # (the file's mission as QGC uploads it; sitl_mock.mission_exec)
+    takeoff_seq = 1 if flavour == "arduplane" else 0
+    assert {m.seq for _, m in of(parked, "MISSION_CURRENT")} == {takeoff_seq}
     arm(mock, 10.0)
     flight = run(mock, 10.0, 70.0)
     states = [(t, m.landed_state) for t, m in of(flight, "EXTENDED_SYS_STATE")]
@@ -73,7 +76,7 @@ def test_parked_disarmed_then_takes_off_in_the_mission(flavour) -> None:
         math.sin(CLIMB_ANGLE_RAD)
     t_done = t_accel_done + (target - h_at_trim) / (v_trim * math.sin(CLIMB_ANGLE_RAD))
     cur = [(t, m.seq) for t, m in of(flight, "MISSION_CURRENT")]
-    t_next = next(t for t, s in cur if s == 2)
+    t_next = next(t for t, s in cur if s == takeoff_seq + 1)
     assert t_done <= t_next <= t_done + 1.0 + 0.02  # MISSION_CURRENT at 1 Hz
     assert max(h for _, h in heights) > target
 

@@ -35,8 +35,10 @@ DEFAULT_SPEEDUP = 8.0
 
 
 def demo_mission() -> list[MissionItem]:
-    """Home, a 1.5 km leg north ending on the circle, then the paper's 600 m orbit (clockwise,
-    so the leg joins it on its tangent)."""
+    """Home, a 1.8 km leg north ending on the circle, then the paper's 600 m orbit (clockwise,
+    so the leg joins it on its tangent). The leg starts abeam the aircraft's start, within
+    ArduPlane's WP_RADIUS (90 m): in AUTO ArduPlane reaches item 1 at once and flies the leg
+    from it (verify_nav_wp), the same leg the companion flies once engaged."""
     frame = LocalFrame(*HOME)
 
     def at(n: float, e: float) -> tuple[float, float]:
@@ -46,7 +48,7 @@ def demo_mission() -> list[MissionItem]:
     home = MissionItem(0, 0, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, *at(0, 0), HOME[2])
     return [
         home,
-        waypoint(1, *at(-1500.0, 0.0), 100.0),
+        waypoint(1, *at(START_NORTH_M, 0.0), 100.0),
         waypoint(2, *at(0.0, 0.0), 100.0),
         waypoint(3, *at(0.0, ORBIT_RADIUS_M), 100.0, M.MAV_CMD_NAV_LOITER_UNLIM, ORBIT_RADIUS_M),
     ]

@@ -62,6 +62,7 @@ TELEMETRY_SCHEMA: Schema = {
     "attitude_hz": Field("float", 10.0, 0.0, 100.0),
     "vfr_hud_hz": Field("float", 4.0, 0.0, 50.0),
     "mission_current_hz": Field("float", 1.0, 0.0, 10.0),
+    "home_position_hz": Field("float", 0.5, 0.0, 10.0),
     "nav_controller_hz": Field("float", 0.0, 0.0, 50.0),
     "heartbeat_hz": Field("float", 10.0, 0.0, 50.0),
     "extended_sys_state_hz": Field("float", 1.0, 0.0, 10.0),

@@ -44,9 +44,10 @@ LANDED_REASONS = {M.MAV_LANDED_STATE_ON_GROUND: GroundReason.LANDED,
                   M.MAV_LANDED_STATE_LANDING: GroundReason.LANDING}
 
 
-def takeoff_seq(items: Sequence[MissionItem]) -> int | None:
-    """The seq of the mission's take-off item, if the first navigation item is one."""
-    nav = execution_order(items)
+def takeoff_seq(items: Sequence[MissionItem], home_item: bool = True) -> int | None:
+    """The seq of the mission's take-off item, if the first navigation item is one; home_item:
+    seq 0 is home, not flown (ArduPilot; PX4 flies seq 0: MissionRules.home_item)."""
+    nav = execution_order(items, skip_home=home_item)
     return nav[0].seq if nav and nav[0].command == M.MAV_CMD_NAV_TAKEOFF else None
 
 
@@ -57,8 +58,8 @@ class AirborneWatch:
         self.takeoff_seq: int | None = None
         self.current_seq: int | None = None
 
-    def on_items(self, items: Sequence[MissionItem]) -> None:
-        self.takeoff_seq = takeoff_seq(items)
+    def on_items(self, items: Sequence[MissionItem], home_item: bool = True) -> None:
+        self.takeoff_seq = takeoff_seq(items, home_item)
 
     def on_landed_state(self, landed_state: int) -> None:
         if landed_state != M.MAV_LANDED_STATE_UNDEFINED:

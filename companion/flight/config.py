@@ -25,6 +25,7 @@ DEFAULT_TELEMETRY_HZ = {
     M.MAVLINK_MSG_ID_ATTITUDE: default(TELEMETRY_SCHEMA, "attitude_hz"),
     M.MAVLINK_MSG_ID_VFR_HUD: default(TELEMETRY_SCHEMA, "vfr_hud_hz"),
     M.MAVLINK_MSG_ID_MISSION_CURRENT: default(TELEMETRY_SCHEMA, "mission_current_hz"),
+    M.MAVLINK_MSG_ID_HOME_POSITION: default(TELEMETRY_SCHEMA, "home_position_hz"),
 }
 
 

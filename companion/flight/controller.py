@@ -175,7 +175,7 @@ class CompanionCore:
             elif isinstance(ev, ParamsRead):
                 self._on_params(ev, now_s)
             elif isinstance(ev, MissionDownloaded):
-                self.airborne.on_items(ev.items)
+                self.airborne.on_items(ev.items, self.paths.rules.home_item)
                 self.paths.on_downloaded(ev.items)
             elif isinstance(ev, MissionDownloadFailed):
                 self.paths.on_download_failed(ev.reason, now_s)
@@ -195,6 +195,7 @@ class CompanionCore:
 
     def _on_autopilot(self, ev: AutopilotFound, now_s: float) -> None:
         self.flavour = self.modes.flavour = ev.flavour
+        self.paths.set_rules(ev.flavour.mission)
         self._notice(f"autopilot {ev.flavour.name} sysid {ev.sysid} compid {ev.compid}",
                      gcs=False)
         for mid, rate in self.cfg.telemetry_hz.items():
@@ -246,10 +247,26 @@ class CompanionCore:
         elif isinstance(rec, wire.MissionCurrent):
             self.airborne.current_seq = rec.seq
             self.paths.on_mission_current(rec, now_s)
+            self._follow_autopilot(rec)
         elif getattr(rec, "landed_state", None) is not None:  # EXTENDED_SYS_STATE
             self.airborne.on_landed_state(rec.landed_state)
+        elif isinstance(rec, wire.HomePosition):
+            self.paths.on_home(rec)
+        elif isinstance(rec, wire.MissionAck):
+            self.paths.on_mission_ack(rec, now_s)
         else:
             self.vehicle.update(rec)
+
+    def _follow_autopilot(self, rec: wire.MissionCurrent) -> None:
+        """In the autopilot's AUTO the autopilot advances the mission: follow its item."""
+        hb = self.session.heartbeat
+        if (self.flavour is None or self.mission is None or self.commanding or hb is None
+                or self.cfg.path_source != "autopilot"
+                or hb.custom_mode != self.flavour.fallback_mode("AUTO")):
+            return
+        if self.tracker.follow_autopilot(self.mission, rec.seq):
+            self._notice(f"leg {self.tracker.leg} (the autopilot's item {rec.seq})", gcs=False)
+            self.leg = self.tracker.leg
 
     def _on_fix(self, fix: wire.GlobalPosition, now_s: float) -> None:
         ne = self.paths.ne_of(fix)
@@ -267,6 +284,10 @@ class CompanionCore:
                                (fix.v_n_m_s, fix.v_e_m_s), dt, self.vehicle.bank_rad,
                                self.commanding):
             self._notice(f"leg {self.tracker.leg}", gcs=False)
+        if self.tracker.loiter_exit(self.mission, ne, (fix.v_n_m_s, fix.v_e_m_s),
+                                    fix.relative_alt_m, now_s):
+            self._notice(f"loiter item {self.mission.item_seq[self.tracker.leg - 1]} complete "
+                         f"({self.tracker.completed}): leg {self.tracker.leg}", gcs=False)
         self.leg, self.result = self.tracker.leg, self.tracker.result
         res = self.tracker.result
         assert res is not None

@@ -9,6 +9,7 @@ from companion.config.settings import check_mission_flyable
 from companion.core.errors import InputError
 from companion.core.geo import LocalFrame
 from companion.flight.missions import LocalMission, items_to_mission
+from companion.mavlink.autopilots import ARDUPLANE_RULES, MissionRules
 from companion.mavlink.wire import MissionItem
 
 
@@ -23,11 +24,15 @@ class PathVerdict:
 
 def path_from_items(items: Sequence[MissionItem], frame: LocalFrame | None,
                     loiter_radius_m: float, speed_m_s: float, bank_limit_rad: float,
-                    what: str) -> PathVerdict:
-    if not items or frame is None:
+                    what: str, rules: MissionRules = ARDUPLANE_RULES) -> PathVerdict:
+    """rules: the autopilot's numbering and loiter rules (companion.mavlink.autopilots)."""
+    if not items:
         return PathVerdict(None, f"{what} is empty: nothing to fly")
+    if frame is None:
+        return PathVerdict(None, f"{what}: {len(items)} items; waiting for a valid home to "
+                                 "anchor the path")
     try:
-        mission = items_to_mission(items, frame, loiter_radius_m, origin=what)
+        mission = items_to_mission(items, frame, loiter_radius_m, origin=what, rules=rules)
     except (InputError, ArithmeticError, ValueError) as exc:  # announced, not fatal
         return PathVerdict(None, f"{what} not flyable: {exc}")
     try:

@@ -5,13 +5,17 @@ File formats, read and written:
   and params [p1, p2, p3, p4, lat, lon, alt]; plannedHomePosition).
 - ``QGC WPL 110`` text (``.waypoints``): one item a line, tab-separated
   seq, current, frame, command, p1, p2, p3, p4, lat, lon, alt, autocontinue.
-Both use ArduPilot's numbering on the way in: item 0 is home.
+Both use ArduPilot's numbering on the way in: item 0 is home (a .plan's plannedHomePosition).
 
 Items -> path: the navigation items (WAYPOINT, TAKEOFF, LAND, SPLINE_WAYPOINT and the loiters)
 in execution order, DO_JUMP loops unrolled (an infinite repeat is unrolled
 ``MAX_JUMP_UNROLL`` times), become straight legs between consecutive points; a loiter item
-becomes an orbit around its point (radius param3, ArduPilot's sign: + clockwise, - counter-
-clockwise; 0 takes the configured default) and holds the vehicle there.
+becomes an orbit around its point (radius param3, param2 for LOITER_TO_ALT; + clockwise,
+- counter-clockwise; 0 takes the configured default). LOITER_UNLIM holds the vehicle there;
+LOITER_TURNS, LOITER_TIME and LOITER_TO_ALT end by their exit condition
+(:mod:`companion.core.loiter`) and the mission goes on. Whether seq 0 is home or flown is the
+autopilot's convention (:class:`companion.mavlink.autopilots.MissionRules`): an autopilot
+mission is read with its own rules; a mission file, ArduPilot-numbered, with ArduPlane's.
 """
 
 from __future__ import annotations
@@ -26,7 +30,9 @@ from typing import Any
 from companion.config.run_schema import COMPANION_SCHEMA, default
 from companion.core.errors import InputError
 from companion.core.geo import LocalFrame
+from companion.core.loiter import LoiterExit
 from companion.core.path import Line, Mission, Orbit, Segment
+from companion.mavlink.autopilots import ARDUPLANE_RULES, MissionRules
 from companion.mavlink.wire import M, MissionItem
 
 NAV_POINTS = {M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND,
@@ -36,15 +42,19 @@ NAV_LOITERS = {M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_NAV_LOITER_TURNS,
 MAX_JUMP_UNROLL = 3
 DEFAULT_LOITER_RADIUS_M: float = default(COMPANION_SCHEMA, "default_loiter_radius_m")
 HOME_FRAME = M.MAV_FRAME_GLOBAL
+RELATIVE_FRAMES = {M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 
 
 def execution_order(items: Sequence[MissionItem], skip_home: bool = True) -> list[MissionItem]:
-    """Navigation items in the order the autopilot flies them, DO_JUMPs unrolled."""
+    """Navigation items in the order the autopilot flies them, DO_JUMPs unrolled.
+
+    skip_home: seq 0 is home and is not flown (ArduPilot); PX4 flies seq 0 (see
+    companion.mavlink.autopilots.MissionRules)."""
     by_seq = {it.seq: it for it in items}
     if not by_seq:
         return []
     seqs = sorted(by_seq)
-    start = 1 if skip_home and seqs[0] == 0 and len(seqs) > 1 else seqs[0]
+    start = 1 if skip_home and seqs[0] == 0 else seqs[0]
     jumps_left: dict[int, int] = {}
     out: list[MissionItem] = []
     i = start
@@ -70,45 +80,97 @@ def execution_order(items: Sequence[MissionItem], skip_home: bool = True) -> lis
 
 @dataclass(frozen=True)
 class LocalMission:
-    """The path in the local frame, and for each segment the mission item it ends at."""
+    """The path in the local frame; for each segment the mission item it ends at and, for an
+    orbit that completes (LOITER_TURNS / TIME / TO_ALT), how it ends (None: held, or a leg)."""
 
     mission: Mission
     item_seq: tuple[int, ...]
     frame: LocalFrame
+    exits: tuple[LoiterExit | None, ...] = ()
+
+    def exit_of(self, index: int) -> LoiterExit | None:
+        return self.exits[index] if 0 <= index < len(self.exits) else None
+
+
+def _loiter_radius(it: MissionItem, default_m: float) -> float:
+    """Signed radius: param3 (param2 for LOITER_TO_ALT), + clockwise, 0 the default."""
+    r = it.param2 if it.command == M.MAV_CMD_NAV_LOITER_TO_ALT else it.param3
+    return r if r != 0 else default_m
+
+
+def _loiter_exit(it: MissionItem, frame: LocalFrame, rules: MissionRules,
+                 next_ne: tuple[float, float] | None) -> LoiterExit | None:
+    """The exit condition of a loiter item (None: LOITER_UNLIM holds). Params (MAVLink
+    MAV_CMD_NAV_LOITER_*, read alike by AP_Mission and PX4 mavlink_mission.cpp): TURNS p1
+    turns; TIME p1 seconds, p2 > 0 heading required; TO_ALT p1 > 0 heading required, the
+    item's altitude (relative to home here)."""
+    lr = rules.loiter
+    if it.command == M.MAV_CMD_NAV_LOITER_TURNS:
+        kind, force = "turns", False
+    elif it.command == M.MAV_CMD_NAV_LOITER_TIME:
+        kind, force = "time", it.param2 > 0
+    elif it.command == M.MAV_CMD_NAV_LOITER_TO_ALT:
+        kind, force = "alt", it.param1 > 0
+    else:
+        return None
+    alt = it.alt_m if it.frame in RELATIVE_FRAMES else it.alt_m - frame.alt0_m
+    tol = lr.exit_heading_tol_rad if (lr.heading_always or force) else 0.0
+    return LoiterExit(kind, turns=max(it.param1, 0.0), time_s=max(it.param1, 0.0), alt_m=alt,
+                      reach_margin_m=lr.reach_margin_m, alt_tolerance_m=lr.alt_tolerance_m,
+                      heading_tol_rad=tol, next_ne=next_ne)
+
+
+def _next_point(nav: list[MissionItem], k: int, frame: LocalFrame) -> tuple[float, float] | None:
+    if k + 1 >= len(nav):
+        return None
+    nxt = nav[k + 1]
+    return frame.to_ned(nxt.lat_deg, nxt.lon_deg, frame.alt0_m)[:2]
 
 
 def items_to_mission(
     items: Sequence[MissionItem], frame: LocalFrame,
     default_loiter_radius_m: float = DEFAULT_LOITER_RADIUS_M,
     start_ne: tuple[float, float] | None = None, origin: str = "mission",
+    rules: MissionRules = ARDUPLANE_RULES,
 ) -> LocalMission:
-    nav = execution_order(items)
+    """Items -> the local path as ``rules``' autopilot flies it: its numbering (home item or
+    not), loiters that complete followed by a leg from their centre to the next point (the
+    autopilots' default, xtrack param4 = 0), LOITER_UNLIM held to the end."""
+    nav = execution_order(items, skip_home=rules.home_item)
     if not nav:
         raise InputError(f"{origin}: no navigation items (waypoints or loiters)")
     segs: list[Segment] = []
     seqs: list[int] = []
+    exits: list[LoiterExit | None] = []
     prev: tuple[float, float] | None = start_ne
-    for it in nav:
+    for k, it in enumerate(nav):
         n, e, _ = frame.to_ned(it.lat_deg, it.lon_deg, frame.alt0_m)
         if it.command in NAV_LOITERS:
-            r = it.param3 if it.command != M.MAV_CMD_NAV_LOITER_TO_ALT else it.param2
-            radius = abs(r) if r != 0 else default_loiter_radius_m
+            r = _loiter_radius(it, default_loiter_radius_m)
+            radius = abs(r)
             if prev is not None and math.hypot(n - prev[0], e - prev[1]) > radius + 1.0:
                 # fly to the circle's edge on the way in, as ArduPilot heads for the loiter point
                 d = math.hypot(n - prev[0], e - prev[1])
                 segs.append(Line(prev[0], prev[1], n - (n - prev[0]) * radius / d,
                                  e - (e - prev[1]) * radius / d))
                 seqs.append(it.seq)
+                exits.append(None)
             segs.append(Orbit(n, e, radius, clockwise=r >= 0))
             seqs.append(it.seq)
-            break  # an orbit holds the vehicle: nothing after it is reached
+            ex = _loiter_exit(it, frame, rules, _next_point(nav, k, frame))
+            exits.append(ex)
+            if ex is None or ex.next_ne is None:
+                break  # held (LOITER_UNLIM), or nothing after it
+            prev = (n, e)
+            continue
         if prev is not None and math.hypot(n - prev[0], e - prev[1]) > 1e-3:
             segs.append(Line(prev[0], prev[1], n, e))
             seqs.append(it.seq)
+            exits.append(None)
         prev = (n, e)
     if not segs:
         raise InputError(f"{origin}: the mission needs at least two distinct waypoints or a loiter")
-    return LocalMission(Mission(tuple(segs)), tuple(seqs), frame)
+    return LocalMission(Mission(tuple(segs)), tuple(seqs), frame, tuple(exits))
 
 
 def home_of(items: Sequence[MissionItem]) -> MissionItem | None:

@@ -1,10 +1,15 @@
 """Path tracking: the guidance law's state between fixes (the leg flown, the law's memory and
-the last result), restarted from the first leg when a new path is taken."""
+the last result), restarted from the first leg when a new path is taken. An orbit that
+completes (LOITER_TURNS / TIME / TO_ALT) is left for the next leg once its exit condition
+holds (:mod:`companion.core.loiter`); where the autopilot advances the mission itself (its
+AUTO mode), the leg follows the autopilot's MISSION_CURRENT."""
 
 from __future__ import annotations
 
 from companion.core.guidance import BankLimits, GuidanceResult, guidance_update
 from companion.core.laws import Law
+from companion.core.loiter import LoiterProgress, loiter_step
+from companion.core.path import Orbit
 from companion.flight.missions import LocalMission
 
 
@@ -16,6 +21,8 @@ class PathTracker:
         self.memory = 0.0
         self.result: GuidanceResult | None = None
         self._generation = 0
+        self.loiter = LoiterProgress()
+        self.completed: str | None = None  # what the last loiter exit was, for the notice
 
     def update(self, mission: LocalMission, generation: int, ne: tuple[float, float],
                v_ne_m_s: tuple[float, float], dt_s: float, bank_flown_rad: float,
@@ -25,12 +32,43 @@ class PathTracker:
         changed."""
         if generation != self._generation:
             self._generation = generation
-            self.leg, self.memory = 0, 0.0
+            self._restart_at(0)
         prev_bank = bank_flown_rad  # not commanding: start from the bank actually flown
         if commanding and self.result is not None:
             prev_bank = self.result.bank_cmd_rad
         res = guidance_update(mission.mission, self.leg, ne[0], ne[1], v_ne_m_s[0], v_ne_m_s[1],
                               self.law, self.memory, prev_bank, dt_s, self.bank)
         changed = res.error.leg_index != self.leg
+        if changed:
+            self.loiter = LoiterProgress()
         self.leg, self.memory, self.result = res.error.leg_index, res.memory, res
         return changed
+
+    def _restart_at(self, leg: int) -> None:
+        self.leg, self.memory, self.loiter = leg, 0.0, LoiterProgress()
+
+    def loiter_exit(self, mission: LocalMission, ne: tuple[float, float],
+                    v_ne_m_s: tuple[float, float], rel_alt_m: float, t_s: float) -> bool:
+        """After ``update``: True when the orbit flown just completed (on to the next leg)."""
+        rule = mission.exit_of(self.leg)
+        seg = mission.mission.segments[self.leg]
+        if rule is None or not isinstance(seg, Orbit):
+            return False
+        self.loiter, done = loiter_step(rule, self.loiter, seg.centre_n_m, seg.centre_e_m,
+                                        seg.radius_m, seg.clockwise, ne[0], ne[1], v_ne_m_s[0],
+                                        v_ne_m_s[1], rel_alt_m, t_s)
+        if not done or self.leg + 1 >= len(mission.mission.segments):
+            return False
+        self.completed = {"turns": f"{rule.turns:g} turns", "time": f"{rule.time_s:g} s",
+                          "alt": f"altitude {rule.alt_m:.0f} m"}[rule.kind]
+        self._restart_at(self.leg + 1)
+        return True
+
+    def follow_autopilot(self, mission: LocalMission, seq: int) -> bool:
+        """The autopilot flies its own mission: the leg ending at its current item (the first
+        such, the run-in to a loiter). True when the leg changed."""
+        seqs = mission.item_seq
+        if seq not in seqs or (self.leg < len(seqs) and seqs[self.leg] == seq):
+            return False
+        self._restart_at(seqs.index(seq))
+        return True

@@ -27,9 +27,10 @@ PX4 (src/modules/commander/px4_custom_mode.h, mavlink_receiver.cpp):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
-from companion.mavlink.wire import M
+from companion.mavlink.wire import UINT16_MAX, M
 
 ARDUPLANE_MODES = {0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO",
                    5: "FBWA", 6: "FBWB", 7: "CRUISE", 8: "AUTOTUNE", 10: "AUTO", 11: "RTL",
@@ -82,12 +83,104 @@ PX4_OFFBOARD = px4_custom_mode(PX4_MAIN_OFFBOARD)
 
 
 @dataclass(frozen=True)
+class LoiterRule:
+    """When a loiter item is complete, in one autopilot's words.
+
+    reach_margin_m: the circle counts as reached within this distance outside its radius
+      (ArduPlane: the L1 switch from capture to circle, AP_L1_Control::update_loiter, close
+      to the circle; PX4: NAV_ACC_RAD 10 m, mission_block.cpp
+      MissionBlock::is_mission_item_reached_or_completed).
+    alt_tolerance_m: LOITER_TO_ALT's altitude counts as reached within this (PX4
+      NAV_FW_ALT_RAD 10 m; ArduPlane Plane::loiter_angle_update, 5 m).
+    exit_heading_tol_rad: after the primary goal the vehicle leaves when its course is within
+      this of the bearing to the next waypoint (ArduPlane verify_loiter_heading and
+      ModeLoiter::isHeadingLinedUp, 10 deg, always; PX4 kCosineExitCourseThreshold, 5 deg,
+      only with force_heading: param2 of LOITER_TIME, param1 of LOITER_TO_ALT > 0).
+    heading_always: the heading condition applies to every completing loiter (ArduPlane).
+    turns_supported: LOITER_TURNS is accepted (PX4 b67c65b refuses it at upload:
+      mavlink_mission.cpp parse_mavlink_mission_item, default -> MAV_MISSION_UNSUPPORTED).
+    """
+
+    reach_margin_m: float
+    alt_tolerance_m: float
+    exit_heading_tol_rad: float
+    heading_always: bool
+    turns_supported: bool
+
+
+@dataclass(frozen=True)
+class MissionRules:
+    """How one autopilot numbers, counts and completes its mission.
+
+    home_item: seq 0 is home and is not flown (ArduPilot AP_Mission.h
+      AP_MISSION_FIRST_REAL_COMMAND 1, "command #0 reserved to hold home position"); PX4 has
+      no home item: seq 0 is flown (navigator/mission.cpp starts at index 0).
+    total_excludes_home: MISSION_CURRENT.total leaves home out (ArduPilot GCS_Common.cpp
+      GCS_MAVLINK::send_mission_current, "exclude home location from the count"); PX4 sends
+      the item count, UINT16_MAX when empty (mavlink_mission.cpp
+      MavlinkMissionManager::send_mission_current).
+    has_mission_id: MISSION_CURRENT.mission_id is the mission's CRC32 (PX4, same function);
+      ArduPilot leaves it 0.
+    loiter: see LoiterRule.
+    Also, alike on both: DO_JUMP param1 is the target seq in the autopilot's own numbering,
+    param2 the repeat count, -1 for ever (AP_Mission.cpp "repeat count"; PX4 mission.cpp);
+    TAKEOFF completes at its altitude (ArduPlane verify_takeoff; PX4 within NAV_ACC_RAD and
+    NAV_FW_ALT_RAD); LAND completes only on the ground; LOITER_UNLIM never.
+    """
+
+    home_item: bool
+    total_excludes_home: bool
+    has_mission_id: bool
+    loiter: LoiterRule
+
+    @property
+    def first_seq(self) -> int:
+        return 1 if self.home_item else 0
+
+    def items_from_total(self, total: int | None) -> int | None:
+        """The MISSION_COUNT that a MISSION_CURRENT.total implies (what a download returns),
+        or None when the field says nothing (absent; 0 is "not supported" on PX4)."""
+        if total is None:
+            return None
+        if self.total_excludes_home:
+            # ArduPilot: total = num_commands - 1, so home only is 0 (and nothing stored at
+            # all, also sent as 0, is read as home only)
+            return total + 1
+        if total == UINT16_MAX:
+            return 0
+        return None if total == 0 else total
+
+
+ARDUPLANE_RULES = MissionRules(
+    home_item=True, total_excludes_home=True, has_mission_id=False,
+    loiter=LoiterRule(reach_margin_m=5.0, alt_tolerance_m=5.0,
+                      exit_heading_tol_rad=math.radians(10.0), heading_always=True,
+                      turns_supported=True))
+PX4_RULES = MissionRules(
+    home_item=False, total_excludes_home=False, has_mission_id=True,
+    loiter=LoiterRule(reach_margin_m=10.0, alt_tolerance_m=10.0,
+                      exit_heading_tol_rad=math.radians(5.0), heading_always=False,
+                      turns_supported=False))
+
+# Timeouts (seconds). ArduPlane holds a forced axis 3 s after the last SET_ATTITUDE_TARGET
+# (ArduPlane/mode_guided.cpp and Attitude.cpp, ``last_forced_rpy_ms ... < 3000``). PX4:
+# COM_OF_LOSS_T 1.0 s (commander_params.c) after the stream stops, then COM_OBL_RC_ACT
+# (measured 0.99 s on SIH); OFFBOARD needs a stream of at least 2 Hz first.
+ARDUPLANE_GUIDED_TIMEOUT_S = 3.0
+PX4_OFFBOARD_LOSS_S = 1.0
+PX4_OFFBOARD_MIN_RATE_HZ = 2.0
+
+
+@dataclass(frozen=True)
 class Flavour:
-    """An autopilot family as the companion sees it."""
+    """An autopilot family as the companion sees it: modes, setpoint fields, mission rules,
+    the setpoint timeout."""
 
     name: str  # "arduplane" | "px4" (flown); "arducopter" | "ardusub" | "ardupilot"
     # (other ArduPilot vehicles): replay labels only
     autopilot_id: int
+    mission: MissionRules = field(default=ARDUPLANE_RULES)
+    setpoint_timeout_s: float = ARDUPLANE_GUIDED_TIMEOUT_S
 
     def mode_name(self, custom_mode: int) -> str:
         table = _ARDUPILOT_TABLES.get(self.name)
@@ -149,7 +242,7 @@ ARDUPLANE = Flavour("arduplane", M.MAV_AUTOPILOT_ARDUPILOTMEGA)
 ARDUCOPTER = Flavour("arducopter", M.MAV_AUTOPILOT_ARDUPILOTMEGA)
 ARDUSUB = Flavour("ardusub", M.MAV_AUTOPILOT_ARDUPILOTMEGA)
 ARDUPILOT_OTHER = Flavour("ardupilot", M.MAV_AUTOPILOT_ARDUPILOTMEGA)
-PX4 = Flavour("px4", M.MAV_AUTOPILOT_PX4)
+PX4 = Flavour("px4", M.MAV_AUTOPILOT_PX4, PX4_RULES, PX4_OFFBOARD_LOSS_S)
 
 
 def ardupilot_xtrack_sign(curvature_1_m: float) -> float:

@@ -1,0 +1,165 @@
+"""The autopilots' conventions: the companion's table (companion.mavlink.autopilots) and the
+mock's own reading (sitl_mock.mission_exec), each checked against the source line it cites,
+then the two flown against each other."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from harness import Loop
+from test_missions import F, wp
+
+from companion.core.path import Line, Orbit
+from companion.flight.controller import CompanionConfig
+from companion.flight.missions import items_to_mission
+from companion.mavlink import wire
+from companion.mavlink.autopilots import ARDUPLANE_RULES, PX4, PX4_RULES
+from companion.mavlink.session import MavlinkSession, SessionConfig
+from companion.mavlink.wire import UINT16_MAX, M
+from sitl_mock.vehicle import MockAutopilot, MockConfig
+
+
+def mission_current_of(mock: MockAutopilot, t: float = 1.0):
+    """Run the mock and read its MISSION_CURRENT off the wire with pymavlink's parser."""
+    mock.advance(t)
+    out = []
+    for f in mock.outgoing():
+        for m in M.MAVLink(None).parse_buffer(f) or []:
+            if m.get_type() == "MISSION_CURRENT":
+                out.append(m)
+    return out[-1]
+
+
+# ---- MISSION_CURRENT.total ---------------------------------------------------------------
+
+@pytest.mark.parametrize("n_items, total", [(4, 3), (1, 0)])
+def test_arduplane_total_excludes_home(n_items, total) -> None:
+    # GCS_Common.cpp GCS_MAVLINK::send_mission_current: "if (num_commands > 0) {
+    # // exclude home location from the count; ... num_commands -= 1;"
+    items = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 500, 0), wp(3, 900, 0))[:n_items]
+    m = mission_current_of(MockAutopilot(MockConfig(flavour="arduplane", mission=items)))
+    assert m.total == total
+    assert ARDUPLANE_RULES.items_from_total(m.total) == n_items
+
+
+@pytest.mark.parametrize("file_items, total", [(3, 2), (1, UINT16_MAX)])
+def test_px4_total_is_the_count_and_uint16_max_when_empty(file_items, total) -> None:
+    # mavlink_mission.cpp MavlinkMissionManager::send_mission_current: "wpc.total =
+    # _count[MAV_MISSION_TYPE_MISSION] > 0 ? _count[MAV_MISSION_TYPE_MISSION] : UINT16_MAX;"
+    # (a file's home item is not uploaded to PX4: file_items - 1 items on the vehicle)
+    items = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 500, 0))[:file_items]
+    mock = MockAutopilot(MockConfig(flavour="px4", mission=items))
+    m = mission_current_of(mock)
+    assert m.total == total
+    assert PX4_RULES.items_from_total(m.total) == len(mock.items) == file_items - 1
+
+
+def test_px4_total_zero_means_not_supported() -> None:
+    # MAVLink common.xml MISSION_CURRENT.total: "0: Not supported, UINT16_MAX if no mission"
+    assert PX4_RULES.items_from_total(0) is None
+    assert PX4_RULES.items_from_total(None) is None
+
+
+def test_px4_refuses_loiter_turns_at_upload() -> None:
+    # mavlink_mission.cpp parse_mavlink_mission_item: no case for MAV_CMD_NAV_LOITER_TURNS;
+    # "default: ... return MAV_MISSION_UNSUPPORTED;"
+    assert not PX4.mission.loiter.turns_supported
+    mock = MockAutopilot(MockConfig(flavour="px4"))
+    gcs = MavlinkSession(SessionConfig(own_sysid=255, own_compid=190, target_sysid=1,
+                                       target_compid=1))
+    items = [wp(0, 0, 0), wp(1, 500, 0, M.MAV_CMD_NAV_LOITER_TURNS, 100.0)]  # PX4 numbering
+    gcs.send(M.MAVLink_mission_count_message(1, 1, len(items), 0))
+    acks = []
+    for _ in range(10):
+        for f in gcs.outgoing():
+            mock.receive(f, 0.0)
+        for f in mock.outgoing():
+            for m in M.MAVLink(None).parse_buffer(f) or []:
+                if m.get_type() == "MISSION_REQUEST_INT":
+                    gcs.send(wire.mission_item_int(1, 1, items[m.seq]))
+                elif m.get_type() == "MISSION_ACK":
+                    acks.append(m.type)
+    assert acks == [M.MAV_MISSION_UNSUPPORTED] and mock.items == []
+
+
+# ---- numbering -------------------------------------------------------------------------
+
+def test_px4_flies_item_zero_arduplane_does_not() -> None:
+    # AP_Mission.h: "#define AP_MISSION_FIRST_REAL_COMMAND 1 // command #0 reserved to hold
+    # home position"; PX4 has no home item (navigator/mission.cpp starts at index 0)
+    px4_items = [wp(0, 0, 0), wp(1, 800, 0)]  # PX4 numbering: two waypoints
+    lm = items_to_mission(px4_items, F, rules=PX4_RULES)
+    (seg,) = lm.mission.segments
+    assert isinstance(seg, Line) and (seg.n1_m, seg.e1_m) == pytest.approx((0.0, 0.0), abs=1e-6)
+    assert seg.length_m == pytest.approx(800.0, abs=0.01) and lm.item_seq == (1,)
+    with pytest.raises(Exception, match="at least two distinct waypoints"):
+        items_to_mission(px4_items, F, rules=ARDUPLANE_RULES)
+
+
+def px4_loop(px4_items_as_file, **comp) -> Loop:
+    loop = Loop(MockConfig(flavour="px4", mission=px4_items_as_file, start_east_m=30.0),
+                CompanionConfig(engage=True, **comp))
+    assert loop.run_until(lambda: loop.core.commanding, 20.0)
+    return loop
+
+
+def test_px4_two_waypoint_mission_is_flown() -> None:
+    # the issue's real-PX4 failure: "needs at least two distinct waypoints", then a failsafe
+    loop = px4_loop((wp(0, 0, 0), wp(1, 0, 0), wp(2, 1500, 0)))
+    assert loop.mock.items[0].seq == 0 and len(loop.mock.items) == 2  # as PX4 holds it
+    segs = loop.core.mission.mission.segments
+    assert len(segs) == 1 and isinstance(segs[0], Line) and segs[0].length_m == pytest.approx(
+        1500.0, abs=0.5)
+    loop.run(40.0)
+    assert loop.core.commanding and abs(loop.core.result.error.ys_m) < 2.0
+
+
+def test_px4_three_item_mission_has_two_legs_and_both_are_flown() -> None:
+    loop = px4_loop((wp(0, 0, 0), wp(1, 0, 0), wp(2, 800, 0), wp(3, 800, 800)))
+    segs = loop.core.mission.mission.segments
+    assert len(segs) == 2 and loop.core.mission.item_seq == (1, 2)
+    assert loop.run_until(lambda: loop.core.leg == 1, 60.0)
+    loop.run(40.0)
+    assert abs(loop.core.result.error.ys_m) < 2.0 and loop.mock.state.east_m > 300.0
+
+
+# ---- loiters that end ------------------------------------------------------------------
+
+def swept_turns(track: list[tuple[float, float]], cn: float, ce: float) -> float:
+    """Turns about (cn, ce), unwrapped, clockwise positive (angle from north grows)."""
+    ang = [math.atan2(e - ce, n - cn) for n, e in track]
+    tot = 0.0
+    for a, b in zip(ang, ang[1:], strict=False):
+        tot += math.atan2(math.sin(b - a), math.cos(b - a))
+    return tot / (2.0 * math.pi)
+
+
+def test_loiter_turns_2_is_left_after_two_turns_px4_offboard(tmp_path) -> None:
+    """PX4 flavour, the companion flying a mission file (PX4 would refuse the item, so the
+    companion flies it itself, by PX4's rules: no exit heading without force_heading)."""
+    items = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 300, 0, M.MAV_CMD_NAV_LOITER_TURNS, 150.0),
+             wp(3, 300, 1500))
+    items = tuple(it if it.command != M.MAV_CMD_NAV_LOITER_TURNS else wire.MissionItem(
+        it.seq, it.frame, it.command, 0, 1, 2.0, 0.0, 150.0, 0.0, it.lat_deg, it.lon_deg,
+        it.alt_m) for it in items)
+    loop = Loop(MockConfig(flavour="px4", mission=(wp(0, 0, 0), wp(1, 0, 0), wp(2, 300, 0)),
+                           start_east_m=20.0),
+                CompanionConfig(engage=True, path_source="items", mission_items=items,
+                                cruise_airspeed_m_s=25.0))
+    assert loop.run_until(lambda: loop.core.commanding, 20.0)
+    orbit_leg = next(k for k, s in enumerate(loop.core.mission.mission.segments)
+                     if isinstance(s, Orbit))
+    assert loop.run_until(lambda: loop.core.leg == orbit_leg, 60.0)
+    track = []
+    done = loop.run_until(lambda: (track.append((loop.mock.state.north_m,
+                                                 loop.mock.state.east_m)) or
+                                   loop.core.leg > orbit_leg), 200.0)
+    assert done
+    orbit = loop.core.mission.mission.segments[orbit_leg]
+    on_circle = [p for p in track if math.hypot(p[0] - orbit.centre_n_m, p[1] - orbit.centre_e_m)
+                 <= orbit.radius_m + 10.0]
+    turns = swept_turns(on_circle, orbit.centre_n_m, orbit.centre_e_m)
+    print(f"turns flown before leaving: {turns:.4f}")
+    assert 2.0 <= turns <= 2.005, turns  # measured 2.0024: the fix after the 720th degree
+    assert any("loiter item 2 complete (2 turns)" in n for _, n in loop.notices)
