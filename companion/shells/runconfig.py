@@ -80,6 +80,7 @@ def _telemetry_rates(tel: dict[str, Any]) -> dict[int, float]:
         M.MAVLINK_MSG_ID_ATTITUDE: tel["attitude_hz"],
         M.MAVLINK_MSG_ID_VFR_HUD: tel["vfr_hud_hz"],
         M.MAVLINK_MSG_ID_MISSION_CURRENT: tel["mission_current_hz"],
+        M.MAVLINK_MSG_ID_HOME_POSITION: tel["home_position_hz"],
     }
     if tel["nav_controller_hz"] > 0:
         rates[M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT] = tel["nav_controller_hz"]
