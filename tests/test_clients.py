@@ -189,7 +189,9 @@ async def test_mavsdk_telemetry_mission_params_and_mode(flavour) -> None:
             assert pos.relative_altitude_m == pytest.approx(-mock.state.down_m, abs=2.0)
             await _check_params(ParamAsync(system), mock, flavour)
             plan = await asyncio.wait_for(MissionRawAsync(system).download_mission(), 20)
-            assert [it.seq for it in plan] == list(range(len(MISSION)))
+            # PX4 holds no home item: the file's mission less its home (sitl_mock.mission_exec)
+            assert [it.seq for it in plan] == list(range(len(mock.items)))
+            assert len(mock.items) == len(MISSION) - (flavour == "px4")
             assert [it.x for it in plan] == [round(it.lat_deg * 1e7) for it in mock.items]
             await asyncio.wait_for(ActionAsync(system).return_to_launch(), 10)
             assert mock.mode_name == ("AUTO_RTL" if flavour == "px4" else "RTL")
