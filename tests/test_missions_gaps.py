@@ -46,7 +46,9 @@ def test_execution_stops_at_an_unlimited_loiter_and_skips_non_navigation_items()
     items = [wp(0, 0, 0), wp(1, 0, 0), wp(2, 500, 0), speed,
              wp(4, 500, 500, M.MAV_CMD_NAV_LOITER_UNLIM, 100.0), wp(5, 0, 0)]
     assert seqs(items) == [1, 2, 4]
-    assert seqs([wp(0, 0, 0)]) == [0]  # home alone is the only item
+    # home alone: nothing to fly, ArduPilot never flies item 0 (AP_Mission.h
+    # AP_MISSION_FIRST_REAL_COMMAND 1); a home-only mission is announced, not a path
+    assert seqs([wp(0, 0, 0)]) == []
     assert seqs([]) == []
     assert [it.seq for it in execution_order(items, skip_home=False)][:2] == [0, 1]
 
