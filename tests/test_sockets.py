@@ -1,7 +1,11 @@
 """Loopback integration over real sockets (127.0.0.1 only), in accelerated time."""
 
 import asyncio
+import contextlib
+import logging
+import random
 import socket
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -84,3 +88,99 @@ async def test_tcp_connection_refused_is_a_clean_error() -> None:
         cfg = replace(cfg, record=False)
         with pytest.raises(ConnectionError):
             await run_companion(cfg, duration_s=1.0, quiet=True)
+
+
+class WatchedMock(MockAutopilot):
+    """The mock, with an asyncio event set once it has applied ``want`` setpoints."""
+
+    def __init__(self, cfg: MockConfig, want: int) -> None:
+        super().__init__(cfg)
+        self.want = want
+        self.flying = asyncio.Event()
+
+    def receive(self, data: bytes, now_s: float) -> None:
+        super().receive(data, now_s)
+        if self.stats.setpoints_applied >= self.want:
+            self.flying.set()
+
+
+async def test_a_stranger_sending_junk_at_50_hz_does_not_steal_the_setpoints() -> None:
+    # old code: replies went to whoever sent last, so the stranger drew the companion's
+    # datagrams (85 of 150 setpoints reached the autopilot in 6 s); a 1-byte b"\xfd" also
+    # swallowed the next datagram
+    mock = WatchedMock(MockConfig(mission=MISSION, start_east_m=30.0), want=10)
+    cfg = replace(load_run_config(None, {"connect": "udpin:127.0.0.1:0", "engage": True}),
+                  record=False)  # the companion listens on a port the OS picks
+    comp_stop, comp_ready, bound = asyncio.Event(), asyncio.Event(), []
+    comp = asyncio.create_task(run_companion(cfg, quiet=True, stop=comp_stop,
+                                             ready=comp_ready, bound=bound))
+    await asyncio.wait_for(comp_ready.wait(), 5)
+    port = bound[0]
+    stop = asyncio.Event()
+    server = asyncio.create_task(serve(mock, [Endpoint("udpout", "127.0.0.1", port)], 1.0,
+                                       stop=stop))
+    await asyncio.wait_for(mock.flying.wait(), 20)
+    rng = random.Random(9)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind(("127.0.0.1", 0))
+    stranger.setblocking(False)
+    received0 = mock.stats.setpoints_received
+    for k in range(300):  # 6 s at 50 Hz
+        junk = b"\xfd" if k % 3 == 0 else rng.randbytes(rng.randrange(1, 120))
+        stranger.sendto(junk, ("127.0.0.1", port))
+        await asyncio.sleep(0.02)  # the stranger's pace, not a synchronisation
+    received = mock.stats.setpoints_received - received0
+    comp_stop.set()
+    out = await asyncio.wait_for(comp, 10)
+    stop.set()
+    await asyncio.wait_for(server, 5)
+    drawn = 0
+    with contextlib.suppress(BlockingIOError):
+        while stranger.recv(4096):
+            drawn += 1
+    stranger.close()
+    assert out.ignored_datagrams == 300 and drawn == 0  # nothing went to the stranger
+    sent = out.core.counters.setpoints_sent
+    assert mock.stats.setpoints_received >= 0.95 * sent  # the whole run, mostly under junk
+    assert received >= 0.95 * 25.0 * 6.0 * 0.8  # and the stream kept its rate (loaded CI)
+
+
+async def test_tcp_reconnects_within_2_s_of_the_autopilot_coming_back(caplog) -> None:
+    # old code: the closed connection went unnoticed and was never made again
+    caplog.set_level(logging.INFO, logger="companion.run")
+    first = WatchedMock(MockConfig(mission=MISSION, start_east_m=30.0), want=10)
+    stop1, ready1, bound = asyncio.Event(), asyncio.Event(), []
+    server1 = asyncio.create_task(serve(first, [Endpoint("tcpin", "127.0.0.1", 0)], 1.0,
+                                        stop=stop1, ready=ready1, bound=bound))
+    await asyncio.wait_for(ready1.wait(), 5)
+    port = bound[0]
+    ep = Endpoint("tcpin", "127.0.0.1", port)  # the second listens where the first did
+    cfg = replace(load_run_config(None, {"connect": f"tcp:127.0.0.1:{port}", "engage": True}),
+                  record=False)
+    comp_stop = asyncio.Event()
+    comp = asyncio.create_task(run_companion(cfg, quiet=True, stop=comp_stop))
+    await asyncio.wait_for(first.flying.wait(), 20)
+    stop1.set()  # the autopilot goes away (its connections closed)...
+    await asyncio.wait_for(server1, 5)
+    await asyncio.sleep(1.5)  # ... stays away a while (the scenario's time, not a sync)
+    # it comes back (a restart: its boot time starts again) still in GUIDED
+    second = WatchedMock(MockConfig(mission=MISSION, start_east_m=30.0, mode="GUIDED"),
+                         want=10)
+    stop2, ready2 = asyncio.Event(), asyncio.Event()
+    server2 = asyncio.create_task(serve(second, [ep], 1.0, stop=stop2, ready=ready2))
+    await asyncio.wait_for(ready2.wait(), 5)
+    t_back = time.time()
+    await asyncio.wait_for(second.flying.wait(), 20)  # and the companion flies it again
+    comp_stop.set()
+    await asyncio.wait_for(comp, 10)
+    stop2.set()
+    await asyncio.wait_for(server2, 5)
+    texts = [(r.created, r.getMessage()) for r in caplog.records]
+    lost = [t for t, m in texts if "connection closed by the other end; reconnecting" in m]
+    back = [t for t, m in texts if "reconnected after" in m]
+    assert len(lost) == 1 and len(back) == 1
+    assert 0.0 <= back[0] - t_back < 2.0
+    reboot = [t for t, m in texts if "the autopilot rebooted" in m]
+    commanding = [t for t, m in texts if m.startswith("commanding")]
+    # announced, and nothing commanded on the old autopilot's mode and arming
+    assert len(reboot) == 1 and len(commanding) == 2 and commanding[1] >= reboot[0]

@@ -7,6 +7,7 @@ import argparse
 import logging
 import sys
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from companion import __version__
 from companion.core.errors import InputError
@@ -220,6 +221,22 @@ def _run(args: argparse.Namespace) -> int:
         print(f"companion: {out.sim_duration_s:.1f} s, {c.fixes} fixes, {c.setpoints_sent} "
               f"setpoints, {c.engagements} engagements"
               + (f", tlog {out.tlog_path}" if out.tlog_path else ""), file=sys.stderr)
+    return _run_exit_code(out, str(cfg.endpoint))
+
+
+def _run_exit_code(out: Any, endpoint: str) -> int:
+    """README: 130 after Ctrl-C (SIGINT); 1 when no autopilot was ever heard (a signing-key
+    mismatch included: nothing it sent was believed); 0 otherwise (SIGTERM, --duration)."""
+    if out.interrupted == "SIGINT":
+        print("companion: interrupted", file=sys.stderr)
+        return 130
+    if out.core.flavour is None:
+        st = out.session.stats
+        why = (f": {st.forged_frames} frames signed with another key" if st.forged_frames
+               else f": {st.unsigned_refused} unsigned frames refused" if st.unsigned_refused
+               else "")
+        print(f"companion: error: no autopilot heard on {endpoint}{why}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -191,6 +191,10 @@ class CompanionCore:
                 self.link_up = self.link_up and not isinstance(ev, LinkLost)
                 if isinstance(ev, CommandTimedOut) and ev.command == M.MAV_CMD_DO_SET_MODE:
                     self.engage.on_mode_timeout()
+                if isinstance(ev, AutopilotRebooted):
+                    # mode and arming as last heard belong to the autopilot before its
+                    # restart: not guided, not armed until its next HEARTBEAT says so
+                    self.guided = self.armed = False
         self._update_commanding(now_s)
 
     def _on_autopilot(self, ev: AutopilotFound, now_s: float) -> None:

@@ -245,9 +245,10 @@ class BootClock:
     from the least delayed message: a message may arrive late (link delay, a stalled
     process), never early. Early by more than ``tolerance_s`` is a jump: re-anchored, not
     thrown away (a single frame 9 s ahead costs one re-anchor, and the next real one, which
-    fits the old offset, restores it, instead of silencing the companion for 9 s). Going back
-    behind the last of its kind by more than the tolerance, and not fitting the old offset:
-    a reboot. At or just behind the last of its kind: a duplicate or a reordering, dropped."""
+    fits the old offset, restores it, instead of silencing the companion for 9 s). Behind the
+    last of its kind by more than the tolerance, or behind the expected by more than
+    ``late_s`` (too late for any delay), and not fitting the old offset: a reboot. At or
+    just behind the last of its kind: a duplicate or a reordering, dropped."""
 
     def __init__(self, tolerance_s: float, late_s: float = 3.0) -> None:
         self.tolerance_s = tolerance_s
@@ -265,15 +266,19 @@ class BootClock:
             return "ok"
         self.expected_s = now_s + self._offset
         last = self._last.get(kind)
-        if last is not None and boot_s <= last:
-            if last - boot_s <= self.tolerance_s:
-                return "out of order"
-            if self._fits(self._previous, off):
-                self._offset, self._previous = self._previous, None  # the jump was an outlier
-                self._last = {kind: boot_s}
-                return "jump"
-            self._offset, self._previous, self._last = off, None, {kind: boot_s}
-            return "reboot"
+        back = last is not None and boot_s <= last
+        far_back = last is not None and last - boot_s > self.tolerance_s
+        if far_back or self._offset - off > self.late_s:
+            # behind its predecessor, or too far behind to be a delayed message
+            verdict = "jump" if self._fits(self._previous, off) else "reboot"
+            if verdict == "jump":  # the old clock again: the jump ahead was an outlier
+                self._offset, self._previous = self._previous, None
+            else:
+                self._offset, self._previous = off, None
+            self._last = {kind: boot_s}
+            return verdict
+        if back:
+            return "out of order"
         if off - self._offset > self.tolerance_s:
             self._previous, self._offset, self._last = self._offset, off, {kind: boot_s}
             return "jump"

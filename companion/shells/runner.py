@@ -98,9 +98,12 @@ async def run_companion(
     quiet: bool = False,
     stop: asyncio.Event | None = None,
     tlog_dir: str | None = None,
+    ready: asyncio.Event | None = None,
+    bound: list[int] | None = None,
 ) -> RunOutcome:
     """tlog_dir: where a tlog goes when the config names none (default: the per-user data
-    directory, :func:`companion.mavlink.tlog.default_tlog_dir`).
+    directory, :func:`companion.mavlink.tlog.default_tlog_dir`). ``bound``, if given, receives
+    the local port of a udpin link once bound (listen on port 0), before ``ready`` is set.
 
     Event-driven, no polling: the loop sleeps until a datagram (or TCP bytes) arrives or the
     earliest deadline of the session, the flight logic, the resource sampler and the
@@ -136,6 +139,10 @@ async def run_companion(
     wall0 = time.monotonic()
     try:
         await link.start()
+        if bound is not None and cfg.endpoint.kind == "udpin":
+            bound.append(link.local_port)  # type: ignore[union-attr]
+        if ready is not None:
+            ready.set()
         status.say(f"companion: {cfg.endpoint} (law {cfg.companion.law.name}"
                    f"{', engage' if cfg.companion.engage else ''})")
         shell.on_timer()

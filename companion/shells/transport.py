@@ -59,8 +59,9 @@ def parse_endpoint(text: str) -> Endpoint:
     kind, host, port = parts
     if kind == "udp":
         kind = "udpin"
-    if not port.isdigit() or not 0 < int(port) < 65536:
-        raise InputError(f"connection {text!r}: port must be 1-65535")
+    lowest = 0 if kind in ("udpin", "tcpin") else 1  # listening on 0: a port the OS picks
+    if not port.isdigit() or not lowest <= int(port) < 65536:
+        raise InputError(f"connection {text!r}: port must be {lowest}-65535")
     return Endpoint(kind, host or "127.0.0.1", int(port))
 
 
