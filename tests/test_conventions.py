@@ -15,7 +15,7 @@ from companion.flight.controller import CompanionConfig
 from companion.flight.missions import items_to_mission
 from companion.mavlink import wire
 from companion.mavlink.autopilots import ARDUPLANE_RULES, PX4, PX4_RULES
-from companion.mavlink.session import MavlinkSession, SessionConfig
+from companion.mavlink.session import MavlinkSession, SessionConfig, TelemetryUpdated
 from companion.mavlink.wire import UINT16_MAX, M
 from sitl_mock.vehicle import MockAutopilot, MockConfig
 
@@ -163,3 +163,133 @@ def test_loiter_turns_2_is_left_after_two_turns_px4_offboard(tmp_path) -> None:
     print(f"turns flown before leaving: {turns:.4f}")
     assert 2.0 <= turns <= 2.005, turns  # measured 2.0024: the fix after the 720th degree
     assert any("loiter item 2 complete (2 turns)" in n for _, n in loop.notices)
+
+
+# ---- mission changes and home, as the autopilots signal them ------------------------------
+
+def _msg_id(f: bytes) -> int:
+    return int.from_bytes(f[7:10], "little") if f[:1] == b"\xfd" and len(f) > 9 else -1
+
+
+def count_downloads(loop: Loop) -> list[int]:
+    """Taps the companion's outgoing frames; the list's length is the MISSION_REQUEST_LIST
+    frames sent (one per download, retries included)."""
+    sent: list[int] = []
+    prev = loop.to_mock
+
+    def tap(f: bytes) -> bool:
+        if _msg_id(f) == M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
+            sent.append(1)
+        return prev(f)
+
+    loop.to_mock = tap
+    return sent
+
+
+def downloads(loop: Loop) -> int:
+    return len(loop.download_log)  # type: ignore[attr-defined]
+
+
+def watched(loop: Loop) -> Loop:
+    loop.download_log = count_downloads(loop)  # type: ignore[attr-defined]
+    return loop
+
+
+def test_arduplane_mission_is_read_once_not_every_second() -> None:
+    """The issue's loop: total (home excluded) != count (home included) -> a re-read every
+    second, back to leg 0 each time (185 re-reads in 189 s on real ArduPlane)."""
+    loop = watched(Loop(MockConfig(flavour="arduplane", mission=(
+        wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0), wp(3, 3000, 800))),
+        CompanionConfig(engage=True)))
+    loop.run(60.0)
+    assert downloads(loop) == 1 and loop.core.commanding
+
+
+def test_a_download_before_home_waits_for_home_and_never_anchors_at_0_0() -> None:
+    items = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0))
+    loop = watched(Loop(MockConfig(flavour="arduplane", mission=items, home_after_s=15.0,
+                                   start_east_m=30.0), CompanionConfig(engage=True)))
+    loop.run(10.0)
+    assert downloads(loop) == 1 and loop.core.mission is None  # item 0 read as 0 / 0
+    assert loop.core.paths.frame is None
+    assert any("waiting for a valid home" in n for _, n in loop.notices)
+    assert loop.run_until(lambda: loop.core.commanding, 20.0)
+    frame = loop.core.paths.frame
+    assert (frame.lat0_deg, frame.lon0_deg) == pytest.approx((F.lat0_deg, F.lon0_deg), abs=1e-7)
+    loop.run(20.0)
+    assert abs(loop.core.result.error.ys_m) < 5.0  # flying the real leg, not one at 0 / 0
+
+
+def upload(loop: Loop, items) -> bool:
+    """A GCS (sysid 255) uploads ``items`` to the mock over the companion's link."""
+    gcs = MavlinkSession(SessionConfig(own_sysid=255, own_compid=190, target_sysid=1,
+                                       target_compid=1))
+    gcs.send(M.MAVLink_mission_count_message(1, 1, len(items), 0))
+    for _ in range(200):
+        for f in gcs.outgoing():
+            loop.mock.receive(f, loop.t)
+        for f in loop.mock.outgoing():
+            for m in M.MAVLink(None).parse_buffer(f) or []:
+                if m.get_type() == "MISSION_REQUEST_INT" and m.target_system == 255:
+                    gcs.send(wire.mission_item_int(1, 1, items[m.seq]))
+                elif m.get_type() == "MISSION_ACK" and m.target_system == 255:
+                    loop.core.handle(loop.session.receive(f, loop.t), loop.t)
+                    return m.type == M.MAV_MISSION_ACCEPTED
+            loop.core.handle(loop.session.receive(f, loop.t), loop.t)
+    return False
+
+
+def test_an_upload_of_a_same_count_mission_is_read_again() -> None:
+    """Same count, so MISSION_CURRENT.total cannot tell (ArduPilot has no mission_id): the
+    MISSION_ACK that ends the upload does."""
+    first = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0))
+    loop = watched(Loop(MockConfig(flavour="arduplane", mission=first, start_east_m=30.0),
+                        CompanionConfig(engage=True)))
+    assert loop.run_until(lambda: loop.core.commanding, 10.0)
+    second = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 0, 3000))
+    assert upload(loop, second)
+    assert loop.run_until(lambda: downloads(loop) == 2, 5.0)
+    loop.run(2.0)
+    (seg,) = loop.core.mission.mission.segments
+    assert (seg.n2_m, seg.e2_m) == pytest.approx((0.0, 3000.0), abs=0.5)
+
+
+def test_a_home_only_mission_is_announced_once_then_a_real_one_is_read() -> None:
+    loop = watched(Loop(MockConfig(flavour="arduplane", mission=(wp(0, 0, 0),)),
+                        CompanionConfig()))
+    loop.run(30.0)
+    # MISSION_CURRENT.total 0 (home excluded) agrees with the 1 item held: no re-read loop
+    assert downloads(loop) == 1 and loop.core.mission is None
+    assert sum("no navigation items" in n for _, n in loop.notices) == 1
+    assert upload(loop, (wp(0, 0, 0), wp(1, 0, 0), wp(2, 2000, 0)))
+    assert loop.run_until(lambda: loop.core.mission is not None, 5.0)
+    assert downloads(loop) == 2
+
+
+def test_home_moved_re_anchors_the_frame() -> None:
+    items = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0))
+    loop = Loop(MockConfig(flavour="px4", mission=items), CompanionConfig())
+    assert loop.run_until(lambda: loop.core.mission is not None, 10.0)
+    moved = F.to_geodetic(100.0, 0.0, 0.0)
+    loop.core.handle([TelemetryUpdated(wire.HomePosition(moved[0], moved[1], 584.0),
+                                       loop.t)], loop.t)
+    assert loop.core.paths.frame.lat0_deg == pytest.approx(moved[0], abs=1e-9)
+    (seg,) = loop.core.mission.mission.segments  # the same items, 100 m further south now
+    assert (seg.n1_m, seg.n2_m) == pytest.approx((-100.0, 2900.0), abs=0.05)
+
+
+def test_the_leg_follows_mission_current_in_auto() -> None:
+    """Not commanding, the autopilot in AUTO advances its own mission: the companion's leg
+    is the one ending at the autopilot's current item."""
+    items = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 600, 0), wp(3, 600, 600), wp(4, 0, 600))
+    loop = Loop(MockConfig(flavour="arduplane", mission=items), CompanionConfig())
+    seen: list[int] = []
+
+    def tap(f: bytes) -> bool:
+        if _msg_id(f) == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+            seen.append(M.MAVLink(None).parse_buffer(f)[0].seq)
+        return True
+
+    loop.to_companion = tap
+    assert loop.run_until(lambda: seen and seen[-1] == 3, 80.0)
+    assert loop.core.mission.item_seq[loop.core.leg] == 3
