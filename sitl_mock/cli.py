@@ -15,7 +15,7 @@ from companion import __version__
 from companion.core.errors import InputError
 from companion.flight.missions import read_mission_file
 from companion.mavlink.signing import key_from_passphrase, load_key_file
-from companion.shells.transport import parse_endpoint
+from companion.shells.transport import Endpoint, parse_endpoint
 from companion.sim.dynamics import AirframeParams, WindParams
 from sitl_mock.vehicle import MockAutopilot, MockConfig
 
@@ -103,6 +103,23 @@ def endpoints_from_args(args: argparse.Namespace) -> list:
     return eps
 
 
+async def serve_announcing(mock: MockAutopilot, eps: list[Endpoint], speedup: float,
+                           duration_s: float | None) -> None:
+    """serve(), printing "sitl-mock: listening on KIND:HOST:PORT" on stdout for each listening
+    endpoint once bound: with port 0 the OS picks the port, and this line says which."""
+    from sitl_mock.server import serve
+
+    ready, bound = asyncio.Event(), list[int]()
+    task = asyncio.create_task(serve(mock, eps, speedup, duration_s, ready=ready, bound=bound))
+    waiter = asyncio.create_task(ready.wait())
+    await asyncio.wait({task, waiter}, return_when=asyncio.FIRST_COMPLETED)
+    waiter.cancel()
+    listeners = [e for e in eps if e.kind in ("udpin", "tcpin")]
+    for ep, port in zip(listeners, bound, strict=False):
+        print(f"sitl-mock: listening on {ep.kind}:{ep.host}:{port}", flush=True)
+    await task
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     import logging
@@ -124,9 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.quiet:
             print(f"sitl-mock: {cfg.flavour} sysid {cfg.sysid} on "
                   f"{', '.join(str(e) for e in eps)} at x{args.speedup:g}", file=sys.stderr)
-        from sitl_mock.server import serve
-
-        asyncio.run(serve(mock, eps, args.speedup, args.duration))
+        asyncio.run(serve_announcing(mock, eps, args.speedup, args.duration))
         return 0
     except InputError as exc:
         print(f"sitl-mock: error: {exc}", file=sys.stderr)

@@ -23,8 +23,9 @@ def demo(tmp_path_factory):
 def test_demo_must_reach(demo) -> None:
     _, m = demo
     orbit = m["segments"][-1]
-    assert orbit["steady_max_abs_ys_m"] <= 1.0
-    assert m["steady_max_abs_ys_m"] <= 1.0  # the steady window (last half) is on the orbit
+    # README: "steady cross-track error on the orbit about 0.1 m" (0.092 m measured at load 7)
+    assert orbit["steady_max_abs_ys_m"] <= 0.2
+    assert m["steady_max_abs_ys_m"] <= 0.2  # the steady window (last half) is on the orbit
     assert m["setpoint_rate_hz"] >= 20.0
     assert m["setpoints_outside_guided"] == 0
     for k in ("law", "scenario", "duration_s", "max_abs_ys_m", "settle_time_s",

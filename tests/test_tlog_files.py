@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import calendar
 import re
-import socket
 import time
 
 from companion.app.cli import main
@@ -41,18 +40,12 @@ def test_an_existing_file_is_never_truncated(tmp_path) -> None:
     assert second.path.stat().st_size == 8 + 12
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_a_restart_never_overwrites_a_tlog(tmp_path, monkeypatch) -> None:
     """Two runs of `companion run` with no --tlog, then two with the same --tlog: four files,
     the first run's record untouched, nothing written to the current directory."""
     monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "data"))
     monkeypatch.chdir(tmp_path)
-    args = ["run", "--connect", f"udpin:127.0.0.1:{_free_udp_port()}", "--duration", "0.3",
+    args = ["run", "--connect", "udpin:127.0.0.1:0", "--duration", "0.3",
             "--quiet"]
     assert main(args) == 0
     tlogs = tmp_path / "data" / "guidance-companion" / "tlogs"

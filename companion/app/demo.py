@@ -8,7 +8,6 @@ import asyncio
 import contextlib
 import json
 import math
-import socket
 import subprocess
 import sys
 from dataclasses import replace
@@ -54,10 +53,22 @@ def demo_mission() -> list[MissionItem]:
     ]
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+async def start_mock(cmd: list[str], timeout_s: float = 20.0) -> tuple[subprocess.Popen, int]:
+    """Start ``sitl-mock`` listening on port 0 and read the port it announces on stdout
+    ("sitl-mock: listening on udpin:HOST:PORT"); RuntimeError if it never does."""
+    mock = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
+    assert mock.stdout is not None
+    try:
+        while True:
+            line = await asyncio.wait_for(asyncio.to_thread(mock.stdout.readline), timeout_s)
+            if not line:
+                raise RuntimeError(f"sitl-mock exited ({mock.wait()}) before listening")
+            if "listening on" in line:
+                return mock, int(line.rsplit(":", 1)[1])
+    except (TimeoutError, RuntimeError, ValueError):
+        mock.kill()
+        mock.wait()
+        raise
 
 
 def flight_metrics(core: CompanionCore, law_name: str) -> dict[str, Any]:
@@ -172,16 +183,13 @@ async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
     # the demo's outputs are regenerated on every run: its own old tlog goes first (the
     # writer never overwrites a file)
     (out / "flight.tlog").unlink(missing_ok=True)
-    port = free_udp_port()
-    mock_port = free_udp_port() if faults > 0 else port
     cfg = load_run_config(config, {"law": law, "tlog": str(out / "flight.tlog"),
                                    "signing_passphrase": passphrase})
-    cfg = replace(cfg, endpoint=parse_endpoint(f"udpin:127.0.0.1:{port}"),
-                  companion=replace(cfg.companion, engage=True, path_source="autopilot"),
-                  record=True)
+    # the mock listens on a port the OS picks (port 0) and says which; the companion (or the
+    # fault proxy in front of it) connects there: no port is picked, closed and reused
     mock_cmd = [
         sys.executable, "-m", "sitl_mock", "--flavour", flavour,
-        "--out", f"udpout:127.0.0.1:{mock_port}", "--speedup", str(speedup),
+        "--listen", "udpin:127.0.0.1:0", "--speedup", str(speedup),
         "--mission", str(mission_file), "--wind-speed", str(WIND_M_S),
         "--wind-from", str(WIND_FROM_DEG), "--start-north", str(START_NORTH_M),
         "--start-east", str(START_EAST_M), "--heading", "0", "--mode", "AUTO",
@@ -190,17 +198,23 @@ async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
     mock_key = mock_passphrase if mock_passphrase is not None else passphrase
     if mock_key:
         mock_cmd += ["--signing-passphrase", mock_key]
+    mock, mock_port = await start_mock(mock_cmd)
     stop_proxy = asyncio.Event()
     proxy = None
+    port = mock_port
     if faults > 0:
         from companion.shells.faults import FaultSpec, run_proxy
 
+        # the proxy listens for the companion and forwards to the mock
         spec = FaultSpec(loss=faults, duplicate=faults, reorder=faults, seed=fault_seed)
-        ready = asyncio.Event()
-        proxy = asyncio.create_task(run_proxy(("127.0.0.1", mock_port), ("127.0.0.1", port),
-                                              spec, stop_proxy, ready))
+        ready, bound = asyncio.Event(), list[int]()
+        proxy = asyncio.create_task(run_proxy(("127.0.0.1", 0), ("127.0.0.1", mock_port),
+                                              spec, stop_proxy, ready, bound))
         await asyncio.wait_for(ready.wait(), 5)
-    mock = subprocess.Popen(mock_cmd, stdin=subprocess.DEVNULL)
+        port = bound[0]
+    cfg = replace(cfg, endpoint=parse_endpoint(f"udpout:127.0.0.1:{port}"),
+                  companion=replace(cfg.companion, engage=True, path_source="autopilot"),
+                  record=True)
     try:
         outcome = await run_companion(cfg, speedup=speedup, duration_s=duration_s, quiet=quiet)
     finally:
@@ -221,7 +235,7 @@ async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
                        "unsigned_refused": outcome.session.stats.unsigned_refused,
                        "faults": faults}
     if proxy is not None:
-        down, up = await proxy
+        up, down = await proxy  # its listening side faces the companion
         metrics["link"]["proxy_to_companion"] = vars(down)
         metrics["link"]["proxy_to_autopilot"] = vars(up)
     metrics["autopilot_found"] = outcome.core.flavour is not None
