@@ -47,18 +47,18 @@ def test_a_restart_never_overwrites_a_tlog(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     args = ["run", "--connect", "udpin:127.0.0.1:0", "--duration", "0.3",
             "--quiet"]
-    assert main(args) == 0
+    assert main(args) == 1  # no autopilot heard: exit 1 (README), the tlog is still kept
     tlogs = tmp_path / "data" / "guidance-companion" / "tlogs"
     first = sorted(tlogs.glob("*.tlog"))
     assert len(first) == 1
     first_bytes = first[0].read_bytes()
-    assert main(args) == 0
+    assert main(args) == 1  # no autopilot heard: exit 1 (README), the tlog is still kept
     assert len(sorted(tlogs.glob("*.tlog"))) == 2
     assert first[0].read_bytes() == first_bytes
     named = tmp_path / "named.tlog"
-    assert main(args + ["--tlog", str(named)]) == 0
+    assert main(args + ["--tlog", str(named)]) == 1
     named_bytes = named.read_bytes()
-    assert main(args + ["--tlog", str(named)]) == 0
+    assert main(args + ["--tlog", str(named)]) == 1
     assert named.read_bytes() == named_bytes
     assert (tmp_path / "named-1.tlog").exists()
     assert not (tmp_path / "logs").exists()
