@@ -5,18 +5,16 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 
 import pytest
 from harness import Loop
 from test_missions import wp
-from test_sockets import fly, free_port
+from test_sockets import fly
 
 from companion.core.guidance import BankLimits
 from companion.flight.autopilot_params import Wanted, reconcile
 from companion.flight.controller import CompanionConfig
-from companion.shells.runconfig import load_run_config
-from companion.shells.transport import parse_endpoint
+from companion.shells.transport import Endpoint
 from sitl_mock.vehicle import MockAutopilot, MockConfig
 
 MISSION = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0))
@@ -101,13 +99,11 @@ def test_parameters_never_answered_time_out_and_fly_the_config():
 
 @pytest.mark.parametrize("bank_line,engages", [("bank_limit_deg = 50.0", False), ("", True)])
 async def test_companion_run_against_the_mock(tmp_path, bank_line, engages) -> None:
-    port = free_port(socket.SOCK_DGRAM)
     conf = tmp_path / "c.toml"
     conf.write_text(f"[companion]\nengage = true\n[guidance]\nlaw = \"lqr\"\n{bank_line}\n")
     mock = MockAutopilot(MockConfig(flavour="px4", mission=MISSION, start_east_m=30.0))
-    cfg = load_run_config(str(conf), {"connect": f"udpin:127.0.0.1:{port}",
-                                      "tlog": str(tmp_path / "f.tlog")})
-    out = await fly(mock, [parse_endpoint(f"udpout:127.0.0.1:{port}")], cfg, duration=20.0)
+    out = await fly(mock, Endpoint("udpin", "127.0.0.1", 0), "udpout", str(conf),
+                    {"tlog": str(tmp_path / "f.tlog")}, duration=20.0)
     core = out.core
     if engages:
         assert core.counters.engagements == 1 and mock.in_guided

@@ -133,25 +133,23 @@ async def test_the_takeover_latch_survives_a_restart_of_the_process(tmp_path) ->
     and the pilot takes over; run 2 (a restart) never asks for GUIDED; run 3 with --handback
     engages again. Old code: run 2 took the vehicle within 3 s (issue 9)."""
     import asyncio
-    import socket
     from dataclasses import replace
-
-    from test_sockets import free_port
 
     from companion.shells.runconfig import load_run_config
     from companion.shells.runner import run_companion
     from companion.shells.takeover import read_pilot_has_control
-    from companion.shells.transport import parse_endpoint
+    from companion.shells.transport import Endpoint
     from sitl_mock.server import serve
     from sitl_mock.vehicle import MockAutopilot
 
     state = tmp_path / "pilot.json"
-    port = free_port(socket.SOCK_DGRAM)
     mock = MockAutopilot(MockConfig(mission=MISSION, start_east_m=30.0))
-    stop, ready = asyncio.Event(), asyncio.Event()
-    server = asyncio.create_task(serve(mock, [parse_endpoint(f"udpout:127.0.0.1:{port}")],
-                                       10.0, stop=stop, ready=ready))
+    stop, ready, bound = asyncio.Event(), asyncio.Event(), []
+    # the mock listens on a port the OS picks; each companion process connects to it
+    server = asyncio.create_task(serve(mock, [Endpoint("udpin", "127.0.0.1", 0)],
+                                       10.0, stop=stop, ready=ready, bound=bound))
     await asyncio.wait_for(ready.wait(), 5)
+    port = bound[0]
 
     async def pilot_takes_over() -> None:
         while mock.stats.setpoints_applied < 50:  # the companion flies
@@ -159,7 +157,7 @@ async def test_the_takeover_latch_survives_a_restart_of_the_process(tmp_path) ->
         mock.set_mode(mock._mode_from_name("LOITER"), mock.state.t_s)
 
     async def flight(n: int, **ov):
-        cfg = load_run_config(None, {"connect": f"udpin:127.0.0.1:{port}", "engage": True,
+        cfg = load_run_config(None, {"connect": f"udpout:127.0.0.1:{port}", "engage": True,
                                      "tlog": str(tmp_path / f"{n}.tlog"), **ov})
         cfg = replace(cfg, state_file=str(state))
         return await asyncio.wait_for(run_companion(cfg, speedup=10.0, duration_s=15.0,
