@@ -429,36 +429,18 @@ class MavlinkSession:
                 mav.expected_length = M.HEADER_LEN_V1 + 2
                 mav.have_prefix_error = False
 
-    def _unsigned(self, msg: Any, now_s: float, events: list[Event]) -> bool:
-        """A BAD_DATA from the signing check: forged, refused, or accepted unsigned."""
-        if self.config.signing_key is None or "signature" not in str(msg.reason):
-            return False
-        data = bytes(msg.data)
-        if data[:1] == b"\xfd" and len(data) > 2 and data[2] & 1:
-            self.stats.forged_frames += 1
-            return True
-        if self._plain is None:
-            self.stats.unsigned_refused += 1
-            return True
-        plain = self._plain.parse_buffer(data) or []
-        if plain and plain[0].get_type() != "BAD_DATA":
-            self.stats.unsigned_accepted += 1
-            self._handle(plain[0], now_s, events)
-            return True
-        return False
-
     def _handle(self, msg: Any, now_s: float, events: list[Event]) -> None:
         if msg.get_type() == "BAD_DATA":
-            if not self._unsigned(msg, now_s, events):
+            if not _unsigned(self, msg, now_s, events):
                 self.stats.bad_frames += 1
             return
         if self.record_raw:
             self.rx_raw.append(bytes(msg.get_msgbuf()))
         msg_id = msg.get_msgId()
         if msg_id in SETPOINT_MSG_IDS:
-            self._other_controller(msg, now_s, events)
+            _other_controller(self, msg, now_s, events)
             return
-        if not self._from_target(msg, msg_id):
+        if not _from_target(self, msg, msg_id):
             self.stats.foreign_frames += 1
             return
         # acks and mission traffic addressed to a GCS or another component are not ours
@@ -479,109 +461,10 @@ class MavlinkSession:
                     and self._mission is not None:
                 self._mission.on_item(msg, rec, now_s)
             return
-        if msg_id in TIMED_MSG_IDS and not self._on_time(msg_id, rec.time_boot_s, now_s, events):
+        if msg_id in TIMED_MSG_IDS and not _on_time(self, msg_id, rec.time_boot_s, now_s, events):
             return
         self.stats.rx_packets += 1
-        self._dispatch(msg, rec, now_s, events)
-
-    def _dispatch(self, msg: Any, rec: Any, now_s: float, events: list[Event]) -> None:
-        if isinstance(rec, wire.Heartbeat):
-            self._on_heartbeat(rec, now_s, events)
-        elif isinstance(rec, wire.CommandAck):
-            if rec.result == M.MAV_RESULT_IN_PROGRESS:
-                return  # a final ack follows (MAVLink command protocol)
-            p = self._commands.pop(rec.command, None)
-            events.append(CommandAcked(rec.command, rec.result, p.params if p else ()))
-            self._next_queued(rec.command, now_s)
-        elif isinstance(rec, wire.ParamValue):
-            self._on_param_value(rec, events)
-        elif isinstance(rec, wire.StatusTextRecord):
-            events.append(StatusText(rec.severity, rec.text))
-        elif isinstance(rec, wire.MissionCount | wire.MissionItem):
-            md = self._mission
-            if md is not None:
-                ev = (md.on_count(rec, now_s) if isinstance(rec, wire.MissionCount)
-                      else md.on_item(msg, rec, now_s))
-                if ev is not None:
-                    self._mission = None
-                    events.append(ev)
-        elif isinstance(rec, wire.MissionAck):
-            pass
-        elif rec is not None:
-            events.append(TelemetryUpdated(rec, now_s))
-
-    def _from_target(self, msg: Any, msg_id: int) -> bool:
-        """Pins the autopilot on its first autopilot-type heartbeat; True for its frames."""
-        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
-        if self.target_sysid and src_sys != self.target_sysid:
-            return False
-        if self.target_sysid and self.target_compid:
-            if src_comp != self.target_compid:
-                return False
-            return msg_id != M.MAVLINK_MSG_ID_HEARTBEAT or _autopilot_type(msg)
-        if msg_id != M.MAVLINK_MSG_ID_HEARTBEAT or not _autopilot_type(msg):
-            return False
-        self.target_sysid = src_sys
-        self.target_compid = self.target_compid or src_comp
-        return src_comp == self.target_compid
-
-    def _on_time(self, msg_id: int, boot_s: float, now_s: float, events: list[Event]) -> bool:
-        verdict = self.boot_clock.check(msg_id, boot_s, now_s)
-        if verdict == "out of order":
-            self.stats.out_of_order += 1
-            return False
-        if verdict == "jump":
-            self.stats.clock_jumps += 1
-        elif verdict == "reboot":
-            self.stats.reboots += 1
-            events.append(AutopilotRebooted(boot_s, self.boot_clock.expected_s))
-        return True
-
-    def _other_controller(self, msg: Any, now_s: float, events: list[Event]) -> None:
-        """A setpoint not from us (we never hear our own) addressed to our autopilot."""
-        tsys = getattr(msg, "target_system", 0)
-        tcomp = getattr(msg, "target_component", 0)
-        if not self.target_sysid or tsys != self.target_sysid or (
-                tcomp and self.target_compid and tcomp != self.target_compid):
-            self.stats.foreign_frames += 1
-            return
-        self.stats.other_controller_frames += 1
-        key = (msg.get_srcSystem(), msg.get_srcComponent())
-        if key not in self.other_controllers:
-            same = key == (self.config.own_sysid, self.config.own_compid)
-            events.append(OtherControllerSeen(key[0], key[1], msg.get_type(), same))
-        self.other_controllers[key] = now_s
-
-    def _on_heartbeat(self, hb: wire.Heartbeat, now_s: float, events: list[Event]) -> None:
-        if self.flavour is None:
-            fl = flavour_from_heartbeat(hb.autopilot)
-            if fl is None:
-                return
-            self.flavour = fl
-            events.append(AutopilotFound(self.target_sysid, self.target_compid, fl))
-        prev = self.heartbeat
-        self.heartbeat = hb
-        self._last_target_hb_s = now_s
-        if not self._link_up:
-            self._link_up = True
-            if prev is not None:
-                events.append(LinkRestored())
-        mode_changed = prev is None or prev.custom_mode != hb.custom_mode
-        if mode_changed and prev is not None:
-            self._mode_changed(hb.custom_mode, events)
-        events.append(HeartbeatReceived(hb, self.flavour.mode_name(hb.custom_mode),
-                                        mode_changed, prev is None or prev.armed != hb.armed))
-
-    def _mode_changed(self, custom_mode: int, events: list[Event]) -> None:
-        """Any mode change ends a pending DO_SET_MODE: it either shows what we asked for, or
-        somebody else (a pilot, a failsafe) chose another mode, which a retry must not undo."""
-        p = self._commands.get(M.MAV_CMD_DO_SET_MODE)
-        if p is None or self.flavour is None:
-            return
-        asked = self.flavour.custom_mode_from_params(p.msg.param2, p.msg.param3)
-        del self._commands[M.MAV_CMD_DO_SET_MODE]
-        reason = CancelReason.MODE_REACHED if asked == custom_mode else CancelReason.MODE_CHANGED
-        events.append(CommandCancelled(M.MAV_CMD_DO_SET_MODE, reason))
+        _dispatch(self, msg, rec, now_s, events)
 
     # -- timers ---------------------------------------------------------------------------
 
@@ -613,18 +496,8 @@ class MavlinkSession:
             if silent > self.config.link_timeout_s:
                 self._link_up = False
                 events.append(LinkLost(silent))
-        for cmd_id, p in list(self._commands.items()):
-            if now_s >= p.deadline_s:
-                if p.tries_left <= 0:
-                    del self._commands[cmd_id]
-                    events.append(CommandTimedOut(cmd_id, p.params))
-                    self._next_queued(cmd_id, now_s)
-                else:
-                    p.tries_left -= 1
-                    p.deadline_s = now_s + self.config.command_timeout_s
-                    p.msg.confirmation = min(p.msg.confirmation + 1, 255)
-                    self.send(p.msg)
-        self._poll_params(now_s, events)
+        _command_timers(self, now_s, events)
+        _poll_params(self, now_s, events)
         if self._mission is not None:
             ev = self._mission.timer(now_s)
             if ev is not None:
@@ -689,11 +562,6 @@ class MavlinkSession:
             msg, now_s + self.config.command_timeout_s, self.config.command_retries, params)
         self.send(msg)
 
-    def _next_queued(self, command: int, now_s: float) -> None:
-        waiting = self._queued.get(command)
-        if waiting:
-            self.command(command, waiting.pop(0), now_s)
-
     def cancel_command(self, command: int) -> bool:
         """Stop retrying ``command`` (e.g. a DO_SET_MODE the flight logic no longer wants);
         True if one was pending. No event: the caller knows."""
@@ -731,28 +599,176 @@ class MavlinkSession:
     def params_pending(self) -> bool:
         return self._params is not None
 
-    def _on_param_value(self, pv: wire.ParamValue, events: list[Event]) -> None:
-        pr = self._params
-        if pr is None or pv.name not in pr.names or not math.isfinite(pv.value):
-            return
-        bytewise = self.flavour is not None and self.flavour.name == "px4"
-        pr.values[pv.name] = wire.param_as_number(pv, bytewise)
-        if len(pr.values) == len(pr.names):
-            self._params = None
-            events.append(ParamsRead(dict(pr.values), ()))
 
-    def _poll_params(self, now_s: float, events: list[Event]) -> None:
-        pr = self._params
-        if pr is None:
+def _unsigned(s: MavlinkSession, msg: Any, now_s: float, events: list[Event]) -> bool:
+    """A BAD_DATA from the signing check: forged, refused, or accepted unsigned."""
+    if s.config.signing_key is None or "signature" not in str(msg.reason):
+        return False
+    data = bytes(msg.data)
+    if data[:1] == b"\xfd" and len(data) > 2 and data[2] & 1:
+        s.stats.forged_frames += 1
+        return True
+    if s._plain is None:
+        s.stats.unsigned_refused += 1
+        return True
+    plain = s._plain.parse_buffer(data) or []
+    if plain and plain[0].get_type() != "BAD_DATA":
+        s.stats.unsigned_accepted += 1
+        s._handle(plain[0], now_s, events)
+        return True
+    return False
+
+
+def _from_target(s: MavlinkSession, msg: Any, msg_id: int) -> bool:
+    """Pins the autopilot on its first autopilot-type heartbeat; True for its frames."""
+    src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+    if s.target_sysid and src_sys != s.target_sysid:
+        return False
+    if s.target_sysid and s.target_compid:
+        if src_comp != s.target_compid:
+            return False
+        return msg_id != M.MAVLINK_MSG_ID_HEARTBEAT or _autopilot_type(msg)
+    if msg_id != M.MAVLINK_MSG_ID_HEARTBEAT or not _autopilot_type(msg):
+        return False
+    s.target_sysid = src_sys
+    s.target_compid = s.target_compid or src_comp
+    return src_comp == s.target_compid
+
+
+def _on_time(s: MavlinkSession, msg_id: int, boot_s: float, now_s: float,
+             events: list[Event]) -> bool:
+    verdict = s.boot_clock.check(msg_id, boot_s, now_s)
+    if verdict == "out of order":
+        s.stats.out_of_order += 1
+        return False
+    if verdict == "jump":
+        s.stats.clock_jumps += 1
+    elif verdict == "reboot":
+        s.stats.reboots += 1
+        events.append(AutopilotRebooted(boot_s, s.boot_clock.expected_s))
+    return True
+
+
+def _other_controller(s: MavlinkSession, msg: Any, now_s: float, events: list[Event]) -> None:
+    """A setpoint not from us (we never hear our own) addressed to our autopilot."""
+    tsys = getattr(msg, "target_system", 0)
+    tcomp = getattr(msg, "target_component", 0)
+    if not s.target_sysid or tsys != s.target_sysid or (
+            tcomp and s.target_compid and tcomp != s.target_compid):
+        s.stats.foreign_frames += 1
+        return
+    s.stats.other_controller_frames += 1
+    key = (msg.get_srcSystem(), msg.get_srcComponent())
+    if key not in s.other_controllers:
+        same = key == (s.config.own_sysid, s.config.own_compid)
+        events.append(OtherControllerSeen(key[0], key[1], msg.get_type(), same))
+    s.other_controllers[key] = now_s
+
+
+def _mode_changed(s: MavlinkSession, custom_mode: int, events: list[Event]) -> None:
+    """Any mode change ends a pending DO_SET_MODE: it either shows what we asked for, or
+    somebody else (a pilot, a failsafe) chose another mode, which a retry must not undo."""
+    p = s._commands.get(M.MAV_CMD_DO_SET_MODE)
+    if p is None or s.flavour is None:
+        return
+    asked = s.flavour.custom_mode_from_params(p.msg.param2, p.msg.param3)
+    del s._commands[M.MAV_CMD_DO_SET_MODE]
+    reason = CancelReason.MODE_REACHED if asked == custom_mode else CancelReason.MODE_CHANGED
+    events.append(CommandCancelled(M.MAV_CMD_DO_SET_MODE, reason))
+
+
+def _next_queued(s: MavlinkSession, command: int, now_s: float) -> None:
+    waiting = s._queued.get(command)
+    if waiting:
+        s.command(command, waiting.pop(0), now_s)
+
+
+def _on_param_value(s: MavlinkSession, pv: wire.ParamValue, events: list[Event]) -> None:
+    pr = s._params
+    if pr is None or pv.name not in pr.names or not math.isfinite(pv.value):
+        return
+    bytewise = s.flavour is not None and s.flavour.name == "px4"
+    pr.values[pv.name] = wire.param_as_number(pv, bytewise)
+    if len(pr.values) == len(pr.names):
+        s._params = None
+        events.append(ParamsRead(dict(pr.values), ()))
+
+
+def _poll_params(s: MavlinkSession, now_s: float, events: list[Event]) -> None:
+    pr = s._params
+    if pr is None:
+        return
+    missing = tuple(n for n in pr.names if n not in pr.values)
+    if now_s >= pr.deadline_s:
+        s._params = None
+        events.append(ParamsRead(dict(pr.values), missing))
+    elif now_s >= pr.next_retry_s:
+        pr.next_retry_s = now_s + s.config.param_retry_s
+        for name in missing:
+            s.send(wire.param_request_read(s.target_sysid, s.target_compid, name))
+
+
+def _command_timers(s: MavlinkSession, now_s: float, events: list[Event]) -> None:
+    """Resend the commands due (confirmation + 1), or give them up (CommandTimedOut)."""
+    for cmd_id, p in list(s._commands.items()):
+        if now_s >= p.deadline_s:
+            if p.tries_left <= 0:
+                del s._commands[cmd_id]
+                events.append(CommandTimedOut(cmd_id, p.params))
+                _next_queued(s, cmd_id, now_s)
+            else:
+                p.tries_left -= 1
+                p.deadline_s = now_s + s.config.command_timeout_s
+                p.msg.confirmation = min(p.msg.confirmation + 1, 255)
+                s.send(p.msg)
+
+
+def _dispatch(s: MavlinkSession, msg: Any, rec: Any, now_s: float, events: list[Event]) -> None:
+    if isinstance(rec, wire.Heartbeat):
+        _on_heartbeat(s, rec, now_s, events)
+    elif isinstance(rec, wire.CommandAck):
+        if rec.result == M.MAV_RESULT_IN_PROGRESS:
+            return  # a final ack follows (MAVLink command protocol)
+        p = s._commands.pop(rec.command, None)
+        events.append(CommandAcked(rec.command, rec.result, p.params if p else ()))
+        _next_queued(s, rec.command, now_s)
+    elif isinstance(rec, wire.ParamValue):
+        _on_param_value(s, rec, events)
+    elif isinstance(rec, wire.StatusTextRecord):
+        events.append(StatusText(rec.severity, rec.text))
+    elif isinstance(rec, wire.MissionCount | wire.MissionItem):
+        md = s._mission
+        if md is not None:
+            ev = (md.on_count(rec, now_s) if isinstance(rec, wire.MissionCount)
+                  else md.on_item(msg, rec, now_s))
+            if ev is not None:
+                s._mission = None
+                events.append(ev)
+    elif isinstance(rec, wire.MissionAck):
+        pass
+    elif rec is not None:
+        events.append(TelemetryUpdated(rec, now_s))
+
+
+def _on_heartbeat(s: MavlinkSession, hb: wire.Heartbeat, now_s: float, events: list[Event]) -> None:
+    if s.flavour is None:
+        fl = flavour_from_heartbeat(hb.autopilot)
+        if fl is None:
             return
-        missing = tuple(n for n in pr.names if n not in pr.values)
-        if now_s >= pr.deadline_s:
-            self._params = None
-            events.append(ParamsRead(dict(pr.values), missing))
-        elif now_s >= pr.next_retry_s:
-            pr.next_retry_s = now_s + self.config.param_retry_s
-            for name in missing:
-                self.send(wire.param_request_read(self.target_sysid, self.target_compid, name))
+        s.flavour = fl
+        events.append(AutopilotFound(s.target_sysid, s.target_compid, fl))
+    prev = s.heartbeat
+    s.heartbeat = hb
+    s._last_target_hb_s = now_s
+    if not s._link_up:
+        s._link_up = True
+        if prev is not None:
+            events.append(LinkRestored())
+    mode_changed = prev is None or prev.custom_mode != hb.custom_mode
+    if mode_changed and prev is not None:
+        _mode_changed(s, hb.custom_mode, events)
+    events.append(HeartbeatReceived(hb, s.flavour.mode_name(hb.custom_mode),
+                                    mode_changed, prev is None or prev.armed != hb.armed))
 
 
 def _autopilot_type(msg: Any) -> bool:
