@@ -2,6 +2,9 @@
 duplicates, command retries as the wire shows them, frames from other components, mission
 acks, and a captured signed frame replayed. Frames are packed and read with pymavlink."""
 
+import math
+
+import pytest
 from test_link import autopilot, frame, hb
 
 from companion.mavlink import wire
@@ -118,3 +121,57 @@ def test_a_captured_signed_frame_replayed_later_is_refused() -> None:
     # the same bytes again: a valid signature, but its timestamp is not newer than the link's
     assert s.receive(heartbeat, 1.3) == []
     assert s.stats.forged_frames + s.stats.bad_frames == before + 1
+
+
+# ---- the setpoint, checked just before it is encoded ---------------------------------------
+
+def _zyx_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
+    """[w, x, y, z] of R = Rz(yaw) Ry(pitch) Rx(roll), by the half-angle products."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+
+
+def test_a_setpoint_goes_out_as_pymavlink_reads_it() -> None:
+    s, ap = MavlinkSession(SessionConfig(own_sysid=1, own_compid=191)), autopilot(1, 1)
+    found(s, ap)
+    assert s.send_attitude_target(12.3456, 198, 0.3, -0.1, 1.2, 0.55, math.radians(35)) is None
+    (m,) = [m for m in parsed(s.outgoing()) if m.get_type() == "SET_ATTITUDE_TARGET"]
+    assert (m.target_system, m.target_component, m.type_mask) == (1, 1, 198)
+    assert m.time_boot_ms == 12345
+    assert list(m.q) == pytest.approx(_zyx_quaternion(0.3, -0.1, 1.2), abs=1e-6)
+    assert m.thrust == pytest.approx(0.55)
+    assert (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate) == (0.0, 0.0, 0.0)
+    assert m.get_srcSystem() == 1 and m.get_srcComponent() == 191
+
+
+@pytest.mark.parametrize("roll, pitch, yaw, thrust, why", [
+    (math.nan, 0.0, 0.0, 0.5, "roll not finite"),
+    (0.0, math.inf, 0.0, 0.5, "pitch not finite"),
+    (0.0, 0.0, -math.inf, 0.5, "yaw not finite"),
+    (0.0, 0.0, 0.0, math.nan, "thrust not finite"),
+    (math.radians(36), 0.0, 0.0, 0.5, "beyond the bank limit"),
+    (0.0, math.radians(46), 0.0, 0.5, "beyond the pitch limit"),
+    (0.0, 0.0, 0.0, 1.01, "outside 0..1"),
+    (0.0, 0.0, 0.0, -0.01, "outside 0..1"),
+    (0.0, 0.0, 7.0, 0.5, "yaw out of range"),
+])
+def test_a_bad_setpoint_is_never_sent_and_is_counted(roll, pitch, yaw, thrust, why) -> None:
+    s, ap = MavlinkSession(), autopilot()
+    found(s, ap)
+    got = s.send_attitude_target(1.0, 7, roll, pitch, yaw, thrust, math.radians(35))
+    assert got is not None and why in got
+    assert s.outgoing() == []
+    assert sum(s.stats.setpoints_refused.values()) == 1 and got in s.stats.setpoints_refused
+
+
+def test_setpoints_at_the_limits_go_out() -> None:
+    s, ap = MavlinkSession(), autopilot()
+    found(s, ap)
+    lim = math.radians(35)
+    for roll, pitch, thrust in ((lim, math.radians(45), 0.0), (-lim, -math.radians(45), 1.0)):
+        assert s.send_attitude_target(1.0, 7, roll, pitch, 2 * math.pi, thrust, lim) is None
+    assert len([m for m in parsed(s.outgoing()) if m.get_type() == "SET_ATTITUDE_TARGET"]) == 2
+    assert s.send_attitude_target(math.nan, 7, 0.0, 0.0, 0.0, 0.5, lim) == "time not finite"
