@@ -59,3 +59,24 @@ def test_one_fix_9_s_ahead_does_not_silence_the_companion() -> None:
     assert len(loop.sent_setpoint_times) - n0 >= 70  # 25 Hz, barely interrupted
     assert loop.core.commanding and loop.session.stats.clock_jumps == 2
     assert loop.session.stats.reboots == 0
+
+
+
+
+def test_timers_are_always_in_the_future_and_sparse_while_commanding() -> None:
+    # issue 11: the shells sleep until a datagram or the earliest deadline. Commanding at
+    # 25 Hz telemetry the setpoints ride on the fixes; the deadlines that come due are the
+    # live values (5 Hz) and the session's heartbeat (1 Hz), never a fixed fast tick (the old
+    # shells woke every 10 ms: 200 times in these 2 s)
+    loop = engaged_loop("arduplane")
+    loop.run(2.0)
+    fired, due = 0, None
+    for _ in range(200):  # 2 s in 10 ms steps
+        loop.run(loop.dt)
+        if due is not None and loop.t >= due:
+            fired += 1
+        t_core, t_session = loop.core.get_timer(), loop.session.get_timer()
+        assert t_core is not None and t_core > loop.t and t_session > loop.t
+        due = min(t_core, t_session)
+    assert loop.core.commanding
+    assert 2 * (5 + 1) <= fired <= 2 * 2 * (5 + 1)  # measured 13

@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import os
 import signal
 import sys
@@ -63,14 +64,14 @@ class StatusLine:
         self.tty = bool(getattr(stream, "isatty", lambda: False)())
         self._last = 0.0
 
+    def due(self) -> bool:
+        """Whether :meth:`show` would draw now (so the caller builds the line only then)."""
+        return self.enabled and time.monotonic() - self._last >= (0.25 if self.tty else 5.0)
+
     def show(self, text: str) -> None:
-        if not self.enabled:
+        if not self.due():
             return
-        now = time.monotonic()
-        period = 0.25 if self.tty else 5.0
-        if now - self._last < period:
-            return
-        self._last = now
+        self._last = time.monotonic()
         if self.tty:
             self.stream.write("\r\x1b[2K" + text[:160])
         else:
@@ -192,6 +193,7 @@ class _Shell:
         self.resources = [resource_sample(0.0)]
         self.next_sample_s = 60.0
         self._handle: asyncio.TimerHandle | None = None
+        self._deadline = math.nan
 
     def on_bytes(self, data: bytes) -> bool:
         return self._received(data, self.session.receive)
@@ -217,6 +219,7 @@ class _Shell:
         self.session.rx_raw.clear()
 
     def on_timer(self) -> None:
+        self._handle = None  # fired
         now = self.clock.now()
         self.core.handle(self.session.handle_timer(now), now)
         if now >= self.next_sample_s:
@@ -241,7 +244,8 @@ class _Shell:
         for n in self.core.take_notices():
             log.info(n)
             self.status.say(f"[{now:8.2f} s] {n}")
-        self.status.show(self.core.status_line(now))
+        if self.status.due():
+            self.status.show(self.core.status_line(now))
         self._arm(now)
 
     def _arm(self, now: float) -> None:
@@ -249,8 +253,11 @@ class _Shell:
                self.duration_s]
         deadline = min(d for d in due if d is not None)
         if self._handle is not None:
+            if deadline == self._deadline:
+                return  # already armed for it (most datagrams leave the deadline alone)
             self._handle.cancel()
         delay = max(0.0, (deadline - now) / self.clock.speedup)
+        self._deadline = deadline
         self._handle = self.loop.call_later(delay, self.on_timer)
 
     def announce(self, text: str) -> None:
