@@ -230,23 +230,28 @@ class _Shell:
             self.stop.set()
 
     def _after(self, now: float) -> None:
-        """After any input: the flight logic's timers, bytes out, notices, the next wake-up."""
+        """After any input: bytes out (a fix's setpoint first, before anything else runs),
+        the flight logic's timers, bytes out again, notices, the next wake-up."""
+        self._flush(now)
         self.core.tick(now)
         if self.latch is not None:
             self.latch.keep(self.core.pilot_has_control)
             for text in self.latch.take_notices():
                 self.status.say(f"[{now:8.2f} s] {text}")
-        for frame in self.session.outgoing():
-            if self.tlog is not None:
-                self.tlog.write(self.clock.epoch(now), frame)
-            if self.link is not None:
-                self.link.send(frame)
+        self._flush(now)
         for n in self.core.take_notices():
             log.info(n)
             self.status.say(f"[{now:8.2f} s] {n}")
         if self.status.due():
             self.status.show(self.core.status_line(now))
         self._arm(now)
+
+    def _flush(self, now: float) -> None:
+        for frame in self.session.outgoing():
+            if self.tlog is not None:
+                self.tlog.write(self.clock.epoch(now), frame)
+            if self.link is not None:
+                self.link.send(frame)
 
     def _arm(self, now: float) -> None:
         due = [self.session.get_timer(), self.core.get_timer(), self.next_sample_s,
