@@ -124,6 +124,7 @@ class CompanionCore:
         self.stream = SetpointStream(session, self.counters, config.setpoint_rate_hz)
         self.vehicle = VehicleView(airspeed_m_s=config.cruise_airspeed_m_s)
         self.shaper = Shaper(config.cruise_airspeed_m_s, config.cruise_alt_m)
+        self._limited_said: str | None = None
         self.flavour: Flavour | None = None
         self.mode_name = "?"
         self.guided = self.armed = self.link_up = self.commanding = False
@@ -216,7 +217,7 @@ class CompanionCore:
         if cfg is not None:
             self.cfg = self.paths.cfg = cfg
             self.tracker.law, self.tracker.bank = cfg.law, cfg.bank
-            self.shaper.cruise_airspeed_m_s = cfg.cruise_airspeed_m_s
+            self.shaper = Shaper(cfg.cruise_airspeed_m_s, cfg.cruise_alt_m)  # trims follow it
             self.paths.on_autopilot(now_s)
 
     def _on_ack(self, ev: CommandAcked, now_s: float) -> None:
@@ -378,7 +379,10 @@ class CompanionCore:
         if self.result is None or self.flavour is None:
             return
         sp = self.shaper.shape(0.0 if wings_level else self.result.bank_cmd_rad, self.vehicle,
-                               self.flavour)
+                               self.flavour, now_s)
+        if self.shaper.limited is not None and self.shaper.limited != self._limited_said:
+            self._notice(self.shaper.limited)
+        self._limited_said = self.shaper.limited
         why = self.stream.send(sp, self.flavour, now_s, guided=self.guided,
                                roll_limit_rad=self.cfg.bank.limit_rad, prestream=prestream,
                                wings_level=wings_level)

@@ -3,8 +3,9 @@ what the vehicle is doing.
 
 The roll is the guidance law's bank command (0 for wings level). ArduPlane's GUIDED with type
 mask 198 takes the roll only and keeps its own TECS for pitch and throttle; PX4 OFFBOARD
-attitude control has no such loop, so the companion adds the altitude/airspeed hold
-(:func:`companion.core.hold.altitude_airspeed_hold`) for pitch and thrust.
+attitude control has no such loop, so the companion adds its height/airspeed hold
+(:func:`companion.core.hold.pi_hold`: integral action, feed-forward from the autopilot's trims,
+targets clamped to what the airframe can do) for pitch and thrust.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
-from companion.core.hold import HoldGains, altitude_airspeed_hold
+from companion.core.hold import HoldGains, PiGains, PiState, Trims, altitude_airspeed_hold, pi_hold
 from companion.flight.config import CompanionCounters
 from companion.mavlink import wire
 from companion.mavlink.autopilots import Flavour
@@ -59,21 +60,44 @@ def shape(bank_cmd_rad: float, v: VehicleView, flavour: Flavour, hold_alt_m: flo
 
 
 class Shaper:
-    """The setpoint from the bank command; for PX4 with the altitude/airspeed hold, whose
-    target altitude is cruise_alt_m or, if None, the height above home at engaging."""
+    """The setpoint from the bank command; for PX4 with the height/airspeed hold
+    (:func:`companion.core.hold.pi_hold`), whose target altitude is cruise_alt_m or, if None,
+    the height above home at engaging. ``trims``: the autopilot's (FW_THR_TRIM,
+    FW_AIRSPD_TRIM/MIN/MAX, FW_P_LIM_*), from the config now, replaceable from parameters;
+    ``limited``: why the airspeed held differs from the one asked for (announced once)."""
 
-    def __init__(self, cruise_airspeed_m_s: float, cruise_alt_m: float | None) -> None:
+    def __init__(self, cruise_airspeed_m_s: float, cruise_alt_m: float | None,
+                 trims: Trims | None = None) -> None:
         self.cruise_airspeed_m_s = cruise_airspeed_m_s
         self.hold_alt_m = cruise_alt_m
         self.gains = HoldGains()
+        self.pi_gains = PiGains()
+        self.trims = trims or Trims(airspeed_trim_m_s=cruise_airspeed_m_s,
+                                    airspeed_min_m_s=0.6 * cruise_airspeed_m_s,
+                                    airspeed_max_m_s=1.3 * cruise_airspeed_m_s)
+        self.state = PiState()
+        self.limited: str | None = None
+        self._last_s: float | None = None
 
     def on_engaged(self, v: VehicleView) -> None:
         if self.hold_alt_m is None:
             self.hold_alt_m = v.rel_alt_m
+        self.state, self._last_s = PiState(reachable_m_s=self.state.reachable_m_s), None
 
-    def shape(self, bank_cmd_rad: float, v: VehicleView, flavour: Flavour) -> Setpoint:
-        return shape(bank_cmd_rad, v, flavour, self.hold_alt_m, self.cruise_airspeed_m_s,
-                     self.gains)
+    def shape(self, bank_cmd_rad: float, v: VehicleView, flavour: Flavour,
+              now_s: float | None = None) -> Setpoint:
+        if not flavour.needs_pitch_thrust or now_s is None:
+            return shape(bank_cmd_rad, v, flavour, self.hold_alt_m, self.cruise_airspeed_m_s,
+                         self.gains)
+        dt = 0.0 if self._last_s is None else min(max(now_s - self._last_s, 0.0), 0.5)
+        self._last_s = now_s
+        target_alt = self.hold_alt_m if self.hold_alt_m is not None else v.rel_alt_m
+        out = pi_hold(v.rel_alt_m, v.climb_m_s, v.airspeed_m_s, target_alt,
+                      self.cruise_airspeed_m_s, v.bank_rad, self.trims, self.pi_gains,
+                      self.state, dt)
+        self.state = out.state
+        self.limited = out.limited
+        return Setpoint(bank_cmd_rad, out.pitch_rad, v.yaw_rad, out.throttle)
 
 
 class SetpointStream:
