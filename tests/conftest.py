@@ -24,6 +24,8 @@ def _private_state_dir(tmp_path, monkeypatch) -> None:
     """The companion's state file (the pilot-took-over latch) goes to the test's tmp_path,
     never to the user's ~/.local/state."""
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "xdg-state"))
+    # and a run without --tlog records into tmp_path, never the user's ~/.local/share
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "xdg-data"))
 
 
 @pytest.fixture
