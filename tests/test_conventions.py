@@ -293,3 +293,50 @@ def test_the_leg_follows_mission_current_in_auto() -> None:
     loop.to_companion = tap
     assert loop.run_until(lambda: seen and seen[-1] == 3, 80.0)
     assert loop.core.mission.item_seq[loop.core.leg] == 3
+
+
+# ---- the mock's own loiter exits, in AUTO ------------------------------------------------
+
+def mission_current_trace(mock: MockAutopilot, seconds: float, dt: float = 0.05):
+    """(t, seq, north, east) at each MISSION_CURRENT the mock sends, read with pymavlink."""
+    out, t = [], 0.0
+    track = []
+    while t < seconds:
+        t += dt
+        mock.advance(t)
+        track.append((t, mock.state.north_m, mock.state.east_m))
+        for f in mock.outgoing():
+            for m in M.MAVLink(None).parse_buffer(f) or []:
+                if m.get_type() == "MISSION_CURRENT":
+                    out.append((t, m.seq))
+    return out, track
+
+
+def test_arduplane_mock_leaves_loiter_turns_2_after_two_turns_and_lined_up() -> None:
+    # commands_logic.cpp verify_loiter_turns: "if (loiter.sum_cd > loiter.total_cd ...)"
+    # then verify_loiter_heading -> ModeLoiter::isHeadingLinedUp (10 deg)
+    turns_item = wire.MissionItem(2, 3, M.MAV_CMD_NAV_LOITER_TURNS, 0, 1, 2.0, 0.0, 150.0, 0.0,
+                                  *F.to_geodetic(600.0, 0.0, 0.0)[:2], 100.0)
+    items = (wp(0, 0, 0), wp(1, 0, 0), turns_item, wp(3, 600, 2000))
+    mock = MockAutopilot(MockConfig(flavour="arduplane", mission=items))
+    cur, track = mission_current_trace(mock, 260.0)
+    t_left = next(t for t, s in cur if s == 3)
+    on = [(n, e) for t, n, e in track if t <= t_left
+          and math.hypot(n - 600.0, e) <= 150.0 + 5.0]
+    turns = swept_turns(on, 600.0, 0.0)
+    print(f"ArduPlane mock: {turns:.3f} turns before item 3")
+    assert 2.0 <= turns <= 3.0  # two turns, then at most one more to line up with item 3
+
+
+def test_px4_mock_leaves_loiter_time_after_its_time_inside() -> None:
+    # mission_block.cpp: reached within NAV_ACC_RAD + radius, then "now >= time_inside * 1_s
+    # + _time_wp_reached"; no exit course without force_heading (param2)
+    time_item = wire.MissionItem(2, 3, M.MAV_CMD_NAV_LOITER_TIME, 0, 1, 40.0, 0.0, 150.0, 0.0,
+                                 *F.to_geodetic(600.0, 0.0, 0.0)[:2], 100.0)
+    items = (wp(0, 0, 0), wp(1, 0, 0), time_item, wp(3, 600, 2000))  # file numbering
+    mock = MockAutopilot(MockConfig(flavour="px4", mission=items))
+    cur, track = mission_current_trace(mock, 200.0)
+    t_left = next(t for t, s in cur if s == 2)  # PX4 numbering: the loiter is seq 1
+    t_reached = next(t for t, n, e in track if math.hypot(n - 600.0, e) <= 150.0 + 10.0)
+    print(f"PX4 mock: left {t_left - t_reached:.2f} s after reaching the circle")
+    assert 40.0 <= t_left - t_reached <= 40.0 + 1.0 + 0.1  # MISSION_CURRENT at 1 Hz
