@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 from companion import __version__
 from companion.core.errors import InputError
+from companion.flight.feasibility import check_items
 from companion.flight.missions import read_mission_file
 from companion.mavlink.signing import key_from_passphrase, load_key_file
 from companion.shells.transport import Endpoint, parse_endpoint
@@ -75,7 +76,12 @@ def mock_config_from_args(args: argparse.Namespace) -> MockConfig:
     for name in ("speedup", "airspeed"):
         if not getattr(args, name) > 0:
             raise InputError(f"--{name} must be > 0")
+    if not (-90.0 <= args.lat <= 90.0 and -180.0 <= args.lon <= 180.0):
+        raise InputError(f"--lat {args.lat:g} --lon {args.lon:g}: outside -90..90 / -180..180")
     mission = tuple(read_mission_file(args.mission)) if args.mission else ()
+    if mission:  # the companion's own feasibility check, at the mock's airspeed and roll limit
+        check_items(mission, args.mission, speed_m_s=args.airspeed,
+                    bank_limit_rad=MockConfig.roll_limit_rad, loiter_radius_m=80.0)
     key = None
     if args.signing_passphrase:
         key = key_from_passphrase(args.signing_passphrase)

@@ -388,12 +388,15 @@ def load_log(path: str, sysid: int | None = None) -> tuple[Timeline, float, Any]
 def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None = None,
            sysid: int | None = None, progress: bool = True,
            bank_limit_deg: float = 35.0) -> ReplayResult:
+    # read first: a named file that is missing or bad is an error even when the log holds a
+    # mission (which is preferred)
+    file_items = read_mission_file(mission_file) if mission_file else None
     tl, t_end, scan = load_log(path, sysid)
     sid, cid = tl.sysid, tl.compid
     items = dict(tl.items)
     path_source = "log mission"
-    if not items and mission_file:
-        items = {it.seq: it for it in read_mission_file(mission_file)}
+    if not items and file_items:
+        items = {it.seq: it for it in file_items}
         path_source = "mission file"
     if not items:
         path_source = "autopilot targets" if tl.targets and tl.mission_current else "none"

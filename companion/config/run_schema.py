@@ -80,6 +80,8 @@ MISSION_SCHEMA: Schema = {
     "origin_lat_deg": Field("float", -999.0, -999.0, 90.0),
     "origin_lon_deg": Field("float", -999.0, -999.0, 180.0),
     "origin_alt_m": Field("float", 0.0, -1000.0, 10000.0),
+    "max_leg_m": Field("float", 20_000.0, 10.0, 1e6),
+    "max_from_home_m": Field("float", 50_000.0, 10.0, 1e6),
 }
 FAILSAFE_SCHEMA: Schema = {
     "stale_action": Field("str", "stop", choices=("stop", "wings_level", "mode")),

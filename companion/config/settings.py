@@ -14,6 +14,7 @@ radians when the objects are built. The sections:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 from companion.config.schema import Field, Schema, validate
@@ -120,16 +121,50 @@ def build_mission(items: Any, origin: str) -> Mission:
     return Mission(tuple(segs))
 
 
+@dataclass(frozen=True)
+class PathLimits:
+    """How far a path may reach: the longest leg and the furthest point from home (the local
+    frame's origin), m. [mission] max_leg_m and max_from_home_m in the companion's config."""
+
+    max_leg_m: float = 20_000.0
+    max_from_home_m: float = 50_000.0
+
+
+DEFAULT_LIMITS = PathLimits()
+
+
+def _reach_m(seg: Segment) -> float:
+    """The furthest a segment gets from the frame's origin, m (NaN if not finite)."""
+    if isinstance(seg, Line):
+        return max(math.hypot(seg.n1_m, seg.e1_m), math.hypot(seg.n2_m, seg.e2_m))
+    assert isinstance(seg, Orbit)
+    return math.hypot(seg.centre_n_m, seg.centre_e_m) + seg.radius_m
+
+
 def check_mission_flyable(
-    mission: Mission, speed_m_s: float, bank_limit_rad: float, origin: str
+    mission: Mission, speed_m_s: float, bank_limit_rad: float, origin: str,
+    limits: PathLimits = DEFAULT_LIMITS,
 ) -> None:
-    """Refuse, with the reason, geometry that cannot be flown: zero-length legs and orbits
-    tighter than R_min = V^2 / (g tan(phi_max))."""
+    """Refuse, with the reason, geometry that cannot be flown: non-finite points, zero-length
+    legs, legs longer than ``limits.max_leg_m``, points further from home than
+    ``limits.max_from_home_m``, orbits tighter than R_min = V^2 / (g tan(phi_max)). The one
+    check behind ``run``, ``simulate``, ``sitl-mock --mission`` and downloaded missions
+    (:func:`companion.flight.feasibility.check_items` does the items before it). Comparisons
+    are written so that NaN fails them."""
     r_min = min_turn_radius_m(speed_m_s, bank_limit_rad)
     for i, seg in enumerate(mission.segments):
+        reach = _reach_m(seg)
+        if not math.isfinite(reach):
+            raise InputError(f"{origin}: path[{i}] is not finite (a point beyond the globe?)")
+        if not reach <= limits.max_from_home_m:
+            raise InputError(f"{origin}: path[{i}] reaches {reach / 1000:.1f} km from home, "
+                             f"beyond max_from_home_m = {limits.max_from_home_m:.0f} m")
+        if isinstance(seg, Line) and not seg.length_m <= limits.max_leg_m:
+            raise InputError(f"{origin}: path[{i}] is a {seg.length_m / 1000:.1f} km leg, "
+                             f"longer than max_leg_m = {limits.max_leg_m:.0f} m")
         if isinstance(seg, Line) and seg.length_m < 1.0:
             raise InputError(f"{origin}: path[{i}] is a zero-length leg ({seg.length_m:.2f} m)")
-        if isinstance(seg, Orbit) and seg.radius_m < r_min:
+        if isinstance(seg, Orbit) and not seg.radius_m >= r_min:
             raise InputError(
                 f"{origin}: path[{i}] orbit radius {seg.radius_m:.0f} m is tighter than "
                 f"R_min = {r_min:.0f} m at {speed_m_s:.1f} m/s and "

@@ -12,6 +12,7 @@ from companion.config.run_schema import (
     TELEMETRY_SCHEMA,
     default,
 )
+from companion.config.settings import PathLimits
 from companion.core.guidance import BankLimits
 from companion.core.laws import Law, LqrLaw
 from companion.mavlink.wire import M, MissionItem
@@ -93,6 +94,7 @@ class CompanionConfig:
     # a pilot took the vehicle (this or an earlier process, from the shell's state file):
     # never ask for the guided mode until the pilot hands back
     pilot_has_control: bool = False
+    path_limits: PathLimits = field(default_factory=PathLimits)  # the feasibility check's
 
 
 @dataclass

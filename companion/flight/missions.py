@@ -144,6 +144,8 @@ def items_to_mission(
     exits: list[LoiterExit | None] = []
     prev: tuple[float, float] | None = start_ne
     for k, it in enumerate(nav):
+        if it.command == M.MAV_CMD_NAV_TAKEOFF and it.lat_deg == 0.0 and it.lon_deg == 0.0:
+            continue  # ArduPlane climbs out along the runway: the item has no position
         n, e, _ = frame.to_ned(it.lat_deg, it.lon_deg, frame.alt0_m)
         if it.command in NAV_LOITERS:
             r = _loiter_radius(it, default_loiter_radius_m)
@@ -224,19 +226,26 @@ def _read_plan(text: str, origin: str) -> list[MissionItem]:
         doc = json.loads(text)
         mission = doc["mission"]
         raw_items = mission["items"]
-        home = mission.get("plannedHomePosition") or [0.0, 0.0, 0.0]
+        home = mission.get("plannedHomePosition")
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise InputError(f"{origin}: not a QGroundControl plan ({exc.__class__.__name__}: "
                          f"{str(exc).splitlines()[0]})") from None
+    # a null or missing position is an error, never 0 (a 3,671 km leg from Canberra)
+    if (not isinstance(home, list) or len(home) != 3
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in home)):
+        raise InputError(f"{origin}: mission.plannedHomePosition must be [lat, lon, alt], "
+                         f"found {home!r}")
     items = [MissionItem(0, HOME_FRAME, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
                          float(home[0]), float(home[1]), float(home[2]))]
     for k, raw in enumerate(raw_items):
         if not isinstance(raw, dict) or raw.get("type") != "SimpleItem":
             raise InputError(f"{origin}: mission.items[{k}]: only SimpleItem is supported")
         try:
-            params = [0.0 if v is None else float(v) for v in raw["params"]]
-            if len(params) != 7:
+            if len(raw["params"]) != 7:
                 raise ValueError("params must hold 7 values")
+            if int(raw["command"]) in NAV_POINTS | NAV_LOITERS and None in raw["params"][4:]:
+                raise ValueError("latitude, longitude or altitude is null")
+            params = [0.0 if v is None else float(v) for v in raw["params"]]
             items.append(MissionItem(len(items), int(raw["frame"]), int(raw["command"]), 0,
                                      1 if raw.get("autoContinue", True) else 0, *params))
         except (KeyError, TypeError, ValueError) as exc:

@@ -112,7 +112,7 @@ class PathKeeper:
         rules = self.rules if autopilot else replace(self.rules, home_item=True)
         verdict = path_from_items(items, self.frame, self.cfg.default_loiter_radius_m,
                                   self.cfg.cruise_airspeed_m_s, self.cfg.bank.limit_rad, what,
-                                  rules)
+                                  rules, self.cfg.path_limits)
         self.notify(verdict.notice, gcs=verdict.gcs)
         old, self.mission = self.mission, verdict.mission
         if verdict.mission is not None and (old is None or old.mission != verdict.mission.mission):

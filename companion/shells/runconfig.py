@@ -16,16 +16,17 @@ from typing import Any
 from companion.config.run_schema import RunTables, read_run_tables
 from companion.config.schema import load_toml
 from companion.config.settings import (
+    PathLimits,
     build_bank_limits,
     build_law,
     build_mission,
     check_mission_flyable,
 )
 from companion.core.errors import InputError
-from companion.core.geo import LocalFrame
 from companion.flight.config import EngageConfig
 from companion.flight.controller import CompanionConfig, FailsafeConfig
-from companion.flight.missions import items_to_mission, read_mission_file
+from companion.flight.feasibility import check_items
+from companion.flight.missions import read_mission_file
 from companion.mavlink.session import SessionConfig
 from companion.mavlink.signing import key_from_passphrase, load_key_file
 from companion.mavlink.wire import M
@@ -106,13 +107,14 @@ def _mission_file_items(t: RunTables, origin: str) -> tuple[Any, ...]:
     if not mfile.is_absolute() and origin != "defaults" and not mfile.exists():
         mfile = Path(origin).parent / mfile
     items = tuple(read_mission_file(mfile))
-    if items:
-        home = items[0]
-        lm = items_to_mission(items, LocalFrame(home.lat_deg, home.lon_deg, home.alt_m),
-                              comp["default_loiter_radius_m"], origin=str(mfile))
-        check_mission_flyable(lm.mission, comp["cruise_airspeed_m_s"],
-                              math.radians(t.guidance["bank_limit_deg"]), str(mfile))
+    check_items(items, str(mfile), speed_m_s=comp["cruise_airspeed_m_s"],
+                bank_limit_rad=math.radians(t.guidance["bank_limit_deg"]),
+                loiter_radius_m=comp["default_loiter_radius_m"], limits=_limits(t))
     return items
+
+
+def _limits(t: RunTables) -> PathLimits:
+    return PathLimits(t.mission["max_leg_m"], t.mission["max_from_home_m"])
 
 
 def _companion_config(t: RunTables, origin: str) -> CompanionConfig:
@@ -128,7 +130,8 @@ def _companion_config(t: RunTables, origin: str) -> CompanionConfig:
         if t.path is None:
             raise InputError(f"{origin}: mission.source = \"config\" needs [[path]]")
         local_mission = build_mission(t.path, origin)
-        check_mission_flyable(local_mission, comp["cruise_airspeed_m_s"], bank.limit_rad, origin)
+        check_mission_flyable(local_mission, comp["cruise_airspeed_m_s"], bank.limit_rad, origin,
+                              _limits(t))
         if mis["origin_lat_deg"] > -999 and mis["origin_lon_deg"] > -999:
             path_origin = (mis["origin_lat_deg"], mis["origin_lon_deg"], mis["origin_alt_m"])
     elif t.path is not None:
@@ -145,5 +148,5 @@ def _companion_config(t: RunTables, origin: str) -> CompanionConfig:
         failsafe=FailsafeConfig(**t.failsafe),
         read_autopilot_params=comp["read_autopilot_params"],
         live_values_hz=comp["live_values_hz"], unset=t.unset,
-        engage_policy=_engage_policy(t.engage),
+        engage_policy=_engage_policy(t.engage), path_limits=_limits(t),
     )

@@ -14,9 +14,11 @@ from typing import Any
 from companion.config.schema import Field, Schema, check_keys, load_toml, validate
 from companion.config.settings import (
     GUIDANCE_SCHEMA,
+    PathLimits,
     build_bank_limits,
     build_law,
     build_mission,
+    check_mission_flyable,
 )
 from companion.core.errors import InputError
 from companion.core.guidance import BankLimits
@@ -84,6 +86,8 @@ METRICS_SCHEMA: Schema = {
 }
 SECTIONS = {"rates", "vehicle", "wind", "noise", "start", "path", "guidance", "lqr", "l1",
             "linear", "metrics", "turbulence", "gust"}
+
+NO_REACH_LIMITS = PathLimits(math.inf, math.inf)
 
 
 @dataclass(frozen=True)
@@ -160,6 +164,9 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
             f"{origin}: guidance.bank_limit_deg {guid['bank_limit_deg']} exceeds the airframe's "
             f"vehicle.roll_limit_deg {veh['roll_limit_deg']}"
         )
+    # the same feasibility check as `companion run` (R_min against speed and bank limit); an
+    # offline scenario has no home to stay near, so no reach limits
+    check_mission_flyable(mission, veh["airspeed_m_s"], bank.limit_rad, origin, NO_REACH_LIMITS)
     tables = {k: raw.get(k, {}) for k in ("lqr", "l1", "linear")}
     sc = Scenario(
         name=top["name"],
