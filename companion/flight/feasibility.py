@@ -42,16 +42,19 @@ def _check_position(it: MissionItem, origin: str) -> None:
         raise InputError(f"{origin}: {_where(it)} at lat 0 lon 0: no position (a null?)")
 
 
-def check_item_list(items: Sequence[MissionItem], origin: str, home_item: bool = True) -> None:
+def check_item_list(items: Sequence[MissionItem], origin: str, home_item: bool = True,
+                    check_home: bool = True) -> None:
     """The item-level checks (see the module docstring); one line on the first failure.
-    home_item: item 0 is home (ArduPilot, files); PX4's missions have none."""
+    home_item: item 0 is home (ArduPilot, files); PX4's missions have none. check_home: False
+    when home comes from elsewhere (HOME_POSITION: an autopilot's item 0 reads 0 / 0 until its
+    home is set)."""
     if not items:
         raise InputError(f"{origin}: no navigation items (waypoints or loiters): it is empty")
     for k, it in enumerate(items):
         if it.seq != k:
             raise InputError(f"{origin}: item {k} has seq {it.seq}: sequence numbers must run "
                              "0, 1, 2, ... in order")
-    if home_item:
+    if home_item and check_home:
         _check_position(items[0], origin)
     nav = [it for it in items[1 if home_item else 0:]
            if it.command in NAV_POINTS or it.command in NAV_LOITERS]
@@ -69,7 +72,7 @@ def check_items(items: Sequence[MissionItem], origin: str, *, speed_m_s: float,
     """The path the items make, in ``frame`` (default: home's, item 0), or InputError with
     the reason. speed_m_s, bank_limit_rad: for R_min; rules: the autopilot's numbering and
     loiter rules (companion.mavlink.autopilots)."""
-    check_item_list(items, origin, rules.home_item)
+    check_item_list(items, origin, rules.home_item, check_home=frame is None)
     if frame is None:
         home = items[0]
         frame = LocalFrame(home.lat_deg, home.lon_deg, home.alt_m)
@@ -95,11 +98,7 @@ def path_from_items(items: Sequence[MissionItem], frame: LocalFrame | None,
     frame: anchored on a valid home by the caller (None: not yet)."""
     if not items:
         return PathVerdict(None, f"{what} is empty: nothing to fly")
-    if frame is None:
-        try:  # a home beyond the globe is the reason, not "waiting"
-            check_item_list(items, what, rules.home_item)
-        except InputError as exc:
-            return PathVerdict(None, f"refusing the path, not engaging: {exc}", gcs=True)
+    if frame is None:  # an autopilot's home not set yet: item 0 may read 0 / 0
         return PathVerdict(None, f"{what}: {len(items)} items; waiting for a valid home to "
                                  "anchor the path")
     try:
