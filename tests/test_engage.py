@@ -180,3 +180,35 @@ async def test_the_takeover_latch_survives_a_restart_of_the_process(tmp_path) ->
     finally:
         stop.set()
         await asyncio.wait_for(server, 5)
+
+
+def other_controller_frames(t: float) -> list[bytes]:
+    """Setpoints from another companion (sysid 1, compid 192) to the autopilot, as a router
+    shows them to everyone on the link."""
+    from companion.mavlink import wire as w
+    from companion.mavlink.session import MavlinkSession, SessionConfig
+
+    other = MavlinkSession(SessionConfig(own_sysid=1, own_compid=192))
+    other.send(w.set_attitude_target(t, 1, 1, 198, 0.1, 0.0, 0.0, 0.5))
+    return other.outgoing()
+
+
+def test_another_controller_seen_stops_commanding_and_blocks_engaging() -> None:
+    # issue 9: two companions on one autopilot both engaged and streamed (old code: no notice)
+    loop = engaged_loop("arduplane")
+    loop.run(2.0)
+    for f in other_controller_frames(loop.t):
+        loop.core.handle(loop.session.receive(f, loop.t), loop.t)
+    loop.run(0.2)
+    assert not loop.core.commanding
+    assert loop.core.stop_reason == "another controller is commanding the autopilot"
+    assert any("another controller" in n for _, n in loop.notices)
+    # a fresh companion does not ask for GUIDED while the other one is active
+    fresh = Loop(MockConfig(mission=MISSION, start_east_m=40.0), CompanionConfig(engage=True))
+    while fresh.core.flavour is None:  # the target is known from its first heartbeat
+        fresh.run(0.01)
+    for _ in range(20):  # the other controller streams at 5 Hz for 4 s
+        for f in other_controller_frames(fresh.t):
+            fresh.core.handle(fresh.session.receive(f, fresh.t), fresh.t)
+        fresh.run(0.2)
+    assert mode_requests(fresh) == [] and not fresh.mock.in_guided

@@ -253,7 +253,7 @@ class CompanionCore:
             self.airborne.current_seq = rec.seq
             self.paths.on_mission_current(rec, now_s)
             self._follow_autopilot(rec)
-        elif getattr(rec, "landed_state", None) is not None:  # EXTENDED_SYS_STATE
+        elif isinstance(rec, wire.ExtendedSysState):
             self.airborne.on_landed_state(rec.landed_state)
         elif isinstance(rec, wire.HomePosition):
             self.paths.on_home(rec)
@@ -361,7 +361,8 @@ class CompanionCore:
         self._do(self.engage.resume_step(now_s, resume_ready, self.guided), now_s)
         if self.flavour is not None:
             airborne = ready and not self._grounded()
-            may_ask = airborne and self.mode_name in self.cfg.engage_policy.modes
+            may_ask = (airborne and self.mode_name in self.cfg.engage_policy.modes
+                       and not self.session.other_controllers)
             self._do(self.engage.step(now_s, ready, may_ask, airborne, self.guided,
                                       self.flavour.needs_prestream), now_s)
 
@@ -444,6 +445,8 @@ def why_not(c: CompanionCore, now_s: float) -> StopReason | None:
         return StopReason.DISARMED
     if c.airborne.on_ground() or (not c.commanding and c._grounded()):
         return StopReason.NOT_AIRBORNE  # never on the ground: to start, airborne
+    if c.session.other_controllers:  # two controllers on one autopilot: neither should fly
+        return StopReason.OTHER_CONTROLLER
     if not c.guided:
         return StopReason.NOT_GUIDED
     if c.failsafes.aborted or c.result is None:

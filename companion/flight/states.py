@@ -29,6 +29,7 @@ class StopReason(Enum):
     STALE = "telemetry stale"
     DISARMED = "disarmed"
     NOT_AIRBORNE = "not airborne"  # the detail: companion.flight.airborne.GroundReason
+    OTHER_CONTROLLER = "another controller is commanding the autopilot"
     NOT_GUIDED = "not in guided mode"
     ABORTED = "aborted (cross-track beyond the abort distance)"
     NO_GUIDANCE = "no guidance yet"
