@@ -1,0 +1,98 @@
+"""The pure core at its edges, against closed forms: which segment's error, when a leg is
+done, the bank command's clamps and slew, degenerate geometry."""
+
+import math
+
+import pytest
+
+from companion.core.guidance import BankLimits, bank_command
+from companion.core.path import (
+    Line,
+    Mission,
+    Orbit,
+    leg_complete,
+    line_error,
+    orbit_error,
+    segment_error,
+    track_mission,
+)
+from companion.core.units import GRAVITY_M_S2
+
+
+def test_segment_error_is_the_segments_own_error_with_its_index() -> None:
+    leg, orbit = Line(0.0, 0.0, 100.0, 50.0), Orbit(10.0, 20.0, 300.0, False)
+    args = (40.0, -30.0, 12.0, 7.0)
+    assert segment_error(leg, *args, 4) == line_error(leg, *args, 4)
+    assert segment_error(orbit, *args, 9) == orbit_error(orbit, *args, 9)
+    assert segment_error(leg, *args).leg_index == 0
+
+
+@pytest.mark.parametrize("n, e, radius, done", [
+    (99.9, 0.0, 0.0, False), (100.0, 0.0, 0.0, True), (100.0, 500.0, 0.0, True),
+    (95.0, 0.0, 0.0, False), (95.0, 0.0, 5.0, True), (95.0, 3.0, 5.0, False),
+    (96.0, 3.0, 5.0, True), (-50.0, 0.0, 0.0, False)])
+def test_a_leg_is_done_past_its_end_plane_or_within_its_acceptance_radius(n, e, radius,
+                                                                          done) -> None:
+    leg = Line(0.0, 0.0, 100.0, 0.0, acceptance_radius_m=radius)
+    assert leg_complete(leg, n, e) is done
+
+
+def test_track_mission_switches_at_the_end_plane_and_clamps_the_index() -> None:
+    m = Mission((Line(0, 0, 100, 0), Line(100, 0, 100, 100), Orbit(100, 200, 50, True)))
+    assert track_mission(m, 0, 50.0, 1.0, 20.0, 0.0).leg_index == 0
+    assert track_mission(m, 0, 100.0, 1.0, 20.0, 0.0).leg_index == 1
+    assert track_mission(m, 0, 100.0, 100.0, 0.0, 20.0).leg_index == 2  # two legs at once
+    assert track_mission(m, 7, 0.0, 0.0, 0.0, 0.0).leg_index == 2
+    assert track_mission(m, -3, 0.0, 0.0, 0.0, 0.0).leg_index == 0
+    # an orbit is held: being past something never moves on from it
+    assert track_mission(m, 2, 900.0, 900.0, 0.0, 0.0).leg_index == 2
+
+
+def test_a_zero_length_leg_is_flown_direct_to_its_point() -> None:
+    err = line_error(Line(50.0, 50.0, 50.0, 50.0), 0.0, 0.0, 10.0, 0.0)
+    assert err.ys_m == 0.0 and err.path_course_rad == pytest.approx(math.pi / 4)
+    assert err.course_error_rad == pytest.approx(-math.pi / 4)
+    on_it = line_error(Line(5.0, 5.0, 5.0, 5.0), 5.0, 5.0, 0.0, 3.0)  # there: along velocity
+    assert on_it.path_course_rad == pytest.approx(math.pi / 2) and on_it.v_ys_m_s == 0.0
+    still = line_error(Line(5.0, 5.0, 5.0, 5.0), 5.0, 5.0, 0.0, 0.0)  # and still: north
+    assert still.path_course_rad == 0.0 and still.course_error_rad == 0.0
+
+
+def test_at_an_orbits_centre_the_radial_comes_from_the_velocity() -> None:
+    cw = orbit_error(Orbit(0.0, 0.0, 100.0, True), 0.0, 0.0, 0.0, 20.0)
+    assert cw.ys_m == 100.0 and cw.start_dist_m == 0.0
+    assert cw.path_course_rad == pytest.approx(math.pi)  # radial east: clockwise tangent south
+    still = orbit_error(Orbit(0.0, 0.0, 100.0, False), 0.0, 0.0, 0.0, 0.0)
+    assert still.ys_m == -100.0 and still.course_error_rad == 0.0
+    assert still.curvature_1_m == pytest.approx(-0.01)
+
+
+LIM = BankLimits(math.radians(30.0), math.radians(60.0))
+
+
+def test_bank_command_is_atan_a_over_g_within_the_limits() -> None:
+    a = 3.0
+    assert bank_command(a, 0.0, 10.0, LIM) == pytest.approx(math.atan(a / GRAVITY_M_S2))
+    assert bank_command(-a, 0.0, 10.0, LIM) == pytest.approx(-math.atan(a / GRAVITY_M_S2))
+
+
+def test_bank_command_clamps_a_previous_bank_beyond_the_limit_before_slewing() -> None:
+    # from 50 deg (beyond 30) the slew starts at the limit, not at 50
+    got = bank_command(-1e6, math.radians(50.0), 0.1, LIM)
+    assert got == pytest.approx(math.radians(30.0 - 6.0))
+    got = bank_command(1e6, math.radians(-50.0), 0.1, LIM)
+    assert got == pytest.approx(math.radians(-30.0 + 6.0))
+    assert bank_command(0.0, math.nan, 0.1, LIM) == 0.0  # a NaN previous bank: from level
+
+
+@pytest.mark.parametrize("dt", [0.0, -1.0, math.inf, math.nan])
+def test_bank_command_without_a_usable_time_step_holds_the_previous_bank(dt) -> None:
+    assert bank_command(1e6, 0.1, dt, LIM) == pytest.approx(0.1)
+
+
+def test_bank_command_without_slew_limit_goes_straight_to_the_demand() -> None:
+    free = BankLimits(math.radians(30.0), 0.0)
+    assert bank_command(1e6, -0.5, 0.001, free) == pytest.approx(math.radians(30.0))
+    assert bank_command(-1e6, 0.5, 0.001, BankLimits(math.radians(30.0), -1.0)) == \
+        pytest.approx(-math.radians(30.0))
+    assert bank_command(math.inf, 0.2, 1.0, free) == 0.0  # a non-finite demand: level
