@@ -49,9 +49,10 @@ def test_track_mission_switches_at_the_end_plane_and_clamps_the_index() -> None:
 
 
 def test_a_zero_length_leg_is_flown_direct_to_its_point() -> None:
-    err = line_error(Line(50.0, 50.0, 50.0, 50.0), 0.0, 0.0, 10.0, 0.0)
+    err = line_error(Line(60.0, 50.0, 60.0, 50.0), 10.0, 0.0, 10.0, 0.0)
     assert err.ys_m == 0.0 and err.path_course_rad == pytest.approx(math.pi / 4)
     assert err.course_error_rad == pytest.approx(-math.pi / 4)
+    assert err.v_ys_m_s == pytest.approx(-10.0 / math.sqrt(2.0))  # V sin(e), unit tangent
     on_it = line_error(Line(5.0, 5.0, 5.0, 5.0), 5.0, 5.0, 0.0, 3.0)  # there: along velocity
     assert on_it.path_course_rad == pytest.approx(math.pi / 2) and on_it.v_ys_m_s == 0.0
     still = line_error(Line(5.0, 5.0, 5.0, 5.0), 5.0, 5.0, 0.0, 0.0)  # and still: north
@@ -83,6 +84,7 @@ def test_bank_command_clamps_a_previous_bank_beyond_the_limit_before_slewing() -
     got = bank_command(1e6, math.radians(-50.0), 0.1, LIM)
     assert got == pytest.approx(math.radians(-30.0 + 6.0))
     assert bank_command(0.0, math.nan, 0.1, LIM) == 0.0  # a NaN previous bank: from level
+    assert bank_command(1e6, math.nan, 0.1, LIM) == pytest.approx(math.radians(6.0))
 
 
 @pytest.mark.parametrize("dt", [0.0, -1.0, math.inf, math.nan])
@@ -96,3 +98,33 @@ def test_bank_command_without_slew_limit_goes_straight_to_the_demand() -> None:
     assert bank_command(-1e6, 0.5, 0.001, BankLimits(math.radians(30.0), -1.0)) == \
         pytest.approx(-math.radians(30.0))
     assert bank_command(math.inf, 0.2, 1.0, free) == 0.0  # a non-finite demand: level
+
+
+def test_the_l1_integrator_builds_within_5_deg_of_the_leg() -> None:
+    from companion.core.laws import L1Law
+
+    law = L1Law()  # NAVL1_XTRACK_I 0.02; L1 = zeta T V / pi
+    l1 = law.damping * law.period_s * 20.0 / math.pi
+    err = line_error(Line(0.0, 0.0, 1000.0, 0.0), 100.0, 2.0, 20.0, 0.0)  # 2 m right
+    nu1 = math.asin(-2.0 / l1)
+    assert abs(nu1) < math.radians(5.0)
+    out = law.step(err, 0.01, 0.1)
+    assert out.memory == pytest.approx(0.01 + nu1 * 0.02 * 0.1, rel=1e-12)
+
+
+def test_a_pd_law_without_damping_still_answers() -> None:
+    from companion.core.laws import LinearLaw
+    from companion.core.path import PathError
+
+    err = PathError(30.0, -2.0, 0.0, -0.1, 0.0, 20.0, 0.0, 0.0, 0)
+    out = LinearLaw(k_y=0.04, damping=0.0).step(err, 0.0, 0.02)
+    assert out.accel_m_s2 == pytest.approx(-0.04 * 30.0)  # no bound: c = k_y / k_v undefined
+
+
+def test_the_feedforward_on_any_curvature() -> None:
+    from companion.core.laws import curvature_feedforward
+    from companion.core.path import PathError
+
+    for kappa in (1.0, -1.0, 1e-4):
+        err = PathError(0.0, 0.0, 0.0, 0.0, kappa, 25.0, 0.0, 0.0, 0)
+        assert curvature_feedforward(err) == pytest.approx(kappa * 625.0)
