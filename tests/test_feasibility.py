@@ -73,12 +73,17 @@ def test_a_plan_latitude_null_is_not_read_as_0(tmp_path, capsys) -> None:
     code, err = run_mission(p, capsys)
     assert code == 2
     one_line(err, "latitude, longitude or altitude is null")
-    del doc["mission"]["plannedHomePosition"]
     doc["mission"]["items"][1]["params"][4] = -35.35
+    doc["mission"]["plannedHomePosition"][0] = None
     p.write_text(json.dumps(doc))
     code, err = run_mission(p, capsys)
     assert code == 2
     one_line(err, "plannedHomePosition must be [lat, lon, alt]")
+    del doc["mission"]["plannedHomePosition"]  # missing: refused as a home at (0, 0)
+    p.write_text(json.dumps(doc))
+    code, err = run_mission(p, capsys)
+    assert code == 2
+    one_line(err, "home (item 0) at lat 0 lon 0: no position")
 
 
 def test_empty_and_home_only_waypoints_are_refused_alike(tmp_path, capsys) -> None:

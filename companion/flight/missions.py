@@ -230,7 +230,9 @@ def _read_plan(text: str, origin: str) -> list[MissionItem]:
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise InputError(f"{origin}: not a QGroundControl plan ({exc.__class__.__name__}: "
                          f"{str(exc).splitlines()[0]})") from None
-    # a null or missing position is an error, never 0 (a 3,671 km leg from Canberra)
+    # a null position is an error, never 0 (a 3,671 km leg from Canberra); a missing home
+    # reads (0, 0, 0), which the feasibility check refuses by name before anything flies
+    home = [0.0, 0.0, 0.0] if home is None and "plannedHomePosition" not in mission else home
     if (not isinstance(home, list) or len(home) != 3
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in home)):
         raise InputError(f"{origin}: mission.plannedHomePosition must be [lat, lon, alt], "
