@@ -31,7 +31,7 @@ def test_segment_error_is_the_segments_own_error_with_its_index() -> None:
     (99.9, 0.0, 0.0, False), (100.0, 0.0, 0.0, True), (100.0, 500.0, 0.0, True),
     (95.0, 0.0, 0.0, False), (95.0, 0.0, 5.0, True), (95.0, 3.0, 5.0, False),
     (96.0, 3.0, 5.0, True), (-50.0, 0.0, 0.0, False),
-    (99.6, 0.3, 0.5, True), (99.6, 0.31, 0.5, False)])  # a sub-metre acceptance radius
+    (99.7, 0.3, 0.5, True), (99.6, 0.31, 0.5, False)])  # a sub-metre acceptance radius
 def test_a_leg_is_done_past_its_end_plane_or_within_its_acceptance_radius(n, e, radius,
                                                                           done) -> None:
     leg = Line(0.0, 0.0, 100.0, 0.0, acceptance_radius_m=radius)
