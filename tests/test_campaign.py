@@ -80,7 +80,8 @@ def test_orbit_start_fraction_of_radius() -> None:
 
 def test_mission_turn_geometry() -> None:
     path, _ = campaign._mission({"shape": "turn", "turn_side": "left", "turn_deg": 135.0,
-                                 "airspeed_m_s": 20.0}, "x", 35.0)
+                                 "airspeed_m_s": 20.0, "wind_m_s": 0.0,
+                                 "wind_from_deg": 0.0}, "x", 35.0)
     a, b = path
     c1 = math.atan2(a["to_m"][1] - a["from_m"][1], a["to_m"][0] - a["from_m"][0])
     c2 = math.atan2(b["to_m"][1] - b["from_m"][1], b["to_m"][0] - b["from_m"][0])

@@ -12,7 +12,7 @@ from companion.sim.scenario import load_scenario
 
 DOC = tomllib.loads((ROOT / "configs" / "companion.toml").read_text())
 SECTIONS = {**run_schema.SCHEMAS, "lqr": config.LQR_SCHEMA, "l1": config.L1_SCHEMA,
-            "linear": config.LINEAR_SCHEMA}
+            "linear": config.LINEAR_SCHEMA, "npfg": config.NPFG_SCHEMA}
 
 
 @pytest.mark.parametrize("section", sorted(SECTIONS))

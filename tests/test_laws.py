@@ -92,15 +92,27 @@ def test_feedforward_supplies_the_centripetal_acceleration() -> None:
 
 def test_intercept_is_bounded_far_from_the_path() -> None:
     law = LqrLaw()
-    # 500 m off, already flying the 45 deg capture course: no further turn toward the path.
+    # 500 m off, already closing at the far capture speed (70 deg, but no faster than 0.9
+    # V_a: here 0.9 x 25 m/s): no further turn toward the path; on a 45 deg course it still
+    # turns toward it (left, from the right of the path)
     vg = 25.0
-    v_ys = -vg * math.sin(math.radians(45))
+    v_ys = -0.9 * vg
     far = law.step(_err(500.0, v_ys), 0.0, 0.02).accel_m_s2
     assert abs(far) < 1e-9
-    # flying away (course error 135 deg): turn back at full demand, the right way
-    away = PathError(500.0, vg * math.sin(math.radians(135)), 0.0, math.radians(135), 0.0,
+    v45 = -vg * math.sin(math.radians(45))
+    assert law.step(_err(500.0, v45), 0.0, 0.02).accel_m_s2 < -1.0
+    # the paper's law keeps the 45 deg bound
+    assert abs(PaperLqrLaw().step(_err(500.0, v45), 0.0, 0.02).accel_m_s2) < 1e-9
+    # course error 120 deg (away and backward): the short way to the capture course
+    # (path course - 45 deg) is left, 165 deg against 195 deg, at full demand
+    away = PathError(500.0, vg * math.sin(math.radians(120)), 0.0, math.radians(120), 0.0,
                      vg, 0.0, 500.0, 0)
     assert law.step(away, 0.0, 0.02).accel_m_s2 < -5.0
+    # flying the wrong way (170 deg): the short way is right, toward the path (125 deg
+    # against 235 deg); the old law turned away from it first
+    wrong = PathError(500.0, vg * math.sin(math.radians(170)), 0.0, math.radians(170), 0.0,
+                      vg, 0.0, 500.0, 0)
+    assert law.step(wrong, 0.0, 0.02).accel_m_s2 > 5.0
 
 
 def test_l1_matches_ardupilot_on_a_leg() -> None:

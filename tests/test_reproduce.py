@@ -17,7 +17,7 @@ def results(tmp_path_factory):
 def test_every_scenario_flown_with_every_law(results) -> None:
     out, recs = results
     laws = {r["law"] for r in recs}
-    assert laws == {"lqr", "lqr-paper", "linear", "l1"}
+    assert laws == {"lqr", "lqr-paper", "linear", "l1", "npfg"}
     assert {r["scenario"] for r in recs} == {"S1", "S2", "S3"}
     assert {r["d_b_m"] for r in recs if r["scenario"] == "S1"} == {4.0, 5.0, 6.0, 7.0}
     for r in recs:

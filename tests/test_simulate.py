@@ -33,8 +33,12 @@ def test_paper_law_reproduces_the_steady_offset(scenario_dir) -> None:
     m = run_scenario(sc, sc.law("lqr-paper")).metrics
     assert 3.0 <= m["steady_mean_ys_m"] <= 7.0
     # and it is the missing feed-forward: lqr without it keeps an offset too
-    no_ff = dataclasses.replace(sc.law("lqr"), feedforward=False)
-    assert run_scenario(sc, no_ff).metrics["steady_mean_ys_m"] > 1.0
+    no_ff = dataclasses.replace(sc.law("lqr"), feedforward=False, integral_gain_1_s3=0.0)
+    offset = run_scenario(sc, no_ff).metrics["steady_mean_ys_m"]
+    assert offset > 1.0
+    # the bank trim integrator takes part of it away, within its bound
+    trimmed = dataclasses.replace(no_ff, integral_gain_1_s3=0.05)
+    assert 0.0 < run_scenario(sc, trimmed).metrics["steady_mean_ys_m"] < 0.7 * offset
 
 
 def test_no_circling_from_500_m_off(scenario_dir) -> None:

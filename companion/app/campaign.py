@@ -42,7 +42,8 @@ Axes (a family's own override the global ones of the same name)
              heading against the orbit's direction); the start is on the east side
     line     offset_m (start right of a line flown north), heading ("along", "toward",
              "away", "opposite")
-    mission  turn_deg, turn_side ("right"/"left"), shape: "turn" (1500 m north, then the
+    mission  (start on the first leg, flown north, the nose crabbed into the wind)
+             turn_deg, turn_side ("right"/"left"), shape: "turn" (1500 m north, then the
              turn onto a 3000 m leg), "short_leg" (two turns of turn_deg joined by a leg of
              short_leg_r turn radii, default 0.5: shorter than the turn radius at the bank
              limit), "into_cw_orbit" (a 1500 m leg onto a clockwise orbit of
@@ -315,7 +316,11 @@ def _mission(p: dict[str, Any], origin: str,
     turn = math.radians(float(p["turn_deg"])) * sign
     pts = [(0.0, 0.0), (1500.0, 0.0)]
     path: list[dict[str, Any]]
-    start = {"north_m": 0.0, "east_m": 0.0, "heading_deg": 0.0}
+    # on the first leg with the nose crabbed into the wind, so the ground track starts along
+    # the leg and the run measures the turn, not a start transient
+    wind_east = -float(p["wind_m_s"]) * math.sin(math.radians(float(p["wind_from_deg"])))
+    crab = math.degrees(math.asin(max(-0.99, min(0.99, -wind_east / float(p["airspeed_m_s"])))))
+    start = {"north_m": 0.0, "east_m": 0.0, "heading_deg": crab}
     if shape == "into_cw_orbit":
         r = float(p["orbit_radius_m"])
         path = [{"type": "line", "from_m": [0.0, 0.0], "to_m": [1500.0, 0.0]},

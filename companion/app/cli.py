@@ -155,6 +155,8 @@ def _simulate(args: argparse.Namespace) -> int:
     from companion.app.simulate_cli import simulate_command
 
     m = simulate_command(args.scenario, args.law, args.out, plots=not args.no_plots)
+    for why in m.get("infeasible", []):
+        print(f"companion: warning: not flyable as drawn: {why}", file=sys.stderr)
     if not args.quiet:
         settle = m["settle_time_s"]
         print(f"{m['scenario']} [{m['law']}]: max |ys| {m['max_abs_ys_m']:.2f} m, settle "

@@ -102,7 +102,7 @@ LOG_SCHEMA: Schema = {
     "record": Field("bool", True),
 }
 SECTIONS = {"connection", "companion", "telemetry", "mission", "path", "guidance", "lqr", "l1",
-            "linear", "log", "failsafe", "signing", "engage"}
+            "linear", "npfg", "log", "failsafe", "signing", "engage"}
 
 # the sections validated here, by name (the law tables [lqr] [l1] [linear] go to build_law)
 SCHEMAS: dict[str, Schema] = {

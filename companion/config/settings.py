@@ -7,6 +7,7 @@ radians when the objects are built. The sections:
 [lqr]       parameters of ``lqr`` and ``lqr-paper``
 [l1]        parameters of ``l1`` (ArduPilot's NAVL1_* defaults)
 [linear]    parameters of ``linear``
+[npfg]      parameters of ``npfg`` (PX4's NPFG_* defaults)
 [[path]]    the mission, an array of tables: type = "line" (from_m, to_m) or "orbit"
             (centre_m, radius_m, direction "cw"/"ccw"); positions in local NED metres
 """
@@ -20,7 +21,15 @@ from typing import Any
 from companion.config.schema import Field, Schema, validate
 from companion.core.errors import InputError
 from companion.core.guidance import BankLimits
-from companion.core.laws import LAW_NAMES, L1Law, Law, LinearLaw, LqrLaw, PaperLqrLaw
+from companion.core.laws import (
+    LAW_NAMES,
+    L1Law,
+    Law,
+    LinearLaw,
+    LqrLaw,
+    NpfgLaw,
+    PaperLqrLaw,
+)
 from companion.core.path import Line, Mission, Orbit, Segment, min_turn_radius_m
 from companion.core.units import GRAVITY_M_S2
 
@@ -29,6 +38,9 @@ GUIDANCE_SCHEMA: Schema = {
     "bank_limit_deg": Field("float", 35.0, 5.0, 60.0, doc="bank command limit"),
     "bank_slew_deg_s": Field("float", 60.0, 0.0, 720.0, doc="bank command slew limit, 0 = none"),
     "rate_hz": Field("float", 50.0, 1.0, 200.0, doc="guidance update rate"),
+    "turn_radius_m": Field(
+        "float", 0.0, 0.0, 1e5, doc="radius of the arcs flown between legs; 0: automatic, "
+        "(airspeed + wind allowance)^2 / (0.8 g tan(bank limit))"),
 }
 
 LQR_SCHEMA: Schema = {
@@ -41,6 +53,19 @@ LQR_SCHEMA: Schema = {
         "float", 0.5, 0.05, 1.0, doc="share of g tan(bank limit) budgeted to join the path"
     ),
     "feedforward": Field("bool", True, doc="curvature feed-forward (lqr only)"),
+    "integral_gain": Field("float", 0.05, 0.0, 1.0,
+                           doc="bank-trim integrator gain (1/s^3, lqr only; 0: off)"),
+    "integral_limit_deg": Field("float", 5.0, 0.0, 20.0,
+                                doc="bound of the bank trim, as a bank angle (lqr only)"),
+    "wind_aware": Field("bool", True, doc="wind triangle in capture, crab and excess wind "
+                        "(lqr only)"),
+}
+
+NPFG_SCHEMA: Schema = {
+    "period_s": Field("float", 10.0, 1.0, 100.0, doc="NPFG_PERIOD"),
+    "damping": Field("float", 0.7, 0.1, 1.0, doc="NPFG_DAMPING"),
+    "roll_tau_s": Field("float", 0.5, 0.0, 2.0, doc="NPFG_ROLL_TC (period lower bound)"),
+    "airspeed_buffer_m_s": Field("float", 1.5, 0.1, 10.0, doc="bearing feasibility buffer"),
 }
 
 L1_SCHEMA: Schema = {
@@ -81,12 +106,21 @@ def build_law(name: str, tables: dict[str, Any], origin: str, bank: BankLimits) 
             return LqrLaw(
                 d_b_m=p["d_b_m"], r0=p["r0"], q2=p["q2"], q1_max=p["q1_max"],
                 capture_angle_rad=cap, capture_accel_m_s2=acc, feedforward=p["feedforward"],
+                accel_limit_m_s2=GRAVITY_M_S2 * math.tan(bank.limit_rad),
+                integral_gain_1_s3=p["integral_gain"],
+                integral_limit_m_s2=GRAVITY_M_S2 * math.tan(math.radians(
+                    p["integral_limit_deg"])),
+                wind_aware=p["wind_aware"],
             )
         return PaperLqrLaw(d_b_m=p["d_b_m"], r0=p["r0"], capture_angle_rad=cap,
                            capture_accel_m_s2=acc)
     if name == "l1":
         p = validate(tables.get("l1"), L1_SCHEMA, "l1.", origin)
         return L1Law(period_s=p["period_s"], damping=p["damping"], xtrack_i_gain=p["xtrack_i_gain"])
+    if name == "npfg":
+        p = validate(tables.get("npfg"), NPFG_SCHEMA, "npfg.", origin)
+        return NpfgLaw(period_s=p["period_s"], damping=p["damping"], roll_tau_s=p["roll_tau_s"],
+                       airspeed_buffer_m_s=p["airspeed_buffer_m_s"])
     if name == "linear":
         p = validate(tables.get("linear"), LINEAR_SCHEMA, "linear.", origin)
         return LinearLaw(

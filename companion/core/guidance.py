@@ -74,10 +74,30 @@ def guidance_update(
     prev_bank_rad: float,
     dt_s: float,
     limits: BankLimits,
+    wind_n_m_s: float = 0.0,
+    wind_e_m_s: float = 0.0,
+    fillet_radius_m: float = 0.0,
 ) -> GuidanceResult:
     """Track the mission from the vehicle's NED position and ground velocity, run the law and
-    shape the bank command. All inputs are arguments; nothing is read from a clock."""
-    err = track_mission(mission, active_index, north_m, east_m, v_n_m_s, v_e_m_s)
+    shape the bank command. All inputs are arguments; nothing is read from a clock.
+
+    wind_*: the wind estimate (NED, blowing toward, m/s; 0: none), handed to the law in the
+    error. fillet_radius_m: the radius of the turn arcs between legs for laws that fly them
+    (``law.turns == "fillet"``); laws with ``turns == "switch"`` (``l1``) switch legs at their
+    own ``switch_distance_m``. The law's memory (integrators, trims) is reset to 0 when the
+    active leg changes, so a trim learnt on one leg is never carried onto the next.
+    """
+    turns = getattr(law, "turns", "")
+    fillet = fillet_radius_m if turns == "fillet" else 0.0
+    switch = 0.0
+    if turns == "switch":
+        switch = law.switch_distance_m(math.hypot(v_n_m_s, v_e_m_s))  # type: ignore[attr-defined]
+    err = track_mission(mission, active_index, north_m, east_m, v_n_m_s, v_e_m_s, fillet,
+                        switch)
+    if wind_n_m_s != 0.0 or wind_e_m_s != 0.0:
+        err = err._replace(wind_n_m_s=wind_n_m_s, wind_e_m_s=wind_e_m_s)
+    if err.leg_index != active_index:
+        memory = 0.0
     out = law.step(err, memory, dt_s)
     bank = bank_command(out.accel_m_s2, prev_bank_rad, dt_s, limits)
     return GuidanceResult(err, out.accel_m_s2, bank, out.memory, out.q1)

@@ -12,7 +12,20 @@ Laws
                linearisation of L1 (a ~ w^2 y + 2 zeta w y').
 ``l1``         The nonlinear L1 law (Park, Deyst & How 2004) in ArduPilot's form
                (libraries/AP_L1_Control: update_waypoint and update_loiter), with period,
-               damping, the 45 deg capture limit, the cross-track integrator and the loiter law.
+               damping, the 45 deg capture limit, the cross-track integrator, the loiter law
+               and ArduPlane's turn anticipation (the next leg within turn_distance).
+``npfg``       Nonlinear path following guidance (Stastny & Siegwart, "On flying backwards",
+               2018; PX4 src/lib/npfg): a bearing field from the normalised track error, the
+               wind triangle solved for the air-velocity reference, bearing feasibility, the
+               excess-wind mitigation (turn into the wind rather than run away), curvature
+               feed-forward ramped in near the track, the period bounds.
+
+Every law returns the lateral acceleration the *bank* produces, a = g tan(phi) (the air-mass
+relative one); :func:`companion.core.guidance.bank_command` turns it into a bank. ``lqr``
+divides its ground-frame demand by cos(course - heading) (the crab), since a bank gives the
+ground track only a_ground = g tan(phi) cos(course - heading); ``npfg`` works in the air frame
+already; ``l1``, ``linear`` and ``lqr-paper`` use the ground-frame demand as is, as ArduPilot and
+the paper do. Laws that want the wind read it from the error (PathError.wind_*; 0: none).
 
 The linear model behind the LQR (paper eq. 6-11): ys' = V_ys, V_ys' = -u, u the acceleration
 toward the path, so the commanded right-positive acceleration is a = -u (+ feed-forward).
@@ -79,49 +92,110 @@ def paper_q1(ys_m: float, d_b_m: float, q1_max: float) -> float:
     return d_b_m / gap
 
 
+def _wrap(a: float) -> float:
+    """An angle wrapped to (-pi, pi]."""
+    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+
+
 def bounded_feedback(
-    err: PathError, k_y: float, k_v: float, capture_angle_rad: float, capture_accel_m_s2: float
+    err: PathError, k_y: float, k_v: float, capture_angle_rad: float, capture_accel_m_s2: float,
+    approach_m_s: float | None = None, air_turn: tuple[float, float] | None = None,
 ) -> tuple[float, float]:
     """(ys, V_ys) as fed to a PD-type law, bounded for large errors (notes, slip 4).
 
     The law u = k_y ys + k_v V_ys settles on the line V_ys = -c ys, c = k_y / k_v. Feeding it
     ys_eff = sign(ys) Vs(|ys|) / c instead makes it settle on the approach speed
-    Vs = min(c |ys|, V_g sin(capture angle), sqrt(2 a |ys|)): the LQR's own line near the
-    path, a capture course of at most 45 deg (as L1's capture limit) far from it, and between
+    Vs = min(c |ys|, V_cap, sqrt(2 a |ys|)): the LQR's own line near the path, a capture
+    speed V_cap far from it (V_g sin(capture angle) by default, a 45 deg course as L1's
+    capture limit; ``approach_m_s`` when the caller gives one, e.g. wind-aware), and between
     them the braking curve along which the approach can be taken off with a constant lateral
     acceleration a = capture_accel, well inside the bank limit, so the join does not saturate
     into an overshoot. ys_eff = ys wherever |ys| <= 2 a / c^2.
 
     When the course error exceeds 90 deg the linear model's V_ys = V_g sin(e) falls back
-    toward 0 and would let the law circle; V_ys is then held at +/-V_g so the turn always heads
-    for the capture course.
+    toward 0 and would let the law circle; V_ys is then held so that the demand is -/+k_v V_g
+    (a full turn) heading the short way round to the capture course (path course -/+ the
+    capture angle, toward the path): flying the wrong way 300 m outside an orbit it turns
+    toward the orbit, not away.
+    With ``air_turn`` = (heading - path course, capture angle in the air) the short way is
+    judged on the nose, not the ground course: in a strong wind the ground course lags the
+    nose and the air capture angle is steeper than the ground one.
     """
     vg = err.ground_speed_m_s
     ys = err.ys_m
+    vs = vg * math.sin(capture_angle_rad) if approach_m_s is None else approach_m_s
     if k_y > 0.0 and k_v > 0.0:
         c = k_y / k_v
         mag = ys if ys >= 0.0 else -ys
-        vs = vg * math.sin(capture_angle_rad)
         brake = math.sqrt(2.0 * capture_accel_m_s2 * mag)
         if brake < vs:
             vs = brake
         if vs < c * mag:
             ys = vs / c if ys >= 0.0 else -vs / c
     e = err.course_error_rad
-    if e > _HALF_PI:
-        return ys, vg
-    if e < -_HALF_PI:
-        return ys, -vg
-    return ys, err.v_ys_m_s
+    if -_HALF_PI <= e <= _HALF_PI:
+        return ys, err.v_ys_m_s
+    if air_turn is not None:
+        e, gamma = air_turn
+    else:
+        gamma = math.asin(min(vs / vg, 1.0)) if vg > 0.0 else capture_angle_rad
+    target = -gamma if err.ys_m >= 0.0 else gamma
+    turn_right = _wrap(target - e) > 0.0
+    # the full turn demand k_v V_g whatever ys_eff holds: V_ys offset by c |ys_eff|
+    hold = vg + (k_y / k_v * abs(ys) if k_v > 0.0 else 0.0)
+    return ys, (-hold if turn_right else hold)
 
 
-def curvature_feedforward(err: PathError) -> float:
+def curvature_feedforward(err: PathError, frame: bool = False) -> float:
     """a_ff = kappa V_g^2 cos(e), the centripetal acceleration the path needs (0 when flying
-    away from the path direction); + right."""
+    away from the path direction); + right. frame: use the curvature of the concentric
+    circle through the vehicle, kappa / (1 - kappa ys) (NPFG's path-frame curvature), held
+    within [0.5, 2] times kappa: with it the linear model ys'' = -u holds off an orbit too."""
     if err.curvature_1_m == 0.0:
         return 0.0
     c = math.cos(err.course_error_rad)
-    return err.curvature_1_m * err.ground_speed_m_s**2 * c if c > 0.0 else 0.0
+    if c <= 0.0:
+        return 0.0
+    k = err.curvature_1_m
+    if frame:
+        f = 1.0 - k * err.ys_m
+        k /= 2.0 if f > 2.0 else (0.5 if f < 0.5 else f)
+    return k * err.ground_speed_m_s**2 * c
+
+
+class AirData(NamedTuple):
+    """The wind triangle at the vehicle: air velocity (NED m/s, ground minus wind), airspeed,
+    wind speed, crab = course - heading (rad), and the wind component toward the path (m/s,
+    along the normal from the vehicle to the path; negative when it blows away from it)."""
+
+    air_n_m_s: float
+    air_e_m_s: float
+    airspeed_m_s: float
+    wind_m_s: float
+    crab_rad: float
+    wind_toward_m_s: float
+
+
+def air_data(err: PathError) -> AirData:
+    course = err.path_course_rad + err.course_error_rad
+    vg = err.ground_speed_m_s
+    wn, we = err.wind_n_m_s, err.wind_e_m_s
+    an, ae = vg * math.cos(course) - wn, vg * math.sin(course) - we
+    va = math.hypot(an, ae)
+    crab = _wrap(course - math.atan2(ae, an)) if va > 1e-6 and vg > 1e-6 else 0.0
+    # the right normal of the path is (-sin chi_p, cos chi_p); toward the path is -sign(ys) n
+    w_right = -wn * math.sin(err.path_course_rad) + we * math.cos(err.path_course_rad)
+    return AirData(an, ae, va, math.hypot(wn, we), crab, -w_right if err.ys_m >= 0 else w_right)
+
+
+def into_wind_accel(air: AirData, wind_n_m_s: float, wind_e_m_s: float,
+                    gain_1_s: float = 0.5) -> float:
+    """Lateral acceleration (+ right) turning the nose into the wind: a = k V_a (psi_w - psi),
+    the heading error wrapped, k in 1/s. Pointing into the wind makes the downwind drift the
+    smallest it can be, W - V_a."""
+    psi = math.atan2(air.air_e_m_s, air.air_n_m_s)
+    psi_w = math.atan2(-wind_e_m_s, -wind_n_m_s)
+    return gain_1_s * air.airspeed_m_s * _wrap(psi_w - psi)
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,7 +204,30 @@ class LqrLaw:
     weight R0; q2: V_ys weight; q1_max: saturation of q1; capture_angle_rad: intercept bound;
     capture_accel_m_s2: lateral acceleration budgeted for joining the path from the capture
     course (by default half of what the bank limit allows, set by the config loader);
-    feedforward: curvature feed-forward on orbits."""
+    accel_limit_m_s2: what the bank limit allows, g tan(phi_max); feedforward: curvature
+    feed-forward on orbits and turn arcs; integral_gain_1_s3 and integral_limit_m_s2: the
+    bounded bank trim (memory, m/s^2 of lateral acceleration, + right), built only within
+    half the band of the path while |V_ys| < 0.15 m/s (a standing error, not a capture), and
+    reset by
+    :func:`companion.core.guidance.guidance_update` on every leg change; wind_aware: use the
+    wind estimate in the error for the capture speed, the crab and excess wind.
+
+    Beyond the paper (all off in ``lqr-paper``):
+    - capture speed from the wind triangle: V_cap = V_a sin(capture) + min(w_toward, 0),
+      never below min(V_a sin(capture), 0.9 (V_a + w_toward)), so a cross wind blowing away
+      from the path cannot stall the approach (the capture heading steepens toward 90 deg in
+      the air), and one blowing toward it does not hurry the join into an overshoot;
+    - the braking budget shrinks to what the bank limit leaves beside the feed-forward, so a
+      small orbit is joined from inside without saturating into an overshoot;
+    - crab-aware bank: the demand is scaled by the larger of 1 / cos(course - heading) (the
+      crab; a = g tan(phi) cos(course - heading) on the path) and cos(course - path course)
+      / cos(heading - path course), the wind's change of the V_ys gain off the path (each
+      cosine floored at 0.3); both are 1 in still air;
+    - far from the path the approach speed may rise to that of far_capture_angle_rad (70
+      deg), but never beyond 0.9 (V_a + w_toward); the braking curve brings it back to the
+      45-deg one before the join;
+    - excess wind (wind >= airspeed): the nose is held into the wind, drifting W - V_a.
+    """
 
     d_b_m: float = 10.0
     r0: float = 10.0
@@ -138,17 +235,84 @@ class LqrLaw:
     q1_max: float = 2.0
     capture_angle_rad: float = math.radians(45.0)
     capture_accel_m_s2: float = 3.4
+    accel_limit_m_s2: float = 6.87
     feedforward: bool = True
+    integral_gain_1_s3: float = 0.05
+    integral_limit_m_s2: float = 0.86
+    wind_aware: bool = True
+    far_capture_angle_rad: float = math.radians(70.0)
     name: str = "lqr"
+    turns: str = "fillet"
 
     def step(self, err: PathError, memory: float, dt_s: float) -> LawOutput:
         q1 = adaptive_q1(err.ys_m, self.d_b_m, self.q1_max)
+        air = air_data(err) if self.wind_aware else None
+        if air is not None and air.wind_m_s >= air.airspeed_m_s > 0.0:
+            return LawOutput(into_wind_accel(air, err.wind_n_m_s, err.wind_e_m_s), 0.0, q1)
         k_y, k_v = lqr_gains(q1, self.q2, self.r0)
-        ys, v_ys = bounded_feedback(err, k_y, k_v, self.capture_angle_rad, self.capture_accel_m_s2)
-        a = -(k_y * ys + k_v * v_ys)
-        if self.feedforward:
-            a += curvature_feedforward(err)
-        return LawOutput(a, 0.0, q1)
+        ff = curvature_feedforward(err, frame=True) if self.feedforward else 0.0
+        brake, approach, air_turn = self._capture(err, air, ff)
+        ys, v_ys = bounded_feedback(err, k_y, k_v, self.capture_angle_rad, brake, approach,
+                                    air_turn)
+        a = -(k_y * ys + k_v * v_ys) + ff + memory
+        trim = memory
+        if (self.integral_gain_1_s3 > 0.0 and abs(err.ys_m) < 0.5 * self.d_b_m
+                and abs(err.v_ys_m_s) < _TRIM_VYS_M_S):
+            lim = self.integral_limit_m_s2
+            trim = min(max(memory - self.integral_gain_1_s3 * err.ys_m * dt_s, -lim), lim)
+        if air is not None and air_turn is not None:
+            # V_ys' = g tan(phi) cos(heading - path course); in still air cos(course - path
+            # course), the plant the law was tuned on. Undo the wind's change of that gain:
+            # on the path the ratio is 1 / cos(course - heading), the crab (a = g tan(phi)
+            # cos(course - heading)); in still air it is 1. Off the path the larger of that
+            # and 1 / cos(crab): never less drive than the crab alone asks for
+            c_air = math.cos(air_turn[0])
+            c_gnd = math.cos(err.course_error_rad)
+            ratio = (c_gnd if c_gnd > 0.3 else 0.3) / (c_air if c_air > 0.3 else 0.3)
+            c_crab = math.cos(air.crab_rad)
+            crab = 1.0 / (c_crab if c_crab > 0.3 else 0.3)
+            a *= ratio if ratio > crab else crab
+        return LawOutput(a, trim, q1)
+
+    def _capture(self, err: PathError, air: AirData | None,
+                 ff: float) -> tuple[float, float | None, tuple[float, float] | None]:
+        """(braking acceleration, approach speed cap, (heading - path course, air capture
+        angle)) for :func:`bounded_feedback`."""
+        brake = self.capture_accel_m_s2
+        spare = _BRAKE_SHARE * self.accel_limit_m_s2 - abs(ff)
+        if spare < brake:  # what the bank limit leaves beside the feed-forward
+            brake = max(spare, 0.25 * self.capture_accel_m_s2)
+        if air is None:
+            return brake, None, None
+        va, w_to = air.airspeed_m_s, air.wind_toward_m_s
+        base = va * math.sin(self.capture_angle_rad)
+        floor = 0.9 * (va + w_to)
+        approach = max(base + min(w_to, 0.0), min(base, floor))
+        sin_air = (approach - w_to) / va if va > 0.0 else 1.0
+        gamma_air = math.asin(min(max(sin_air, 0.0), 1.0))
+        heading = math.atan2(air.air_e_m_s, air.air_n_m_s)
+        # on the capture heading a bank moves V_ys only by g tan(phi) cos(gamma_air): brake
+        # no harder than that allows
+        brake = max(min(brake, 0.7 * self.accel_limit_m_s2 * math.cos(gamma_air)),
+                    0.25 * self.capture_accel_m_s2)
+        # far from the path a steeper course closes faster: a second braking curve, at what
+        # a bank does on that steeper heading, takes the speed back to the 45-deg one by the
+        # distance where the first curve begins
+        far = min(va * math.sin(self.far_capture_angle_rad) + min(w_to, 0.0),
+                  max(floor, approach))
+        if far > approach:
+            sin_far = min(max((far - w_to) / va, 0.0), 1.0) if va > 0.0 else 1.0
+            brake_far = max(0.7 * self.accel_limit_m_s2 * math.sqrt(1.0 - sin_far * sin_far),
+                            0.25 * self.capture_accel_m_s2)
+            beyond = abs(err.ys_m) - approach * approach / (2.0 * brake)
+            if beyond > 0.0:
+                approach = min(far, math.sqrt(approach * approach
+                                              + 2.0 * brake_far * beyond))
+        return brake, approach, (_wrap(heading - err.path_course_rad), gamma_air)
+
+
+_BRAKE_SHARE = 0.65  # of g tan(bank limit): braking plus feed-forward stay within it
+_TRIM_VYS_M_S = 0.15  # the trim learns only in quasi-steady flight, not while converging
 
 
 @dataclass(frozen=True, slots=True)
@@ -165,6 +329,7 @@ class PaperLqrLaw:
     capture_angle_rad: float = math.radians(45.0)
     capture_accel_m_s2: float = 3.4
     name: str = "lqr-paper"
+    turns: str = "fillet"
 
     def step(self, err: PathError, memory: float, dt_s: float) -> LawOutput:
         q1 = paper_q1(err.ys_m, self.d_b_m, self.q1_max)
@@ -183,6 +348,7 @@ class LinearLaw:
     capture_angle_rad: float = math.radians(45.0)
     capture_accel_m_s2: float = 3.4
     name: str = "linear"
+    turns: str = "fillet"
 
     def step(self, err: PathError, memory: float, dt_s: float) -> LawOutput:
         k_v = 2.0 * self.damping * math.sqrt(self.k_y)
@@ -208,7 +374,17 @@ class L1Law:
     period_s: float = 17.0
     damping: float = 0.75
     xtrack_i_gain: float = 0.02
+    wp_radius_m: float = 90.0
     name: str = "l1"
+    turns: str = "switch"
+
+    def switch_distance_m(self, ground_speed_m_s: float) -> float:
+        """ArduPlane's turn anticipation for a 90 deg (or larger) turn:
+        AP_L1_Control::turn_distance(wp_radius) = min(WP_RADIUS, L1 distance), the L1
+        distance zeta T V_g / pi; verify_nav_wp scales it by the turn angle below 90 deg
+        (done in :func:`companion.core.path.track_mission`). WP_RADIUS defaults to 90 m."""
+        l1 = self.damping * self.period_s * max(ground_speed_m_s, 0.1) / math.pi
+        return min(self.wp_radius_m, l1)
 
     def step(self, err: PathError, memory: float, dt_s: float) -> LawOutput:
         vg = max(err.ground_speed_m_s, 0.1)
@@ -262,5 +438,126 @@ class L1Law:
         return acc_circ
 
 
-LAW_NAMES = ("lqr", "lqr-paper", "linear", "l1")
+_NPFG_MIN_RADIUS_M = 0.5
+
+
+class NpfgGeometry(NamedTuple):
+    """The bearing field at the vehicle: unit bearing (NED), look-ahead angle (rad), track
+    proximity sin^2(look-ahead) in [0, 1], the track-error bound (m)."""
+
+    bearing_n: float
+    bearing_e: float
+    look_ahead_rad: float
+    proximity: float
+    bound_m: float
+
+
+def npfg_bearing(ys_m: float, path_course_rad: float, ground_speed_m_s: float,
+                 time_const_s: float) -> NpfgGeometry:
+    """Stastny & Siegwart's bearing field: the track-error bound e_b = V_g T (T = period x
+    damping; for V_g < 1 m/s the bound 0.5 T (V_g^2 + 1), to stay away from 0), the
+    normalised error e_n = min(|ys| / e_b, 1), the look-ahead angle (pi/2)(e_n - 1)^2 from
+    the direction straight to the path toward the path tangent."""
+    vg = ground_speed_m_s
+    bound = vg * time_const_s if vg > 1.0 else 0.5 * time_const_s * (vg * vg + 1.0)
+    en = min(abs(ys_m) / bound, 1.0)
+    lam = _HALF_PI * (en - 1.0) ** 2
+    tn, te = math.cos(path_course_rad), math.sin(path_course_rad)
+    s = 1.0 if ys_m >= 0.0 else -1.0  # to the path: -sign(ys) times the right normal (-te, tn)
+    cl, sl = math.cos(lam), math.sin(lam)
+    bn = cl * (s * te) + sl * tn
+    be = cl * (-s * tn) + sl * te
+    return NpfgGeometry(bn, be, lam, sl * sl, bound)
+
+
+def bearing_feasibility(wind_cross_m_s: float, wind_dot_m_s: float, airspeed_m_s: float,
+                        wind_m_s: float, buffer_m_s: float) -> float:
+    """How feasible a bearing is, 0..1: sin^2((pi/2) clip((V_a - w_x) / buffer, 0, 1)) with
+    w_x the wind across the bearing, or the whole wind speed when it has a component against
+    the bearing (the paper's continuous feasibility function)."""
+    wx = wind_m_s if wind_dot_m_s < 0.0 else abs(wind_cross_m_s)
+    x = min(max((airspeed_m_s - wx) / buffer_m_s, 0.0), 1.0)
+    s = math.sin(_HALF_PI * x)
+    return s * s
+
+
+def npfg_air_reference(bn: float, be: float, wn: float, we: float, airspeed_m_s: float,
+                       wind_m_s: float) -> tuple[float, float]:
+    """The air-velocity reference (NED m/s) that makes the ground velocity lie along the
+    bearing: the wind triangle with the airspeed's along-bearing part sqrt(V_a^2 - w_x^2)
+    and its cross part cancelling the wind's. Where no airspeed can hold the bearing (wind
+    across it at or above V_a, or wind >= V_a with a component against it), the mitigation:
+    the direction of sqrt(W^2 - V_a^2) b - w, which points into the wind, leaning toward the
+    bearing, so the vehicle drifts back as slowly as it can instead of running away."""
+    w_cross = wn * be - we * bn  # cross2D(wind, bearing), + when the wind pushes left
+    w_dot = wn * bn + we * be
+    if abs(w_cross) < airspeed_m_s and (w_dot > 0.0 or wind_m_s < airspeed_m_s):
+        along = math.sqrt(max(airspeed_m_s * airspeed_m_s - w_cross * w_cross, 0.0))
+        # along the bearing plus w_cross along its right normal (-be, bn)
+        return along * bn - w_cross * be, w_cross * bn + along * be
+    k = math.sqrt(max(wind_m_s * wind_m_s - airspeed_m_s * airspeed_m_s, 0.0))
+    rn, re = k * bn - wn, k * be - we
+    norm = math.hypot(rn, re)
+    if norm < 1e-9:
+        return -wn, -we
+    return rn / norm * airspeed_m_s, re / norm * airspeed_m_s
+
+
+@dataclass(frozen=True, slots=True)
+class NpfgLaw:
+    """Nonlinear path following guidance with excess-wind handling, written from Stastny &
+    Siegwart (2018) and PX4's documentation of src/lib/npfg. period_s, damping: NPFG_PERIOD
+    (10 s) and NPFG_DAMPING (0.7); roll_tau_s: NPFG_ROLL_TC (0.5 s) for the period's lower
+    bound pi tau / zeta (x NPFG_PERIOD_SF 1.5); airspeed_buffer_m_s: the feasibility buffer.
+
+    a = k_p (v_a x v_ref) / |v_ref| (+-k_p V_a beyond 90 deg of heading error),
+    k_p = 4 pi zeta / T, plus feasibility x proximity x the curvature feed-forward
+    V_a (1 + w_t / sqrt(V_a^2 - w_n^2)) kappa' max(V_g . t, 0), kappa' the curvature at the
+    vehicle's distance from an orbit's centre. The result is an air-relative acceleration
+    (bank = atan(a / g)). Left out: airspeed increments (min ground speed, track keeping):
+    the companion commands bank only. Turns: the mission's fillet arcs.
+    """
+
+    period_s: float = 10.0
+    damping: float = 0.7
+    roll_tau_s: float = 0.5
+    period_safety: float = 1.5
+    airspeed_buffer_m_s: float = 1.5
+    name: str = "npfg"
+    turns: str = "fillet"
+
+    def step(self, err: PathError, memory: float, dt_s: float) -> LawOutput:
+        air = air_data(err)
+        va = max(air.airspeed_m_s, 0.1)
+        wn, we, w = err.wind_n_m_s, err.wind_e_m_s, air.wind_m_s
+        period = max(self.period_s, self.period_safety * math.pi * self.roll_tau_s / self.damping)
+        k_p = 4.0 * math.pi * self.damping / period
+        g = npfg_bearing(err.ys_m, err.path_course_rad, err.ground_speed_m_s,
+                         period * self.damping)
+        tn, te = math.cos(err.path_course_rad), math.sin(err.path_course_rad)
+        feas_track = bearing_feasibility(wn * te - we * tn, wn * tn + we * te, va, w,
+                                         self.airspeed_buffer_m_s)
+        feas = bearing_feasibility(wn * g.bearing_e - we * g.bearing_n,
+                                   wn * g.bearing_n + we * g.bearing_e, va, w,
+                                   self.airspeed_buffer_m_s)
+        rn, re = npfg_air_reference(g.bearing_n, g.bearing_e, wn, we, va, w)
+        dot = air.air_n_m_s * rn + air.air_e_m_s * re
+        cross = air.air_n_m_s * re - air.air_e_m_s * rn
+        if dot < 0.0:
+            a = k_p * (va if cross >= 0.0 else -va)
+        else:
+            a = k_p * cross / max(math.hypot(rn, re), 1e-6)
+        kappa = err.curvature_1_m
+        if kappa != 0.0:
+            kappa_here = kappa / max(1.0 - kappa * err.ys_m, abs(kappa) * _NPFG_MIN_RADIUS_M)
+            course = err.path_course_rad + err.course_error_rad
+            v_t = err.ground_speed_m_s * math.cos(course - err.path_course_rad)
+            w_cross = wn * te - we * tn
+            w_dot = wn * tn + we * te
+            ratio = 1.0 + w_dot / max(math.sqrt(max(va * va - w_cross * w_cross, 0.0)), 1e-6)
+            a += feas * feas_track * g.proximity * va * ratio * kappa_here * max(v_t, 0.0)
+        return LawOutput(a, 0.0, math.nan)
+
+
+LAW_NAMES = ("lqr", "lqr-paper", "linear", "l1", "npfg")
 

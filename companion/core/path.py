@@ -70,8 +70,11 @@ class PathError(NamedTuple):
     curvature_1_m   signed path curvature, + turning right (1/m); 0 on legs
     ground_speed_m_s vehicle ground speed (m/s)
     along_track_m   legs: distance along the leg from its start (m); orbits: 0
-    start_dist_m    legs: distance from the leg start (m); orbits: distance to the centre
+    start_dist_m    legs: distance from the leg start (m); orbits (and turn arcs): distance to
+                    the centre
     leg_index       index of the active segment in its mission
+    wind_n_m_s, wind_e_m_s  the wind estimate (blowing toward, NED m/s) the laws may use: the
+                    air velocity is the ground velocity minus it (0: still air assumed)
     """
 
     ys_m: float
@@ -83,6 +86,8 @@ class PathError(NamedTuple):
     along_track_m: float
     start_dist_m: float
     leg_index: int
+    wind_n_m_s: float = 0.0
+    wind_e_m_s: float = 0.0
 
 
 def line_error(
@@ -192,6 +197,97 @@ def leg_complete(leg: Line, north_m: float, east_m: float) -> bool:
     return (north_m - leg.n2_m) * dn + (east_m - leg.e2_m) * de >= 0.0
 
 
+class Corner(NamedTuple):
+    """The turn from one leg onto the next at their shared waypoint.
+
+    angle_rad: signed turn, + right (clockwise), in (-pi, pi); tangent_m: distance from the
+    waypoint to where the fillet arc meets each leg; radius_m: the arc's radius (the one asked
+    for, or smaller where a leg is too short to hold the tangent points: then
+    tangent_m = half the shorter leg); centre_n_m, centre_e_m: the arc's centre; bis_n, bis_e:
+    the bisector direction (t_a + t_b, not normalised) whose plane through the waypoint ends
+    the first leg.
+    """
+
+    angle_rad: float
+    tangent_m: float
+    radius_m: float
+    centre_n_m: float
+    centre_e_m: float
+    bis_n: float
+    bis_e: float
+
+
+_MIN_TURN_RAD = math.radians(1.0)
+_MAX_TURN_RAD = math.radians(175.0)
+
+
+def corner(a: Line, b: Line, fillet_radius_m: float) -> Corner | None:
+    """The corner from leg ``a`` onto leg ``b`` (None when they do not share the waypoint,
+    either is shorter than a metre, or the turn is under 1 deg). The fillet is the circle of
+    ``fillet_radius_m`` tangent to both legs (Dubins' arc between two straight segments); its
+    tangent distance is R tan(|angle|/2), capped at half of either leg so that the arcs of
+    consecutive corners never overlap. Turns beyond 175 deg are filleted as 175 deg."""
+    la, lb = a.length_m, b.length_m
+    if la < 1.0 or lb < 1.0 or math.hypot(a.n2_m - b.n1_m, a.e2_m - b.e1_m) > 1e-3:
+        return None
+    tan_, tae = (a.n2_m - a.n1_m) / la, (a.e2_m - a.e1_m) / la
+    tbn, tbe = (b.n2_m - b.n1_m) / lb, (b.e2_m - b.e1_m) / lb
+    ang = math.atan2(tan_ * tbe - tae * tbn, tan_ * tbn + tae * tbe)
+    mag = abs(ang)
+    if mag < _MIN_TURN_RAD:
+        return None
+    half_tan = math.tan(0.5 * min(mag, _MAX_TURN_RAD))
+    d = min(fillet_radius_m * half_tan, 0.5 * la, 0.5 * lb)
+    r = d / half_tan
+    side = 1.0 if ang > 0.0 else -1.0  # centre to the right of leg a for a right turn
+    t1n, t1e = a.n2_m - d * tan_, a.e2_m - d * tae
+    return Corner(ang, d, r, t1n - side * r * tae, t1e + side * r * tan_, tan_ + tbn, tae + tbe)
+
+
+def _past_corner(c: Corner, leg: Line, north_m: float, east_m: float) -> bool:
+    return (north_m - leg.n2_m) * c.bis_n + (east_m - leg.e2_m) * c.bis_e >= 0.0
+
+
+def _arc_error(c: Corner, north_m: float, east_m: float, v_n_m_s: float, v_e_m_s: float,
+               leg_index: int) -> PathError:
+    arc = Orbit(c.centre_n_m, c.centre_e_m, c.radius_m, clockwise=c.angle_rad > 0.0)
+    return orbit_error(arc, north_m, east_m, v_n_m_s, v_e_m_s, leg_index)
+
+
+def _corner_at(segs: tuple[Segment, ...], i: int, fillet_radius_m: float) -> Corner | None:
+    """The corner at the end of segment i, if it and segment i+1 are legs."""
+    if i + 1 >= len(segs):
+        return None
+    a, b = segs[i], segs[i + 1]
+    if type(a) is not Line or type(b) is not Line:
+        return None
+    return corner(a, b, fillet_radius_m)
+
+
+def _leg_done(segs: tuple[Segment, ...], i: int, north_m: float, east_m: float,
+              fillet_radius_m: float, switch_distance_m: float) -> bool:
+    leg = segs[i]
+    assert type(leg) is Line
+    if fillet_radius_m > 0.0:
+        c = _corner_at(segs, i, fillet_radius_m)
+        if c is not None:
+            return _past_corner(c, leg, north_m, east_m) or (
+                leg.acceptance_radius_m > 0.0
+                and math.hypot(north_m - leg.n2_m, east_m - leg.e2_m) <= leg.acceptance_radius_m)
+    if switch_distance_m > 0.0:
+        c = _corner_at(segs, i, 0.0)
+        if c is not None:
+            # ArduPlane verify_nav_wp: within AP_L1_Control::turn_distance(wp_radius, angle),
+            # the 90-deg distance scaled by the turn angle up to 90 deg
+            dist = switch_distance_m * min(abs(c.angle_rad), _HALF_PI_PATH) / _HALF_PI_PATH
+            if math.hypot(north_m - leg.n2_m, east_m - leg.e2_m) <= dist:
+                return True
+    return leg_complete(leg, north_m, east_m)
+
+
+_HALF_PI_PATH = 0.5 * math.pi
+
+
 def track_mission(
     mission: Mission,
     active_index: int,
@@ -199,22 +295,117 @@ def track_mission(
     east_m: float,
     v_n_m_s: float,
     v_e_m_s: float,
+    fillet_radius_m: float = 0.0,
+    switch_distance_m: float = 0.0,
 ) -> PathError:
     """Advance through completed legs from ``active_index`` and return the error against the
-    active segment; the new active index is ``PathError.leg_index``."""
+    active segment; the new active index is ``PathError.leg_index``.
+
+    Turn anticipation (0: none, legs switch at the plane through their end):
+    fillet_radius_m > 0   the path turns from leg to leg along the fillet arc of
+                          :func:`corner`; the error is measured against the arc between its
+                          tangent points (an orbit-like error, with the arc's curvature), and
+                          the leg switches at the corner's bisector.
+    switch_distance_m > 0 ArduPilot's: the next leg becomes active within the turn distance
+                          (the 90-deg value, scaled by the turn angle below 90 deg) of the
+                          waypoint; the error is against the legs themselves.
+    """
     segs = mission.segments
     last = len(segs) - 1
     i = active_index if 0 <= active_index <= last else (0 if active_index < 0 else last)
     seg = segs[i]
-    while i < last and type(seg) is Line and leg_complete(seg, north_m, east_m):
+    while i < last and type(seg) is Line and _leg_done(
+            segs, i, north_m, east_m, fillet_radius_m, switch_distance_m):
         i += 1
         seg = segs[i]
-    if isinstance(seg, Line):
-        return line_error(seg, north_m, east_m, v_n_m_s, v_e_m_s, i)
-    return orbit_error(seg, north_m, east_m, v_n_m_s, v_e_m_s, i)
+    if not isinstance(seg, Line):
+        return orbit_error(seg, north_m, east_m, v_n_m_s, v_e_m_s, i)
+    err = line_error(seg, north_m, east_m, v_n_m_s, v_e_m_s, i)
+    if fillet_radius_m > 0.0:
+        lead = err.ground_speed_m_s * TURN_LEAD_S
+        along = err.along_track_m
+        end = _corner_at(segs, i, fillet_radius_m)
+        if end is not None and along >= seg.length_m - end.tangent_m - lead:
+            if along >= seg.length_m - end.tangent_m:
+                return _arc_error(end, north_m, east_m, v_n_m_s, v_e_m_s, i)
+            return err._replace(curvature_1_m=_arc_curvature(end))
+        begin = _corner_at(segs, i - 1, fillet_radius_m) if i > 0 else None
+        if begin is not None and along <= begin.tangent_m:
+            arc = _arc_error(begin, north_m, east_m, v_n_m_s, v_e_m_s, i)
+            return arc._replace(curvature_1_m=0.0) if along > begin.tangent_m - lead else arc
+    return err
+
+
+TURN_LEAD_S = 0.6
+"""How far ahead (in seconds of ground speed) the arc's curvature is reported on entry and
+dropped on exit, so that a law's curvature feed-forward has its bank in place at the tangent
+point: about the roll lag (0.3 s) plus half the time the bank slew (60 deg/s) needs for a
+30 deg turn bank."""
+
+
+def _arc_curvature(c: Corner) -> float:
+    return (1.0 if c.angle_rad > 0.0 else -1.0) / c.radius_m
+
+
+def fillet_radius_m(airspeed_m_s: float, wind_m_s: float, bank_limit_rad: float,
+                    margin: float = 0.8) -> float:
+    """The turn radius a mission's fillets use: (V_a + W)^2 / (margin g tan(phi_max)), the
+    tightest circle flyable downwind (ground speed V_a + W, no crab there) with ``margin`` of
+    the bank limit's acceleration, leaving the rest to the feedback."""
+    v = airspeed_m_s + max(wind_m_s, 0.0)
+    return v * v / (margin * GRAVITY_M_S2 * math.tan(bank_limit_rad))
 
 
 def min_turn_radius_m(speed_m_s: float, bank_limit_rad: float) -> float:
     """R_min = V^2 / (g tan(phi_max)), the tightest circle flyable at the bank limit."""
     return speed_m_s * speed_m_s / (GRAVITY_M_S2 * math.tan(bank_limit_rad))
 
+
+
+class Infeasible(NamedTuple):
+    """A part of the mission the vehicle cannot fly as drawn: segment index (-1: all of it)
+    and the reason, with the numbers (one line, for an operator)."""
+
+    segment: int
+    reason: str
+
+
+def orbit_bank_need_rad(radius_m: float, airspeed_m_s: float, wind_m_s: float) -> float:
+    """The largest bank an orbit needs: at its downwind point the ground speed is V_a + W and
+    the crab is zero, so tan(phi) = (V_a + W)^2 / (g R) (from a_ground = g tan(phi) cos(crab)
+    with the ground track's curvature 1/R)."""
+    v = airspeed_m_s + wind_m_s
+    return math.atan(v * v / (GRAVITY_M_S2 * radius_m))
+
+
+def mission_feasibility(mission: Mission, airspeed_m_s: float, wind_m_s: float,
+                        bank_limit_rad: float, fillet_m: float = 0.0) -> tuple[Infeasible, ...]:
+    """What cannot be flown at this airspeed in this (steady) wind within the bank limit:
+    wind at or above the airspeed (no ground track can be held against it), orbits whose
+    downwind side needs more than the bank limit (:func:`orbit_bank_need_rad`), and turns
+    whose fillet had to shrink below ``fillet_m`` because a leg is too short, when the
+    smaller arc needs more than the limit. Pure; the caller announces the result."""
+    out: list[Infeasible] = []
+    lim = math.degrees(bank_limit_rad)
+    if wind_m_s >= airspeed_m_s:
+        out.append(Infeasible(-1, f"wind {wind_m_s:.1f} m/s is not below the airspeed "
+                                  f"{airspeed_m_s:.1f} m/s: no track can be held upwind"))
+    segs = mission.segments
+    for i, seg in enumerate(segs):
+        if isinstance(seg, Orbit):
+            need = math.degrees(orbit_bank_need_rad(seg.radius_m, airspeed_m_s, wind_m_s))
+            if need > lim:
+                out.append(Infeasible(i, f"orbit R {seg.radius_m:.0f} m needs {need:.0f} deg "
+                                         f"of bank downwind (limit {lim:.0f} deg) at "
+                                         f"{airspeed_m_s:.1f} m/s in {wind_m_s:.1f} m/s wind"))
+        elif fillet_m > 0.0:
+            c = _corner_at(segs, i, fillet_m)
+            if c is not None and c.radius_m < fillet_m - 1e-6:
+                need = math.degrees(orbit_bank_need_rad(c.radius_m, airspeed_m_s, wind_m_s))
+                if need > lim:
+                    out.append(Infeasible(i, f"turn of {math.degrees(c.angle_rad):+.0f} deg "
+                                             f"after leg {i}: legs too short for a "
+                                             f"{fillet_m:.0f} m arc; the {c.radius_m:.0f} m "
+                                             f"arc needs {need:.0f} deg of bank (limit "
+                                             f"{lim:.0f} deg)"))
+    return tuple(out)

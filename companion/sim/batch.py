@@ -81,6 +81,7 @@ class Plant:
     gust_a: np.ndarray
     gust_b: np.ndarray
     gust_on: np.ndarray
+    bank_bias: np.ndarray
 
     @classmethod
     def of(cls, scs: Sequence[Scenario], dt: float) -> Plant:
@@ -97,7 +98,8 @@ class Plant:
             np.array([a.trim_airspeed_m_s for a in af]), np.array([a.speed_tau_s for a in af]),
             np.array([a.min_airspeed_m_s for a in af]),
             _col(scs, lambda s: s.wind.north_m_s), _col(scs, lambda s: s.wind.east_m_s),
-            g_a, g_sig * np.sqrt(1.0 - g_a * g_a), g_sig > 0.0)
+            g_a, g_sig * np.sqrt(1.0 - g_a * g_a), g_sig > 0.0,
+            np.array([a.bank_bias_rad for a in af], float))
 
 
 def ground_velocity(s: BState, p: Plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -112,6 +114,7 @@ def plant_step(s: BState, bank_c, pitch_c, thr, p: Plant, gust_white) -> BState:
     dt = p.dt_s
     mn, mx = np.minimum, np.maximum  # (np.clip's wrapper costs more than the two ufuncs)
     bank_c = mn(mx(np.where(np.isfinite(bank_c), bank_c, 0.0), -p.roll_lim), p.roll_lim)
+    bank_c = bank_c + p.bank_bias
     pitch_c = mn(mx(np.where(np.isfinite(pitch_c), pitch_c, 0.0), -p.pitch_lim), p.pitch_lim)
     thr = mn(mx(np.where(np.isfinite(thr), thr, p.thr_trim), 0.0), 1.0)
     bank0, pitch0, v0 = s.bank_rad, s.pitch_rad, s.airspeed_m_s
@@ -289,12 +292,13 @@ class _Loop:
         s, p = self.s, self.p
         meas = self.dist.seen(k, self.meas) if self.dist is not None else self.meas
         self.meas = meas
-        self.bank_cmd = self.guide.update(meas, self.bank_cmd, guid_dt)
+        bias = self.dist.airspeed_bias if self.dist is not None else 0.0
+        self.bank_cmd = self.guide.update(meas, self.bank_cmd, guid_dt, s.heading_rad,
+                                          s.airspeed_m_s + bias)
         vn, ve, vd = ground_velocity(s, p)
         true_ys = self.guide.true_ys(s.north_m, s.east_m, vn, ve)
         pitch_c, thr = self.controls[1], self.controls[2]
         if hold_now:
-            bias = self.dist.airspeed_bias if self.dist is not None else 0.0
             pitch_c, thr = hold_batch(-s.down_m, -vd, s.airspeed_m_s + bias, self.target_alt,
                                       p.v_trim, s.bank_rad, self.hold_p)
         self.controls = (self.bank_cmd, pitch_c, thr)

@@ -6,8 +6,9 @@ track) follows from heading, airspeed and wind; it is not a state.
 
 Model
 - Roll: first-order lag to the commanded bank, exact discretisation
-  phi+ = phi_c + (phi - phi_c) exp(-dt / tau_roll), the command clamped to the roll limit;
-  then, if set, the autopilot's roll rate limit |phi+ - phi| <= rate dt.
+  phi+ = phi_c + (phi - phi_c) exp(-dt / tau_roll), the command clamped to the roll limit
+  plus an optional constant bias (a roll controller that settles off its command); then, if
+  set, the autopilot's roll rate limit |phi+ - phi| <= rate dt.
 - Coordinated turn: heading' = g tan(phi) / V_air.
 - Pitch: first-order lag to the commanded pitch; climb rate V_air sin(pitch).
 - Airspeed: V' = k_thr (throttle - throttle_trim) - g sin(pitch) - (V - V_trim) / tau_speed,
@@ -39,6 +40,7 @@ class AirframeParams:
     throttle_accel_m_s2: float = 8.0  # dV/dt per unit throttle above trim
     speed_tau_s: float = 8.0
     min_airspeed_m_s: float = 8.0
+    bank_bias_rad: float = 0.0  # the roll loop settles this far from the command
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,6 +103,7 @@ def step(
     if not math.isfinite(bank_c):
         bank_c = 0.0
     bank_c = lim if bank_c > lim else (-lim if bank_c < -lim else bank_c)
+    bank_c += params.bank_bias_rad
     plim = params.pitch_limit_rad
     pitch_c = controls.pitch_cmd_rad
     if not math.isfinite(pitch_c):

@@ -23,7 +23,7 @@ from companion.config.settings import (
 from companion.core.errors import InputError
 from companion.core.guidance import BankLimits
 from companion.core.laws import Law
-from companion.core.path import Mission
+from companion.core.path import Infeasible, Mission, fillet_radius_m, mission_feasibility
 from companion.sim.disturbances import INTENSITIES, ROLL_PRESETS, DisturbanceSpec, RollLoop
 from companion.sim.dynamics import AirframeParams, WindParams
 
@@ -49,6 +49,9 @@ VEHICLE_SCHEMA: Schema = {
     "roll_delay_s": Field("float", 0.0, 0.0, 2.0),
     "roll_noise_deg": Field("float", 0.0, 0.0, 10.0, doc="RMS bank tracking error"),
     "roll_noise_tau_s": Field("float", 0.5, 0.0, 100.0),
+    "bank_bias_deg": Field("float", 0.0, -10.0, 10.0,
+                           doc="bank flown minus bank commanded in steady state (a roll-"
+                               "controller error or a rigging trim): for the integral action"),
 }
 WIND_SCHEMA: Schema = {
     "speed_m_s": Field("float", 0.0, 0.0, 50.0),
@@ -85,7 +88,8 @@ METRICS_SCHEMA: Schema = {
     "steady_from_s": Field("float", -1.0, -1.0, 1e6, doc="-1: the last half of the run"),
 }
 SECTIONS = {"rates", "vehicle", "wind", "noise", "start", "path", "guidance", "lqr", "l1",
-            "linear", "metrics", "turbulence", "gust"}
+            "linear", "npfg", "metrics", "turbulence", "gust"}
+LAW_TABLES = ("lqr", "l1", "linear", "npfg")
 
 NO_REACH_LIMITS = PathLimits(math.inf, math.inf)
 
@@ -115,9 +119,16 @@ class Scenario:
     tables: dict[str, Any]
     origin: str
     disturbances: DisturbanceSpec = DisturbanceSpec()
+    turn_radius_m: float = 0.0
 
     def law(self, name: str | None = None) -> Law:
         return build_law(name or self.law_name, self.tables, self.origin, self.bank)
+
+    def infeasible(self) -> tuple[Infeasible, ...]:
+        """What this scenario's mission cannot fly at its airspeed, in its steady wind,
+        within the bank limit (:func:`companion.core.path.mission_feasibility`)."""
+        return mission_feasibility(self.mission, self.airframe.trim_airspeed_m_s,
+                                   self.wind.speed_m_s, self.bank.limit_rad, self.turn_radius_m)
 
     @property
     def lqr_d_b_m(self) -> float:
@@ -167,7 +178,9 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
     # the same feasibility check as `companion run` (R_min against speed and bank limit); an
     # offline scenario has no home to stay near, so no reach limits
     check_mission_flyable(mission, veh["airspeed_m_s"], bank.limit_rad, origin, NO_REACH_LIMITS)
-    tables = {k: raw.get(k, {}) for k in ("lqr", "l1", "linear")}
+    tables = {k: raw.get(k, {}) for k in LAW_TABLES}
+    turn_r = guid["turn_radius_m"] or fillet_radius_m(
+        veh["airspeed_m_s"], wind["speed_m_s"], bank.limit_rad)
     sc = Scenario(
         name=top["name"],
         paper=top["paper"],
@@ -181,6 +194,7 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
             roll_tau_s=roll.tau_s,
             roll_limit_rad=math.radians(veh["roll_limit_deg"]),
             roll_rate_limit_rad_s=roll.rate_limit_rad_s,
+            bank_bias_rad=math.radians(veh["bank_bias_deg"]),
         ),
         wind=WindParams(
             speed_m_s=wind["speed_m_s"],
@@ -209,7 +223,8 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
             latency_s=noise["latency_s"], airspeed_bias_m_s=noise["airspeed_bias_m_s"],
             roll=roll,
         ),
+        turn_radius_m=turn_r,
     )
-    for name in ("lqr", "l1", "linear"):
+    for name in LAW_TABLES:
         sc.law(name)  # validates each law's table now, not mid-run
     return sc

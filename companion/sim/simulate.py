@@ -4,7 +4,10 @@ No sockets, no sleeping, no clock: time advances by the integration step. The ve
 integrated at ``integration_hz``; telemetry is sampled (with optional noise) at
 ``telemetry_hz`` and held; guidance runs at ``guidance_hz`` on the latest sample. Height and
 airspeed are held by the mock's TECS stand-in, as ArduPlane does while roll is forced.
-Every random draw comes from ``numpy.random.default_rng(scenario.seed)``. The height/airspeed
+Every random draw comes from ``numpy.random.default_rng(scenario.seed)``. The laws get the
+wind an autopilot would estimate (the ground velocity measured minus the air velocity along
+the heading) and the scenario's turn radius for their fillets; the metrics carry the
+scenario's infeasibilities (:meth:`Scenario.infeasible`). The height/airspeed
 hold runs at 10 Hz, the rate of ArduPlane's TECS pitch and throttle update.
 """
 
@@ -100,6 +103,13 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
     hold_every = max(1, int(round(sc.integration_hz / 10.0)))
     next_hold_k = 0
     pitch_c, thr = 0.0, airframe.throttle_trim
+    # ys is recorded against one reference path for every law: the mission with its turns
+    # filleted at the scenario's turn radius (what lqr, npfg, linear and lqr-paper fly; l1
+    # switches legs early, ArduPlane's way, and is measured against the same arcs)
+    turn_r = sc.turn_radius_m
+    same_ref = getattr(law, "turns", "") == "fillet"
+    ref_leg = 0
+    cos, sin = math.cos, math.sin
     for k in range(n):
         fresh = k % tel_every == 0
         if fresh:
@@ -121,14 +131,20 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
                 seen = queue.popleft()[1]
             m_n, m_e, m_vn, m_ve, v_d = seen
         if k % guid_every == 0:
+            # the wind estimate an autopilot would report: ground minus air velocity
+            w_n = m_vn - (state.airspeed_m_s + bias) * cos(state.heading_rad)
+            w_e = m_ve - (state.airspeed_m_s + bias) * sin(state.heading_rad)
             res = guidance_update(mission, leg, m_n, m_e, m_vn, m_ve, law, memory, bank_cmd,
-                                  guid_dt, limits)
+                                  guid_dt, limits, w_n, w_e, turn_r)
             leg, memory, bank_cmd = res.error.leg_index, res.memory, res.bank_cmd_rad
-            if fresh and exact:
+            if fresh and exact and same_ref:
                 true_err = res.error
+                ref_leg = true_err.leg_index
             else:
                 v_n, v_e, v_d = ground_velocity(state, wind)
-                true_err = track_mission(mission, leg, state.north_m, state.east_m, v_n, v_e)
+                true_err = track_mission(mission, ref_leg, state.north_m, state.east_m, v_n,
+                                         v_e, turn_r)
+                ref_leg = true_err.leg_index
             rows.append((state, true_err, bank_cmd, res.q1))
             if k >= next_hold_k:
                 # the height/airspeed hold at 10 Hz, as ArduPlane's TECS pitch/throttle update
@@ -151,7 +167,10 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
         np.fromiter((r[1].ys_m for r in rows), float, len(rows)),
         np.fromiter((r[0].bank_rad for r in rows), float, len(rows)),
         sc.settle_band_m, sc.steady_from_s)
-    return SimResult(sc, law.name, rows, {"law": law.name, "scenario": sc.name, **metrics})
+    infeasible = [f"path[{x.segment}]: {x.reason}" if x.segment >= 0 else x.reason
+                  for x in sc.infeasible()]
+    return SimResult(sc, law.name, rows, {"law": law.name, "scenario": sc.name, **metrics,
+                                          "infeasible": infeasible})
 
 
 def _gusted(state: VehicleState, dist: RunDisturbances, k: int) -> VehicleState:
