@@ -57,8 +57,41 @@ def test_lqr_must_reach(results) -> None:
 
 def test_lqr_paper_must_reach(results) -> None:
     _, recs = results
-    paper = [r for r in recs if r["law"] == "lqr-paper"]
+    paper = [r for r in recs if r["law"] == "lqr-paper" and not r["mirrored"]]
     s3 = [r for r in paper if r["scenario"] == "S3" and r["wind_m_s"] > 0]
     assert s3 and all(3.0 <= r["steady_mean_ys_m"] <= 7.0 for r in s3)
     # the paper's law also settles on the line, 0.0001-0.0002 m measured
     assert all(r["steady_max_abs_ys_m"] <= 0.0004 for r in paper if r["scenario"] == "S1")
+
+
+def test_circles_flown_both_ways_and_the_asymmetry_reported(results) -> None:
+    """Every S2/S3 scenario also flown mirrored (clockwise): lqr, l1 and npfg give the same
+    steady error both ways; the paper's signed eq. 17 does not, and the report says so."""
+    out, recs = results
+    by = {(r["scenario_file"], r["law"]): r for r in recs}
+    ccw = [r for r in recs if r["scenario"] in ("S2", "S3") and not r["mirrored"]]
+    assert ccw and all(r["direction"] == "ccw" for r in ccw)
+    for r in ccw:
+        m = by[(r["scenario_file"] + "_mirrored", r["law"])]
+        assert m["direction"] == "cw"
+        if r["law"] in ("lqr", "l1", "npfg"):
+            assert m["steady_max_abs_ys_m"] == pytest.approx(r["steady_max_abs_ys_m"], abs=0.01)
+        if r["law"] == "lqr-paper":
+            assert m["steady_max_abs_ys_m"] > 5 * r["steady_max_abs_ys_m"]
+    report = (out / "report.md").read_text()
+    assert "## Direction: the circles flown both ways" in report
+    assert "is not symmetric" in report
+    # the S2 paragraph names every case where a law that settles beats lqr
+    beaten = []
+    for r in recs:
+        if r["scenario"] != "S2" or r["law"] in ("lqr",) or r["settle_time_s"] is None:
+            continue
+        mine = by[(r["scenario_file"], "lqr")]
+        for k in ("settle_time_s", "overshoot_m", "max_abs_ys_m", "steady_max_abs_ys_m"):
+            if mine[k] is None or r[k] < mine[k] - 0.01:
+                beaten.append(f"on `{r['scenario_file']}` `{r['law']}`")
+    if beaten:
+        assert "Where `lqr` is worse on S2" in report
+        assert all(b in report for b in beaten)
+    else:
+        assert "`lqr` is no worse than any other law on any S2 start" in report

@@ -1,17 +1,23 @@
-"""``companion reproduce-paper``: every scenario in configs/scenarios/ with all four laws ->
+"""``companion reproduce-paper``: every scenario in configs/scenarios/ with every law ->
 report.md (one table, figures in the spirit of the paper's Figs. 2-4, an honest comparison)
-and results.json (every run's metrics with scenario, d_b_m, wind_m_s, bank_limit_deg)."""
+and results.json (every run's metrics with scenario, direction, d_b_m, wind_m_s,
+bank_limit_deg). The paper flies its circles (S2, S3) counter-clockwise only; each is also
+flown mirrored (east negated: the circle clockwise, the start, its heading and the wind
+mirrored with it), so the report can state how far each law depends on the direction."""
 
 from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from companion.app.progress import Progress
 from companion.core.errors import InputError
 from companion.core.laws import LAW_NAMES
+from companion.core.path import Line, Mission, Orbit, Segment
+from companion.sim.dynamics import WindParams
 from companion.sim.scenario import Scenario, load_scenario
 from companion.sim.simulate import SimResult, run_scenario
 
@@ -32,7 +38,33 @@ def find_scenarios(directory: Path) -> list[Scenario]:
     if not files:
         raise InputError(f"{directory}: no scenario files (*.toml)")
     scs = [load_scenario(f) for f in files]
-    return [s for s in scs if s.paper]
+    paper = [s for s in scs if s.paper]
+    return paper + [mirrored(s) for s in paper if s.paper in ("S2", "S3")]
+
+
+def mirrored(sc: Scenario) -> Scenario:
+    """The scenario reflected in the north axis (east -> -east): an orbit's direction
+    reverses, the start, its heading and the wind's direction mirror with it, so a law with
+    no preferred side flies it with the same |ys|. Named <name>_cw for a ccw original."""
+    def flip(seg: Segment) -> Segment:
+        if isinstance(seg, Orbit):
+            return Orbit(seg.centre_n_m, -seg.centre_e_m, seg.radius_m, not seg.clockwise)
+        return Line(seg.n1_m, -seg.e1_m, seg.n2_m, -seg.e2_m, seg.acceptance_radius_m)
+
+    w = sc.wind
+    return replace(
+        sc, name=f"{sc.name}_mirrored", mission=Mission(tuple(flip(x) for x in
+                                                               sc.mission.segments)),
+        start_east_m=-sc.start_east_m, start_heading_rad=-sc.start_heading_rad,
+        wind=WindParams(w.speed_m_s, -w.from_rad, w.gust_sigma_m_s, w.gust_tau_s))
+
+
+def direction(sc: Scenario) -> str:
+    """"cw"/"ccw" of the first orbit, "" for a mission without one."""
+    for seg in sc.mission.segments:
+        if isinstance(seg, Orbit):
+            return "cw" if seg.clockwise else "ccw"
+    return ""
 
 
 def run_all(scenarios: list[Scenario], progress: bool = True) -> list[SimResult]:
@@ -51,6 +83,8 @@ def result_record(r: SimResult) -> dict[str, Any]:
         **r.metrics,
         "scenario": sc.paper,
         "scenario_file": sc.name,
+        "direction": direction(sc),
+        "mirrored": sc.name.endswith("_mirrored"),
         "d_b_m": sc.lqr_d_b_m,
         "wind_m_s": sc.wind.speed_m_s,
         "bank_limit_deg": round(math.degrees(sc.bank.limit_rad), 6),
@@ -134,7 +168,8 @@ def _discussion(results: list[SimResult]) -> str:
 
     def worst(paper: str, law: str, key: str) -> float:
         vals = [r.metrics[key] for r in results
-                if r.scenario.paper == paper and r.law_name == law and r.metrics[key] is not None]
+                if r.scenario.paper == paper and r.law_name == law and r.metrics[key] is not None
+                and not r.scenario.name.endswith("_mirrored")]
         return max(vals) if vals else math.nan
 
     lines = [
@@ -165,7 +200,7 @@ def _discussion(results: list[SimResult]) -> str:
         f"{worst('S2', 'lqr', 'steady_max_abs_ys_m'):.3f} m), including the start 500 m "
         "outside flying the wrong way round: the bounded intercept keeps it from circling. "
         f"The paper's law settles {worst('S2', 'lqr-paper', 'steady_mean_ys_m'):.1f} m "
-        "outside (the paper: at most 4 m).",
+        "outside (the paper: at most 4 m). " + _s2_where_lqr_is_worse(results),
         f"- **Other laws (S4).** On the windy circle `l1` (ArduPilot's form) holds "
         f"{m('s3_wind', 'l1', 'steady_max_abs_ys_m'):.2f} m at most and `linear` "
         f"{m('s3_wind', 'linear', 'steady_max_abs_ys_m'):.2f} m (it has no feed-forward "
@@ -188,6 +223,76 @@ def real_autopilot_section() -> str:
     return section()
 
 
+def _s2_where_lqr_is_worse(results: list[SimResult]) -> str:
+    """Every S2 start (both directions) and metric where another law that settles beats
+    `lqr` by more than 0.01 (m or s), in one sentence; or that none does."""
+    keys = (("settle_time_s", "settles", "s"), ("overshoot_m", "overshoots", "m"),
+            ("max_abs_ys_m", "strays", "m"), ("steady_max_abs_ys_m", "holds", "m"))
+    worse: list[str] = []
+    for r in results:
+        if r.scenario.paper != "S2" or r.law_name != "lqr":
+            continue
+        for key, verb, unit in keys:
+            mine = r.metrics[key]
+            for o in results:
+                if o.scenario.name != r.scenario.name or o.law_name == "lqr":
+                    continue
+                v = o.metrics[key]
+                if o.metrics["settle_time_s"] is None:
+                    continue  # a law that never settles is better at nothing here
+                if v is None or (mine is not None and v >= mine - 0.01):
+                    continue
+                worse.append(f"on `{r.scenario.name}` `{o.law_name}` {verb} "
+                             f"{_fmt(v)} {unit} against {_fmt(mine)} {unit} for `lqr` "
+                             f"({key})")
+    if not worse:
+        return ("`lqr` is no worse than any other law on any S2 start, in either direction, "
+                "on settle time, overshoot, max |ys| and steady max.")
+    return "Where `lqr` is worse on S2: " + "; ".join(worse) + "."
+
+
+def _asymmetry(results: list[SimResult]) -> str:
+    """The direction table (S2/S3, each law, ccw against its mirror) and what it shows."""
+    lines = ["## Direction: the circles flown both ways", "",
+             "The paper flies its circles counter-clockwise only. Each S2/S3 scenario is also "
+             "flown mirrored (clockwise, start, heading and wind mirrored); a law without a "
+             "preferred side gives the same |ys|.", "",
+             "| scenario | law | steady mean ccw (m) | steady mean cw (m) | steady max ccw | "
+             "steady max cw | settle ccw (s) | settle cw (s) |", "|" + "---|" * 8]
+    spread: dict[str, float] = {}
+    for r in results:
+        if r.scenario.paper not in ("S2", "S3") or r.scenario.name.endswith("_mirrored"):
+            continue
+        m = _pick(results, r.scenario.name + "_mirrored", r.law_name)
+        if m is None:
+            continue
+        a, b = r.metrics, m.metrics
+        lines.append(f"| {r.scenario.name} | `{r.law_name}` | {_fmt(a['steady_mean_ys_m'])} | "
+                     f"{_fmt(b['steady_mean_ys_m'])} | {_fmt(a['steady_max_abs_ys_m'])} | "
+                     f"{_fmt(b['steady_max_abs_ys_m'])} | {_fmt(a['settle_time_s'])} | "
+                     f"{_fmt(b['settle_time_s'])} |")
+        d = abs(a["steady_max_abs_ys_m"] - b["steady_max_abs_ys_m"])
+        spread[r.law_name] = max(spread.get(r.law_name, 0.0), d)
+    paper = [(r, _pick(results, r.scenario.name + "_mirrored", "lqr-paper")) for r in results
+             if r.law_name == "lqr-paper" and r.scenario.paper in ("S2", "S3")
+             and not r.scenario.name.endswith("_mirrored")]
+    pairs = [(a.metrics["steady_max_abs_ys_m"], b.metrics["steady_max_abs_ys_m"],
+              a.scenario.name) for a, b in paper if b is not None]
+    lines.append("")
+    if pairs:
+        worst = max(pairs, key=lambda p: p[1] / max(p[0], 1e-9))
+        lines.append(
+            f"The paper's law (`lqr-paper`) is not symmetric: its eq. 17 uses the signed ys, "
+            f"so q1 is weaker on one side of the path, and on a clockwise circle ys = R - d "
+            f"puts the centripetal standing error on that weak side. On `{worst[2]}` its "
+            f"steady max is {_fmt(worst[0])} m counter-clockwise and {_fmt(worst[1])} m "
+            f"clockwise ({worst[1] / max(worst[0], 1e-9):.1f} times). The direction changes "
+            f"the steady max of the other laws by at most "
+            + ", ".join(f"{_fmt(spread[k])} m (`{k}`)" for k in sorted(spread)
+                        if k != "lqr-paper") + ".")
+    return "\n".join(lines) + "\n"
+
+
 def write_report(out: Path, results: list[SimResult], figs: list[tuple[str, str]]) -> None:
     head = ["scenario", "file", "law"] + list(TABLE_KEYS)
     rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -200,10 +305,11 @@ def write_report(out: Path, results: list[SimResult], figs: list[tuple[str, str]
         "",
         "Generated by `companion reproduce-paper`. Every scenario of `configs/scenarios/` "
         "flown in simulated time with each law: `lqr` (ours: correct gains, |ys| adaptation, "
-        "feed-forward, bounded intercept), `lqr-paper` (the paper's formulas as printed, "
-        "**slips included on purpose**), `linear` (PD on ys and V_ys) and `l1` (ArduPilot's "
-        "form). ys is positive right of the path; on these counter-clockwise circles that is "
-        "outside (the paper's y = d - R).",
+        "feed-forward, bounded intercept, wind triangle, bank trim), `lqr-paper` (the paper's "
+        "formulas as printed, **slips included on purpose**), `linear` (PD on ys and V_ys), "
+        "`l1` (ArduPilot's form) and `npfg` (PX4's nonlinear path following). ys is positive "
+        "right of the path; on the paper's counter-clockwise circles that is outside (the "
+        "paper's y = d - R), on the mirrored clockwise ones (`*_mirrored`) inside.",
         "",
         "Metrics (companion/core/metrics.py): **max |ys|** over the run; **settle**: the time "
         "from the run's start after which |ys| stays within 1 m to the end (`never`: it does "
@@ -215,6 +321,7 @@ def write_report(out: Path, results: list[SimResult], figs: list[tuple[str, str]
         *rows,
         "",
         _discussion(results),
+        _asymmetry(results),
         "## Figures",
         "",
     ]

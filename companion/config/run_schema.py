@@ -169,5 +169,5 @@ def read_run_tables(raw: dict[str, Any], origin: str, ov: dict[str, Any]) -> Run
         t["mission"]["source"], t["mission"]["file"] = "file", ov["mission_file"]
     if ov.get("tlog") is not None:
         t["log"]["tlog"] = ov["tlog"]
-    return RunTables(**t, law_tables={k: raw.get(k, {}) for k in ("lqr", "l1", "linear")},
+    return RunTables(**t, law_tables={k: raw.get(k, {}) for k in ("lqr", "l1", "linear", "npfg")},
                      path=raw.get("path"), unset=_unset(raw))

@@ -241,6 +241,7 @@ class LqrLaw:
     integral_limit_m_s2: float = 0.86
     wind_aware: bool = True
     far_capture_angle_rad: float = math.radians(70.0)
+    brake_feedforward: float = 1.0
     name: str = "lqr"
     turns: str = "fillet"
 
@@ -255,6 +256,7 @@ class LqrLaw:
         ys, v_ys = bounded_feedback(err, k_y, k_v, self.capture_angle_rad, brake, approach,
                                     air_turn)
         a = -(k_y * ys + k_v * v_ys) + ff + memory
+        a += self._brake_feedforward(err, k_y / k_v, brake, approach)
         trim = memory
         if (self.integral_gain_1_s3 > 0.0 and abs(err.ys_m) < 0.5 * self.d_b_m
                 and abs(err.v_ys_m_s) < _TRIM_VYS_M_S):
@@ -273,6 +275,26 @@ class LqrLaw:
             crab = 1.0 / (c_crab if c_crab > 0.3 else 0.3)
             a *= ratio if ratio > crab else crab
         return LawOutput(a, trim, q1)
+
+    def _brake_feedforward(self, err: PathError, c: float, brake: float,
+                           approach: float | None) -> float:
+        """On the braking curve V = sqrt(2 a |ys|) the approach must slow at a; the V_ys loop
+        alone would lag it by a / k_v and arrive too fast. Feed the deceleration forward
+        (+ away from the path side) while the curve is the limit and the vehicle closes
+        faster than the 45-deg capture speed (the far approach; nearer in, the lag is what
+        the paper's scenarios were tuned with)."""
+        mag = abs(err.ys_m)
+        if self.brake_feedforward <= 0.0 or mag <= 0.0:
+            return 0.0
+        v_brake = math.sqrt(2.0 * brake * mag)
+        cap = (err.ground_speed_m_s * math.sin(self.capture_angle_rad)
+               if approach is None else approach)
+        closing = -err.v_ys_m_s if err.ys_m > 0.0 else err.v_ys_m_s
+        base = err.ground_speed_m_s * math.sin(self.capture_angle_rad)
+        if v_brake >= cap or v_brake >= c * mag or closing <= base or abs(
+                err.course_error_rad) > _HALF_PI:
+            return 0.0
+        return self.brake_feedforward * (brake if err.ys_m > 0.0 else -brake)
 
     def _capture(self, err: PathError, air: AirData | None,
                  ff: float) -> tuple[float, float | None, tuple[float, float] | None]:

@@ -241,7 +241,8 @@ def run_batch(scs: Sequence[Scenario], laws: Sequence[Law]) -> BatchResult:
     metrics = [tracking_metrics(t_rec, rec[0, :, i], rec[1, :, i], s.settle_band_m,
                                 s.steady_from_s) for i, s in enumerate(scs)]
     for m, s, law in zip(metrics, scs, laws, strict=True):
-        m.update({"law": law.name, "scenario": s.name})
+        m.update({"law": law.name, "scenario": s.name,
+                  "infeasible": s.infeasible_lines()})
     return BatchResult(t_rec, rec[0], rec[1], rec[2], metrics)
 
 

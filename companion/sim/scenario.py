@@ -130,6 +130,11 @@ class Scenario:
         return mission_feasibility(self.mission, self.airframe.trim_airspeed_m_s,
                                    self.wind.speed_m_s, self.bank.limit_rad, self.turn_radius_m)
 
+    def infeasible_lines(self) -> list[str]:
+        """:meth:`infeasible` as one line each, naming the segment."""
+        return [f"path[{x.segment}]: {x.reason}" if x.segment >= 0 else x.reason
+                for x in self.infeasible()]
+
     @property
     def lqr_d_b_m(self) -> float:
         return float(self.tables.get("lqr", {}).get("d_b_m", 10.0))

@@ -167,8 +167,7 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
         np.fromiter((r[1].ys_m for r in rows), float, len(rows)),
         np.fromiter((r[0].bank_rad for r in rows), float, len(rows)),
         sc.settle_band_m, sc.steady_from_s)
-    infeasible = [f"path[{x.segment}]: {x.reason}" if x.segment >= 0 else x.reason
-                  for x in sc.infeasible()]
+    infeasible = sc.infeasible_lines()
     return SimResult(sc, law.name, rows, {"law": law.name, "scenario": sc.name, **metrics,
                                           "infeasible": infeasible})
 
