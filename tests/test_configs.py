@@ -39,6 +39,7 @@ def test_formats_doc_lists_every_scenario_key() -> None:
     schemas = [sc.TOP_SCHEMA, sc.RATES_SCHEMA, sc.VEHICLE_SCHEMA, sc.WIND_SCHEMA,
                sc.NOISE_SCHEMA, sc.TURBULENCE_SCHEMA, sc.GUST_SCHEMA, sc.START_SCHEMA,
                sc.METRICS_SCHEMA, config.GUIDANCE_SCHEMA, config.LQR_SCHEMA, config.L1_SCHEMA,
-               config.LINEAR_SCHEMA, config.LINE_SCHEMA, config.ORBIT_SCHEMA]
+               config.LINEAR_SCHEMA, config.NPFG_SCHEMA, config.LINE_SCHEMA,
+               config.ORBIT_SCHEMA]
     missing = [k for s in schemas for k in s if f"| `{k}` |" not in doc]
     assert not missing

@@ -235,3 +235,33 @@ def test_npfg_is_a_law_of_the_commands() -> None:
 
     for cmd in (["simulate", "x.toml", "--out", "o"], ["run"], ["demo"]):
         assert build_parser().parse_args([*cmd, "--law", "npfg"]).law == "npfg"
+
+
+def test_geodesy_is_a_run_config_key(tmp_path) -> None:
+    from companion.core.errors import InputError
+    from companion.shells.runconfig import parse_run_config
+
+    assert parse_run_config({}, "x", {}).companion.geodesy == "wgs84"
+    cfg = parse_run_config({"companion": {"geodesy": "spherical"}}, "x", {})
+    assert cfg.companion.geodesy == "spherical"
+    with pytest.raises(InputError, match="geodesy"):
+        parse_run_config({"companion": {"geodesy": "flat"}}, "x", {})
+    # the automatic turn radius of `run`: (cruise + 10 m/s)^2 / (0.8 g tan(35 deg))
+    want = (25.0 + 10.0) ** 2 / (0.8 * G * math.tan(math.radians(35.0)))
+    assert parse_run_config({}, "x", {}).companion.turn_radius_m == pytest.approx(want)
+
+
+def test_run_wind_estimate_from_heading_and_airspeed() -> None:
+    from companion.core.guidance import BankLimits
+    from companion.flight.tracking import WIND_TAU_S, PathTracker
+
+    tr = PathTracker(L1Law(), BankLimits())
+    # flying north at 20 m/s air, 5 m/s east wind: ground (20, 5); after many taus the
+    # estimate is the wind
+    for _ in range(int(20 * WIND_TAU_S / 0.04)):
+        tr.observe_wind((20.0, 5.0), 0.0, 20.0, 22.0, 0.04)
+    assert tr.wind_ne_m_s == pytest.approx((0.0, 5.0), abs=1e-6)
+    # a failed airspeed sensor (0 m/s) cannot invent an excess wind: the estimate decays
+    for _ in range(int(20 * WIND_TAU_S / 0.04)):
+        tr.observe_wind((20.0, 5.0), 0.0, 0.0, 22.0, 0.04)
+    assert math.hypot(*tr.wind_ne_m_s) < 1e-3

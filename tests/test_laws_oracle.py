@@ -5,9 +5,10 @@
   form the product uses; positive lateral acceleration rolls right, as Plane's nav_roll.
   Left out on both sides, as the product documents: "prevent indecision" (it needs a previous
   Nu) and the "passed B by 3 s" branch (missions switch legs at the end plane).
-- LQR: the gains from scipy's Riccati solver, q1 from the notes' corrected eq. 17, the
-  bounded feedback from its specification (approach speed min(c|ys|, V sin 45 deg,
-  sqrt(2 a |ys|))), the feed-forward kappa V^2 cos(e) for |e| < 90 deg.
+- LQR (its still-air core): the gains from scipy's Riccati solver, q1 from the notes'
+  corrected eq. 17, the bounded feedback from its specification (approach speed min(c|ys|,
+  V sin 45 deg, sqrt(2 a |ys|)), the short-way turn beyond 90 deg), the feed-forward
+  kappa' V^2 cos(e) for |e| < 90 deg with kappa' the concentric circle's curvature.
 - The paper's law as printed, and the linear law, from their formulas.
 """
 
@@ -158,12 +159,18 @@ def riccati_gains(q1: float, q2: float, r0: float) -> tuple[float, float]:
 
 def bounded(ys, v_ys, e, vg, k_y, k_v, capture_rad, accel):
     """The specification: approach speed min(c|ys|, V sin(capture), sqrt(2 a |ys|)) with
-    c = k_y / k_v; beyond 90 deg of course error V_ys is held at +/- V."""
+    c = k_y / k_v; beyond 90 deg of course error the full turn demand k_v V, the short way
+    round to the capture course (path course -/+ asin(approach / V), toward the path)."""
     c = k_y / k_v
-    vs = min(c * abs(ys), vg * math.sin(capture_rad), math.sqrt(2.0 * accel * abs(ys)))
+    cap = vg * math.sin(capture_rad)
+    vs = min(c * abs(ys), cap, math.sqrt(2.0 * accel * abs(ys)))
     ys_eff = math.copysign(vs / c, ys) if ys else 0.0
     if abs(e) > math.pi / 2:
-        v_ys = math.copysign(vg, e)
+        gamma = math.asin(min(min(cap, math.sqrt(2.0 * accel * abs(ys))) / vg, 1.0))
+        target = -gamma if ys >= 0 else gamma
+        turn = (target - e + math.pi) % (2 * math.pi) - math.pi  # + : right is shorter
+        hold = vg + c * abs(ys_eff)
+        v_ys = -hold if turn > 0 else hold
     return ys_eff, v_ys
 
 
@@ -176,8 +183,11 @@ errors = st.builds(
 @given(err=errors, d_b=st.floats(2.0, 50.0), r0=st.floats(0.5, 40.0), q2=st.floats(0.2, 5.0),
        q1_max=st.floats(1.2, 10.0), accel=st.floats(0.5, 6.0), ff=st.booleans())
 def test_lqr_is_the_riccati_law_with_its_bounds(err, d_b, r0, q2, q1_max, accel, ff) -> None:
+    # the still-air core of the law: no wind estimate (so no far capture, crab or excess
+    # wind), no trim, no braking feed-forward, a bank limit too high to cut the braking
     law = LqrLaw(d_b_m=d_b, r0=r0, q2=q2, q1_max=q1_max, capture_accel_m_s2=accel,
-                 feedforward=ff)
+                 feedforward=ff, wind_aware=False, integral_gain_1_s3=0.0,
+                 brake_feedforward=0.0, accel_limit_m_s2=1e9)
     out = law.step(err, 0.0, 0.02)
     q1 = min(q1_max, d_b / (d_b - abs(err.ys_m))) if abs(err.ys_m) < d_b else q1_max
     k_y, k_v = riccati_gains(q1, q2, r0)
@@ -185,7 +195,10 @@ def test_lqr_is_the_riccati_law_with_its_bounds(err, d_b, r0, q2, q1_max, accel,
                        k_y, k_v, math.radians(45.0), accel)
     want = -(k_y * ys + k_v * v_ys)
     if ff and abs(err.course_error_rad) < math.pi / 2:
-        want += err.curvature_1_m * err.ground_speed_m_s ** 2 * math.cos(err.course_error_rad)
+        # the curvature of the concentric circle through the vehicle, within 0.5-2 kappa
+        k = err.curvature_1_m
+        k /= min(max(1.0 - k * err.ys_m, 0.5), 2.0)
+        want += k * err.ground_speed_m_s ** 2 * math.cos(err.course_error_rad)
     assert out.q1 == pytest.approx(q1, rel=1e-9)
     assert out.accel_m_s2 == pytest.approx(want, rel=1e-6, abs=1e-6)
 

@@ -37,6 +37,7 @@ from typing import Any
 
 from companion.config.schema import Field, Schema, check_keys, validate
 from companion.config.settings import GUIDANCE_SCHEMA
+from companion.core.geo import GEODESY_MODELS
 
 CONNECTION_SCHEMA: Schema = {
     "connect": Field("str", "udpin:127.0.0.1:14550"),
@@ -56,6 +57,8 @@ COMPANION_SCHEMA: Schema = {
     "link_timeout_s": Field("float", 3.0, 0.5, 60.0),
     "read_autopilot_params": Field("bool", True),
     "live_values_hz": Field("float", 5.0, 0.0, 50.0),
+    "geodesy": Field("str", "wgs84", choices=GEODESY_MODELS,
+                     doc="local frame: wgs84 (the real world) or spherical (ArduPilot SITL's)"),
 }
 TELEMETRY_SCHEMA: Schema = {
     "position_hz": Field("float", 25.0, 1.0, 100.0),

@@ -73,6 +73,8 @@ class EngageConfig:
 class CompanionConfig:
     law: Law = field(default_factory=LqrLaw)
     bank: BankLimits = field(default_factory=BankLimits)
+    turn_radius_m: float = 0.0  # arcs between legs for the laws that fly them (0: none)
+    geodesy: str = "wgs84"  # the local frame's model (companion.core.geo): wgs84 | spherical
     setpoint_rate_hz: float = default(COMPANION_SCHEMA, "setpoint_rate_hz")
     stale_after_s: float = default(COMPANION_SCHEMA, "stale_after_s")
     telemetry_hz: dict[int, float] = field(default_factory=lambda: dict(DEFAULT_TELEMETRY_HZ))

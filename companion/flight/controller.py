@@ -130,7 +130,7 @@ class CompanionCore:
         self.guided = self.armed = self.link_up = self.commanding = False
         self.stop_cause: StopReason | None = StopReason.NO_AUTOPILOT
         self.paths = PathKeeper(config, session, self._notice)
-        self.tracker = PathTracker(config.law, config.bank)
+        self.tracker = PathTracker(config.law, config.bank, config.turn_radius_m)
         self.leg, self.result = 0, self.tracker.result  # the tracker's, after each fix
         self.modes = ModeRequests(session, self._notice)
         self._last_tick_s: float | None = None
@@ -285,6 +285,8 @@ class CompanionCore:
             return
         ne = ne or self.paths.ne_of(fix)  # None: the frame was set from this very fix
         assert ne is not None
+        self.tracker.observe_wind((fix.v_n_m_s, fix.v_e_m_s), self.vehicle.yaw_rad,
+                                  self.vehicle.airspeed_m_s, self.cfg.cruise_airspeed_m_s, dt)
         if self.tracker.update(self.mission, self.paths.generation, ne,
                                (fix.v_n_m_s, fix.v_e_m_s), dt, self.vehicle.bank_rad,
                                self.commanding):

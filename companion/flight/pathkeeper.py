@@ -37,7 +37,7 @@ class PathKeeper:
         self.watch = MissionWatch(self.rules)
         self._autopilot_items: tuple[MissionItem, ...] | None = None
         if cfg.path_source == "mission" and cfg.origin is not None:
-            self.frame = LocalFrame(*cfg.origin)
+            self.frame = LocalFrame(*cfg.origin, model=cfg.geodesy)
 
     def set_rules(self, rules: MissionRules) -> None:
         """The autopilot's mission conventions, once it is known."""
@@ -68,7 +68,7 @@ class PathKeeper:
 
     def _anchor(self, lat: float, lon: float, alt: float) -> None:
         moved = self.frame is not None
-        self.frame = LocalFrame(lat, lon, alt)
+        self.frame = LocalFrame(lat, lon, alt, model=self.cfg.geodesy)
         self.notify(f"home {'moved to' if moved else 'at'} {lat:.7f} {lon:.7f}: the local "
                     "frame is anchored there", gcs=False)
 
@@ -108,7 +108,8 @@ class PathKeeper:
         autopilot = what == "autopilot mission"
         if (items and self.frame is None and not autopilot
                 and valid_position(items[0].lat_deg, items[0].lon_deg)):
-            self.frame = LocalFrame(items[0].lat_deg, items[0].lon_deg, items[0].alt_m)
+            self.frame = LocalFrame(items[0].lat_deg, items[0].lon_deg, items[0].alt_m,
+                                    model=self.cfg.geodesy)
         rules = self.rules if autopilot else replace(self.rules, home_item=True)
         verdict = path_from_items(items, self.frame, self.cfg.default_loiter_radius_m,
                                   self.cfg.cruise_airspeed_m_s, self.cfg.bank.limit_rad, what,
@@ -129,7 +130,8 @@ class PathKeeper:
     def on_first_fix(self, fix: wire.GlobalPosition) -> None:
         """A config path without an origin is anchored at the first fix's home."""
         if self.frame is None and self.cfg.path_source == "mission":
-            self.frame = LocalFrame(fix.lat_deg, fix.lon_deg, fix.alt_m - fix.relative_alt_m)
+            self.frame = LocalFrame(fix.lat_deg, fix.lon_deg, fix.alt_m - fix.relative_alt_m,
+                                    model=self.cfg.geodesy)
             self.load_configured()
 
     def on_mission_current(self, rec: wire.MissionCurrent, now_s: float) -> None:

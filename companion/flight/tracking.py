@@ -6,23 +6,49 @@ AUTO mode), the leg follows the autopilot's MISSION_CURRENT."""
 
 from __future__ import annotations
 
+import math
+
 from companion.core.guidance import BankLimits, GuidanceResult, guidance_update
 from companion.core.laws import Law
 from companion.core.loiter import LoiterProgress, loiter_step
 from companion.core.path import Orbit
 from companion.flight.missions import LocalMission
 
+WIND_TAU_S = 5.0  # the wind estimate's low-pass: heading and airspeed are noisy
+
 
 class PathTracker:
-    def __init__(self, law: Law, bank: BankLimits) -> None:
+    def __init__(self, law: Law, bank: BankLimits, turn_radius_m: float = 0.0) -> None:
         self.law = law
         self.bank = bank
+        self.turn_radius_m = turn_radius_m
         self.leg = 0
         self.memory = 0.0
         self.result: GuidanceResult | None = None
         self._generation = 0
         self.loiter = LoiterProgress()
         self.completed: str | None = None  # what the last loiter exit was, for the notice
+        self.wind_ne_m_s = (0.0, 0.0)
+
+    def observe_wind(self, v_ne_m_s: tuple[float, float], yaw_rad: float, airspeed_m_s: float,
+                     cruise_airspeed_m_s: float, dt_s: float) -> None:
+        """The wind the laws may use: ground velocity minus the air velocity along the nose,
+        low-passed over WIND_TAU_S. Taken only from a plausible airspeed (at least 60% of the
+        cruise airspeed, finite) and held within 1.5 x the airspeed, so a failed airspeed
+        sensor cannot invent an excess wind; otherwise the estimate decays to none."""
+        a = min(max(dt_s, 0.0) / WIND_TAU_S, 1.0)
+        wn, we = self.wind_ne_m_s
+        if (math.isfinite(airspeed_m_s) and math.isfinite(yaw_rad)
+                and airspeed_m_s >= 0.6 * cruise_airspeed_m_s):
+            mn = v_ne_m_s[0] - airspeed_m_s * math.cos(yaw_rad)
+            me = v_ne_m_s[1] - airspeed_m_s * math.sin(yaw_rad)
+            w = math.hypot(mn, me)
+            cap = 1.5 * airspeed_m_s
+            if w > cap:
+                mn, me = mn * cap / w, me * cap / w
+        else:
+            mn, me = 0.0, 0.0
+        self.wind_ne_m_s = (wn + a * (mn - wn), we + a * (me - we))
 
     def update(self, mission: LocalMission, generation: int, ne: tuple[float, float],
                v_ne_m_s: tuple[float, float], dt_s: float, bank_flown_rad: float,
@@ -37,7 +63,8 @@ class PathTracker:
         if commanding and self.result is not None:
             prev_bank = self.result.bank_cmd_rad
         res = guidance_update(mission.mission, self.leg, ne[0], ne[1], v_ne_m_s[0], v_ne_m_s[1],
-                              self.law, self.memory, prev_bank, dt_s, self.bank)
+                              self.law, self.memory, prev_bank, dt_s, self.bank,
+                              self.wind_ne_m_s[0], self.wind_ne_m_s[1], self.turn_radius_m)
         changed = res.error.leg_index != self.leg
         if changed:
             self.loiter = LoiterProgress()

@@ -23,6 +23,7 @@ from companion.config.settings import (
     check_mission_flyable,
 )
 from companion.core.errors import InputError
+from companion.core.path import fillet_radius_m
 from companion.flight.config import EngageConfig
 from companion.flight.controller import CompanionConfig, FailsafeConfig
 from companion.flight.feasibility import check_items
@@ -31,6 +32,9 @@ from companion.mavlink.session import SessionConfig
 from companion.mavlink.signing import key_from_passphrase, load_key_file
 from companion.mavlink.wire import M
 from companion.shells.transport import Endpoint, parse_endpoint
+
+# wind the automatic turn radius allows for in `run` (the scenario's own wind in `simulate`)
+RUN_WIND_ALLOWANCE_M_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -149,4 +153,7 @@ def _companion_config(t: RunTables, origin: str) -> CompanionConfig:
         read_autopilot_params=comp["read_autopilot_params"],
         live_values_hz=comp["live_values_hz"], unset=t.unset,
         engage_policy=_engage_policy(t.engage), path_limits=_limits(t),
+        turn_radius_m=t.guidance["turn_radius_m"] or fillet_radius_m(
+            comp["cruise_airspeed_m_s"], RUN_WIND_ALLOWANCE_M_S, bank.limit_rad),
+        geodesy=comp["geodesy"],
     )
