@@ -32,24 +32,24 @@ def test_every_scenario_flown_with_every_law(results) -> None:
 
 # lqr, measured 2026-12-13 (settle s, overshoot m); each bound below is within 2x of these.
 # (No bank <= limit check: guidance.bank_command clamps every command, it cannot fail.)
-MEASURED_S2 = {"s2_centre": (35.96, 3.44), "s2_far_500": (52.78, 0.59),
-               "s2_inside_300": (21.3, 3.44), "s2_outside_200": (26.88, 0.59)}
+MEASURED_S2 = {"s2_centre": (30.98, 3.30), "s2_far_500": (26.26, 0.31),
+               "s2_inside_300": (19.78, 3.51), "s2_outside_200": (24.50, 0.31)}
 
 
 def test_lqr_must_reach(results) -> None:
     _, recs = results
     lqr = [r for r in recs if r["law"] == "lqr"]
-    assert len(lqr) == 10
+    assert len(lqr) == 16  # 10 scenarios, the 6 circles also mirrored
     for r in lqr:
         assert r["settle_time_s"] is not None
-        if r["scenario"] == "S1":  # 5.96 s, 0.48-0.56 m, steady 0
+        if r["scenario"] == "S1":  # 6.0 s, 0.45-0.52 m, steady 1e-5 m
             assert r["steady_max_abs_ys_m"] <= 0.02
             assert r["settle_time_s"] <= 12.0 and r["overshoot_m"] <= 1.1
-        if r["scenario"] == "S3":  # 5.52-6.36 s, 0.27-0.43 m, steady 0.085 m with wind
-            assert r["steady_max_abs_ys_m"] <= (0.17 if r["wind_m_s"] > 0 else 0.02)
+        if r["scenario"] == "S3":  # 5.6-6.4 s, 0.19-0.40 m, steady 0.0088 m with wind
+            assert r["steady_max_abs_ys_m"] <= 0.02
             assert r["settle_time_s"] <= 12.7 and r["overshoot_m"] <= 0.86
         if r["scenario"] == "S2":  # the circle from four starts: each settles, onto 0
-            settle, overshoot = MEASURED_S2[r["scenario_file"]]
+            settle, overshoot = MEASURED_S2[r["scenario_file"].removesuffix("_mirrored")]
             assert r["settle_time_s"] <= 2.0 * settle
             assert r["overshoot_m"] <= 2.0 * overshoot
             assert r["steady_max_abs_ys_m"] <= 0.02

@@ -132,7 +132,9 @@ def bounded_feedback(
             vs = brake
         if vs < c * mag:
             ys = vs / c if ys >= 0.0 else -vs / c
-    e = err.course_error_rad
+    # the V_ys model holds while turning toward the path raises V_ys: for the nose within
+    # 90 deg of the path course (V_ys = V_a sin(heading error) + wind), in still air the course
+    e = err.course_error_rad if air_turn is None else air_turn[0]
     if -_HALF_PI <= e <= _HALF_PI:
         return ys, err.v_ys_m_s
     if air_turn is not None:
