@@ -265,3 +265,20 @@ def test_run_wind_estimate_from_heading_and_airspeed() -> None:
     for _ in range(int(20 * WIND_TAU_S / 0.04)):
         tr.observe_wind((20.0, 5.0), 0.0, 0.0, 22.0, 0.04)
     assert math.hypot(*tr.wind_ne_m_s) < 1e-3
+
+
+def test_run_announces_an_orbit_the_estimated_wind_makes_infeasible() -> None:
+    """The tracker reports, once per path and wind step, what the pure core finds: a 150 m
+    orbit at 26 m/s is flyable in still air and not in a 12 m/s wind (44 deg needed)."""
+    from companion.core.guidance import BankLimits
+    from companion.flight.missions import LocalMission
+    from companion.flight.tracking import WIND_TAU_S, PathTracker
+
+    lm = LocalMission(Mission((Orbit(0.0, 0.0, 150.0, True),)), (1,), LocalFrame(0.0, 0.0))
+    tr = PathTracker(L1Law(), BankLimits(math.radians(35.0)))
+    assert tr.infeasible(lm, 1, 26.0) == ()
+    for _ in range(int(20 * WIND_TAU_S / 0.04)):  # 26 m/s north, 12 m/s east wind
+        tr.observe_wind((26.0, 12.0), 0.0, 26.0, 26.0, 0.04)
+    said = tr.infeasible(lm, 1, 26.0)
+    assert len(said) == 1 and "needs 44 deg" in said[0]
+    assert tr.infeasible(lm, 1, 26.0) == ()  # said once

@@ -287,6 +287,9 @@ class CompanionCore:
         assert ne is not None
         self.tracker.observe_wind((fix.v_n_m_s, fix.v_e_m_s), self.vehicle.yaw_rad,
                                   self.vehicle.airspeed_m_s, self.cfg.cruise_airspeed_m_s, dt)
+        for why in self.tracker.infeasible(self.mission, self.paths.generation,
+                                           self.cfg.cruise_airspeed_m_s):
+            self._notice(f"not flyable as drawn: {why}")
         if self.tracker.update(self.mission, self.paths.generation, ne,
                                (fix.v_n_m_s, fix.v_e_m_s), dt, self.vehicle.bank_rad,
                                self.commanding):

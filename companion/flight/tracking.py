@@ -11,7 +11,7 @@ import math
 from companion.core.guidance import BankLimits, GuidanceResult, guidance_update
 from companion.core.laws import Law
 from companion.core.loiter import LoiterProgress, loiter_step
-from companion.core.path import Orbit
+from companion.core.path import Orbit, mission_feasibility
 from companion.flight.missions import LocalMission
 
 WIND_TAU_S = 5.0  # the wind estimate's low-pass: heading and airspeed are noisy
@@ -29,6 +29,21 @@ class PathTracker:
         self.loiter = LoiterProgress()
         self.completed: str | None = None  # what the last loiter exit was, for the notice
         self.wind_ne_m_s = (0.0, 0.0)
+        self._feasible_key: tuple[int, int] | None = None
+
+    def infeasible(self, mission: LocalMission, generation: int,
+                   airspeed_m_s: float) -> tuple[str, ...]:
+        """What the path cannot be flown as drawn in the estimated wind (the pure core's
+        mission_feasibility), once per path and each 2 m/s step of the wind; () otherwise."""
+        w = math.hypot(*self.wind_ne_m_s)
+        key = (generation, int(w // 2.0))
+        if key == self._feasible_key:
+            return ()
+        self._feasible_key = key
+        found = mission_feasibility(mission.mission, airspeed_m_s, w, self.bank.limit_rad,
+                                    self.turn_radius_m)
+        return tuple(f"path[{x.segment}]: {x.reason}" if x.segment >= 0 else x.reason
+                     for x in found)
 
     def observe_wind(self, v_ne_m_s: tuple[float, float], yaw_rad: float, airspeed_m_s: float,
                      cruise_airspeed_m_s: float, dt_s: float) -> None:
