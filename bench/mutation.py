@@ -50,7 +50,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
     "flight": ([f"companion/flight/{m}.py" for m in (
         "controller", "engage", "failsafes", "plausibility", "shaping", "pathkeeper",
         "tracking", "modes", "feasibility")],
-        ["tests/test_loop.py", "tests/test_safety.py", "tests/test_flight_gaps.py"]),
+        ["tests/test_loop.py", "tests/test_safety.py", "tests/test_flight_gaps.py",
+         "tests/test_engage.py", "tests/test_ground.py", "tests/test_link_loop.py"]),
 }
 
 # The eight hand-made mutants of issue 10 that the suite once let through: (file, original
@@ -182,7 +183,7 @@ def run_group(name: str, children: int, base: Path, sample: int = 0) -> dict[str
                         "--max-children", str(children), *names], cwd=work, env=env,
                        stdout=log, stderr=subprocess.STDOUT, check=False)
     out = results(work, env)
-    return {k: out[k] for k in names} if names else out
+    return {k: out[k] for k in names if k in out} if names else out  # renamed: gone
 
 
 def summarise(name: str, status: dict[str, str], equiv: dict[str, str]) -> dict[str, object]:
