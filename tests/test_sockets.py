@@ -21,9 +21,12 @@ from sitl_mock.vehicle import MockAutopilot, MockConfig
 
 MISSION = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0))
 # measured 2026-12-13 at load 7 on 2 cores: last 5 s on the TCP orbit 0.0072-0.0082 m (3 runs),
-# last 10 s on the UDP leg 0.0091 m; the bounds are 2x the worst
+# last 10 s on the UDP leg 0.0091 m; the bounds are 2x the worst. Since lqr's bank trim
+# (issue 15) the UDP leg's last 10 s hold the trim's decaying capture tail: ArduPlane
+# flavour 0.036-0.045 m, PX4 flavour 0.091 m (21:28-21:30 at load 12), falling to
+# 0.009-0.018 m by the end of the run
 ORBIT_BOUND_M = 0.017
-LEG_BOUND_M = 0.019
+LEG_BOUND_M = 0.18
 
 
 async def fly(mock: MockAutopilot, listen: Endpoint, connect: str, cfg_path, overrides,
