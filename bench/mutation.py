@@ -164,11 +164,15 @@ def results(work: Path, env: dict[str, str]) -> dict[str, str]:
     return out
 
 
-def run_group(name: str, children: int, base: Path, sample: int = 0) -> dict[str, str]:
+def run_group(name: str, children: int, base: Path, sample: int = 0,
+              fresh: bool = False) -> dict[str, str]:
     """mutmut's verdict on every mutant of the group, or, with ``sample``, on that many drawn
-    at random (seed 10) from the mutants a previous run generated."""
+    at random (seed 10) from the mutants a previous run generated. mutmut keeps a verdict
+    until the mutated function changes, even when the tests change: ``fresh`` starts over."""
     modules, tests = GROUPS[name]
     work = base / name
+    if fresh:
+        shutil.rmtree(work / "mutants", ignore_errors=True)
     work.mkdir(parents=True, exist_ok=True)
     sync_tree(work)
     configure(work, modules, tests)
@@ -211,6 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sample", type=int, default=0,
                     help="test N mutants drawn at random (seed 10) of those a run generated")
     ap.add_argument("--list", action="store_true")
+    ap.add_argument("--fresh", action="store_true",
+                    help="forget mutmut's cached verdicts (they survive changes to the tests)")
     ap.add_argument("--named", action="store_true",
                     help="apply issue 10's eight hand-made mutants, each must be killed")
     args = ap.parse_args(argv)
@@ -227,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
     equiv = equivalents()
     results = []
     for g in args.groups or list(GROUPS):
-        s = summarise(g, run_group(g, args.children, base, args.sample), equiv)
+        s = summarise(g, run_group(g, args.children, base, args.sample, args.fresh), equiv)
         results.append(s)
         print(f"{g:9s} {s['killed']}/{s['mutants']} killed ({100 * s['score']:.1f}%), "
               f"95% CI {s['ci95']}, {s['equivalent']} equivalent: "
