@@ -30,6 +30,7 @@ from companion.sim.disturbances import (
     STREAM_GPS,
     STREAM_ROLL,
     STREAM_TURBULENCE,
+    DisturbanceSpec,
     discrete_gust_ne,
     dryden_coeffs,
     dryden_gust,
@@ -349,6 +350,7 @@ class _Disturbed:
                                                                                strict=True)])
         self.ds, self.v_trim = ds, v
         self.gust_any = any(d.gust_amplitude_m_s > 0.0 for d in ds)
+        self.gust_spec = _gust_arrays(ds)
         roll = [d.roll for d in ds]
         ra, rb = gauss_markov_coeffs(np.array([x.noise_rad for x in roll]),
                                      np.array([x.noise_tau_s for x in roll]), dt)
@@ -419,13 +421,19 @@ class _Disturbed:
             ch, sh = np.cos(s.heading_rad), np.sin(s.heading_rad)
             gn, ge = u * ch - v * sh, u * sh + v * ch
         if self.gust_any:
-            for i, d in enumerate(self.ds):
-                if d.gust_amplitude_m_s > 0.0:
-                    dn, de = discrete_gust_ne(d, k * self.dt, float(self.v_trim[i]))
-                    gn[i] += float(dn)
-                    ge[i] += float(de)
+            dn, de = discrete_gust_ne(self.gust_spec, k * self.dt, self.v_trim)
+            gn = gn + dn
+            ge = ge + de
         return s._replace(gust_n_m_s=np.where(self.gusty, gn, s.gust_n_m_s),
                           gust_e_m_s=np.where(self.gusty, ge, s.gust_e_m_s)), bank
+
+
+def _gust_arrays(ds: Sequence[DisturbanceSpec]) -> Any:
+    """One DisturbanceSpec whose 1-cosine gust fields are arrays over the runs."""
+    obj = object.__new__(DisturbanceSpec)
+    for f in ("gust_amplitude_m_s", "gust_length_m", "gust_start_s", "gust_from_rad"):
+        object.__setattr__(obj, f, np.array([getattr(d, f) for d in ds], float))
+    return obj
 
 
 def _stack_coeffs(cs: list) -> Any:

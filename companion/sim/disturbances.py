@@ -196,7 +196,7 @@ def airspeed_axes_to_ned(u, v, w, heading_rad):
     return u * ch - v * sh, u * sh + v * ch, w
 
 
-def one_minus_cosine(x_m, amplitude_m_s: float, length_m: float):
+def one_minus_cosine(x_m, amplitude_m_s, length_m):
     """Discrete gust speed after flying x_m into it: (v_m/2)(1 - cos(pi x / d_m)) on
     [0, 2 d_m], 0 outside (MIL-F-8785C sec. 3.7.4). Floats or arrays."""
     x = np.asarray(x_m, float)
@@ -282,12 +282,12 @@ def stream(seed: int, which: int) -> np.random.Generator:
     return np.random.default_rng([seed, which])
 
 
-def discrete_gust_ne(spec: DisturbanceSpec, t_s, airspeed_m_s: float) -> tuple:
+def discrete_gust_ne(spec: DisturbanceSpec, t_s, airspeed_m_s) -> tuple:
     """(north, east) of the 1-cosine gust at time t_s (float or array), m/s: it blows from
     gust_from_rad, x = V (t - start) the distance flown into it."""
     g = one_minus_cosine(airspeed_m_s * (np.asarray(t_s, float) - spec.gust_start_s),
                          spec.gust_amplitude_m_s, spec.gust_length_m)
-    return -g * math.cos(spec.gust_from_rad), -g * math.sin(spec.gust_from_rad)
+    return -g * np.cos(spec.gust_from_rad), -g * np.sin(spec.gust_from_rad)
 
 
 @dataclass(frozen=True)
