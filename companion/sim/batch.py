@@ -26,7 +26,7 @@ from companion.core.metrics import tracking_metrics
 from companion.core.units import GRAVITY_M_S2
 from companion.sim import batchguide
 from companion.sim.disturbances import (
-    DRYDEN_STATES,
+    HORIZONTAL_STATES,
     STREAM_GPS,
     STREAM_ROLL,
     STREAM_TURBULENCE,
@@ -343,8 +343,10 @@ class _Disturbed:
                   for d, s in zip(ds, scs, strict=True)]
             self.coeffs = _stack_coeffs(cs)
             self.turb_draws = _Draws([stream(s.seed, STREAM_TURBULENCE) if t else None
-                                      for s, t in zip(scs, turb, strict=True)], DRYDEN_STATES)
-            self.turb = tuple(self.turb_draws.at(0))
+                                      for s, t in zip(scs, turb, strict=True)],
+                                     HORIZONTAL_STATES)
+            self.zero = np.zeros(len(scs))
+            self.turb = (*self.turb_draws.at(0), self.zero, self.zero)
             self.turb_on = np.array(turb)
         self.gusty = np.array([t or d.gust_amplitude_m_s > 0.0 for t, d in zip(turb, ds,
                                                                                strict=True)])
@@ -415,7 +417,8 @@ class _Disturbed:
         ge = np.zeros_like(s.north_m)
         if self.turb is not None:
             if k > 0:
-                self.turb = dryden_step(self.coeffs, self.turb, tuple(self.turb_draws.at(k)))
+                self.turb = dryden_step(self.coeffs, self.turb,
+                                        (*self.turb_draws.at(k), self.zero, self.zero))
             u, v, _w = dryden_gust(self.coeffs, self.turb)
             u, v = np.where(self.turb_on, u, 0.0), np.where(self.turb_on, v, 0.0)
             ch, sh = np.cos(s.heading_rad), np.sin(s.heading_rad)

@@ -162,6 +162,7 @@ def _plain(x):
 
 
 DRYDEN_STATES = 5  # (u, v1, v2, w1, w2), each of unit stationary variance
+HORIZONTAL_STATES = 3  # (u, v1, v2): what the point-mass plant takes (it has no vertical gust)
 
 DrydenState = tuple  # five floats, or five arrays of runs
 
@@ -326,8 +327,10 @@ def run_disturbances(spec: DisturbanceSpec, seed: int, n: int, dt_s: float, tel_
     u = v = zeros
     if spec.turbulence != "none":
         c = dryden_coeffs(spec.dryden(alt_m), trim_airspeed_m_s, dt_s)
-        white = stream(seed, STREAM_TURBULENCE).standard_normal((n, DRYDEN_STATES)).tolist()
-        x = tuple(white[0])
+        # the horizontal states only (w stays 0): the plant takes no vertical gust
+        white = [(*w, 0.0, 0.0) for w in stream(seed, STREAM_TURBULENCE).standard_normal(
+            (n, HORIZONTAL_STATES)).tolist()]
+        x = white[0]
         u, v = [], []
         for k in range(n):
             gu, gv, _gw = dryden_gust(c, x)
