@@ -345,19 +345,22 @@ class _Disturbed:
             self.turb_draws = _Draws([stream(s.seed, STREAM_TURBULENCE) if t else None
                                       for s, t in zip(scs, turb, strict=True)],
                                      HORIZONTAL_STATES)
-            self.zero = np.zeros(len(scs))
-            self.turb = (*self.turb_draws.at(0), self.zero, self.zero)
+            self.turb = (*self.turb_draws.at(0), np.zeros(r), np.zeros(r))
             self.turb_on = np.array(turb)
         self.gusty = np.array([t or d.gust_amplitude_m_s > 0.0 for t, d in zip(turb, ds,
                                                                                strict=True)])
         self.ds, self.v_trim = ds, v
         self.gust_any = any(d.gust_amplitude_m_s > 0.0 for d in ds)
+        self.gusty_any = bool(self.gusty.any())
+        self.keep_gm = any(s.wind.gust_sigma_m_s > 0.0 for s in scs)
+        self.zero = np.zeros(r)
         self.gust_spec = _gust_arrays(ds)
         roll = [d.roll for d in ds]
         ra, rb = gauss_markov_coeffs(np.array([x.noise_rad for x in roll]),
                                      np.array([x.noise_tau_s for x in roll]), dt)
         self.roll_a, self.roll_b = ra, rb
         self.roll_on = np.array([x.noise_rad > 0.0 for x in roll])
+        self.roll_any = bool(self.roll_on.any())
         self.roll_draws = _Draws([stream(s.seed, STREAM_ROLL) if on else None
                                   for s, on in zip(scs, self.roll_on, strict=True)], 1)
         self.roll_err = (rb / np.sqrt(1.0 - ra * ra)) * self.roll_draws.at(0)[0]
@@ -403,32 +406,36 @@ class _Disturbed:
             self.cmds.pop(0)
 
     def apply(self, k: int, s: BState, p: Plant) -> tuple[BState, np.ndarray]:
-        """Step k's gust into the state and the delayed, noisy bank command."""
-        if k > 0:
-            self.roll_err = np.where(self.roll_on, self.roll_a * self.roll_err
-                                     + self.roll_b * self.roll_draws.at(k)[0], self.roll_err)
-        applied = self.cmds[0][1]
-        for taken, c in self.cmds:
-            applied = np.where(taken + self.roll_delay <= k, c, applied)
+        """Step k's gust into the state and the delayed, noisy bank command. (Runs without a
+        model get exact zeros from it: zero draws and zero gains, so no per-run masks.)"""
+        if k > 0 and self.roll_any:
+            self.roll_err = self.roll_a * self.roll_err + self.roll_b * self.roll_draws.at(k)[0]
+        if self.max_delay == 0:
+            applied = self.cmds[-1][1]
+        else:
+            applied = self.cmds[0][1]
+            for taken, c in self.cmds:
+                applied = np.where(taken + self.roll_delay <= k, c, applied)
         bank = applied + self.roll_err
-        if not self.gusty.any():
+        if not self.gusty_any:
             return s, bank
-        gn = np.zeros_like(s.north_m)
-        ge = np.zeros_like(s.north_m)
+        gn: Any = 0.0
+        ge: Any = 0.0
         if self.turb is not None:
             if k > 0:
                 self.turb = dryden_step(self.coeffs, self.turb,
                                         (*self.turb_draws.at(k), self.zero, self.zero))
             u, v, _w = dryden_gust(self.coeffs, self.turb)
-            u, v = np.where(self.turb_on, u, 0.0), np.where(self.turb_on, v, 0.0)
             ch, sh = np.cos(s.heading_rad), np.sin(s.heading_rad)
             gn, ge = u * ch - v * sh, u * sh + v * ch
         if self.gust_any:
             dn, de = discrete_gust_ne(self.gust_spec, k * self.dt, self.v_trim)
             gn = gn + dn
             ge = ge + de
-        return s._replace(gust_n_m_s=np.where(self.gusty, gn, s.gust_n_m_s),
-                          gust_e_m_s=np.where(self.gusty, ge, s.gust_e_m_s)), bank
+        if self.keep_gm:  # runs with the Gauss-Markov gust keep their own state
+            gn = np.where(self.gusty, gn, s.gust_n_m_s)
+            ge = np.where(self.gusty, ge, s.gust_e_m_s)
+        return s._replace(gust_n_m_s=gn + self.zero, gust_e_m_s=ge + self.zero), bank
 
 
 def _gust_arrays(ds: Sequence[DisturbanceSpec]) -> Any:
