@@ -111,13 +111,14 @@ def ground_velocity(s: BState, p: Plant) -> tuple[np.ndarray, np.ndarray, np.nda
 
 
 def plant_step(s: BState, bank_c, pitch_c, thr, p: Plant, gust_white) -> BState:
-    """companion.sim.dynamics.step on arrays (same operations, same order)."""
+    """companion.sim.dynamics.step on arrays (same operations, same order). The commands are
+    finite by construction here (bank_command and the hold clamp theirs), so the scalar step's
+    non-finite guard is left out."""
     dt = p.dt_s
     mn, mx = np.minimum, np.maximum  # (np.clip's wrapper costs more than the two ufuncs)
-    bank_c = mn(mx(np.where(np.isfinite(bank_c), bank_c, 0.0), -p.roll_lim), p.roll_lim)
-    bank_c = bank_c + p.bank_bias
-    pitch_c = mn(mx(np.where(np.isfinite(pitch_c), pitch_c, 0.0), -p.pitch_lim), p.pitch_lim)
-    thr = mn(mx(np.where(np.isfinite(thr), thr, p.thr_trim), 0.0), 1.0)
+    bank_c = mn(mx(bank_c, -p.roll_lim), p.roll_lim) + p.bank_bias
+    pitch_c = mn(mx(pitch_c, -p.pitch_lim), p.pitch_lim)
+    thr = mn(mx(thr, 0.0), 1.0)
     bank0, pitch0, v0 = s.bank_rad, s.pitch_rad, s.airspeed_m_s
     bank = bank_c + (bank0 - bank_c) * p.a_roll
     bank = mn(mx(bank, bank0 - p.roll_rate_step), bank0 + p.roll_rate_step)
