@@ -14,6 +14,7 @@ from typing import NamedTuple
 from companion.core.laws import Law
 from companion.core.path import Mission, PathError, track_mission
 from companion.core.units import GRAVITY_M_S2
+from companion.core.xp import SCALAR, Ops
 
 
 @dataclass(frozen=True, slots=True)
@@ -24,30 +25,21 @@ class BankLimits:
     slew_rad_s: float = math.radians(60.0)
 
 
-def bank_command(accel_m_s2: float, prev_bank_rad: float, dt_s: float, limits: BankLimits) -> float:
+def bank_command(accel_m_s2: float, prev_bank_rad: float, dt_s: float, limits: BankLimits,
+                 xp: Ops = SCALAR) -> float:
     """phi = atan(a/g), clamped to +/-limit and moved from ``prev_bank_rad`` by at most
     slew * dt. A non-finite demand is treated as wings level; the result is always finite and
-    within the limit."""
-    # Conditionals rather than min()/max(): this runs on every telemetry update.
+    within the limit. Floats or arrays of runs (``xp``, :mod:`companion.core.xp`)."""
     lim = limits.limit_rad
-    prev = prev_bank_rad if prev_bank_rad == prev_bank_rad else 0.0  # NaN -> 0
-    if prev > lim:
-        prev = lim
-    elif prev < -lim:
-        prev = -lim
-    phi = math.atan(accel_m_s2 / GRAVITY_M_S2) if math.isfinite(accel_m_s2) else 0.0
-    if phi > lim:
-        phi = lim
-    elif phi < -lim:
-        phi = -lim
+    prev = xp.where(prev_bank_rad == prev_bank_rad, prev_bank_rad, 0.0)  # NaN -> 0
+    prev = xp.minimum(xp.maximum(prev, -lim), lim)
+    finite = xp.isfinite(accel_m_s2)
+    phi = xp.where(finite, xp.atan(xp.where(finite, accel_m_s2, 0.0) / GRAVITY_M_S2), 0.0)
+    phi = xp.minimum(xp.maximum(phi, -lim), lim)
     slew = limits.slew_rad_s
-    if slew > 0.0:
-        step = slew * dt_s if dt_s > 0.0 and dt_s < math.inf else 0.0
-        if phi > prev + step:
-            phi = prev + step
-        elif phi < prev - step:
-            phi = prev - step
-    return phi
+    step = slew * dt_s if dt_s > 0.0 and dt_s < math.inf else 0.0
+    slewed = xp.minimum(xp.maximum(phi, prev - step), prev + step)
+    return xp.where(slew > 0.0, slewed, phi)
 
 
 class GuidanceResult(NamedTuple):

@@ -29,6 +29,11 @@ the paper do. Laws that want the wind read it from the error (PathError.wind_*; 
 
 The linear model behind the LQR (paper eq. 6-11): ys' = V_ys, V_ys' = -u, u the acceleration
 toward the path, so the commanded right-positive acceleration is a = -u (+ feed-forward).
+
+One implementation, two evaluations: every law and helper takes ``xp``
+(:mod:`companion.core.xp`): floats with ``SCALAR`` in flight, numpy arrays of runs with
+``NUMPY`` in the batched campaigns (companion.sim.batch). Data-dependent choices are
+``xp.where`` (both sides evaluated and guarded), so the text is the same for both.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
 from companion.core.path import PathError
+from companion.core.xp import SCALAR, Ops
 
 _HALF_PI = 0.5 * math.pi
 
@@ -56,50 +62,51 @@ class Law(Protocol):
     @property
     def name(self) -> str: ...
 
-    def step(self, err: PathError, memory: float, dt_s: float) -> LawOutput: ...
+    def step(self, err: PathError, memory: float, dt_s: float, xp: Ops = SCALAR) -> LawOutput:
+        ...
 
 
-def lqr_gains(q1: float, q2: float, r0: float) -> tuple[float, float]:
+def lqr_gains(q1: float, q2: float, r0: float, xp: Ops = SCALAR) -> tuple[float, float]:
     """Gains (k_y, k_v) of u* = k_y ys + k_v V_ys for A = [[0,1],[0,0]], B = [0,-1]^T,
     Q = diag(q1^2, q2^2), R = r0: the Riccati solution p12 = q1 sqrt(r0),
     p22 = sqrt(r0) sqrt(q2^2 + 2 sqrt(r0) q1), u* = (p12 ys + p22 V_ys) / r0 (notes; paper
     eq. 14, which is right)."""
-    sr = math.sqrt(r0)
-    return q1 / sr, math.sqrt(q2 * q2 + 2.0 * sr * q1) / sr
+    sr = xp.sqrt(r0)
+    return q1 / sr, xp.sqrt(q2 * q2 + 2.0 * sr * q1) / sr
 
 
-def paper_gains(q1: float, q2: float, r0: float) -> tuple[float, float]:
+def paper_gains(q1: float, q2: float, r0: float, xp: Ops = SCALAR) -> tuple[float, float]:
     """The gains as the paper's eq. 15 last line prints them (slip 1):
     u* = (1/r0)(q1 ys + sqrt(q2^2 + 2 r0 q1) V_ys). Kept on purpose for ``lqr-paper``."""
-    return q1 / r0, math.sqrt(max(q2 * q2 + 2.0 * r0 * q1, 0.0)) / r0
+    return q1 / r0, xp.sqrt(xp.maximum(q2 * q2 + 2.0 * r0 * q1, 0.0)) / r0
 
 
-def adaptive_q1(ys_m: float, d_b_m: float, q1_max: float) -> float:
+def adaptive_q1(ys_m: float, d_b_m: float, q1_max: float, xp: Ops = SCALAR) -> float:
     """q1 = d_b / (d_b - |ys|), saturated at q1_max (reached at |ys| = d_b (1 - 1/q1_max)) and
     held there outside the band: the corrected eq. 17 (notes, slip 3). Range [1, q1_max]."""
     gap = d_b_m - abs(ys_m)
     floor = d_b_m / q1_max
-    return d_b_m / (gap if gap > floor else floor)
+    return d_b_m / xp.where(gap > floor, gap, floor)
 
 
-def paper_q1(ys_m: float, d_b_m: float, q1_max: float) -> float:
+def paper_q1(ys_m: float, d_b_m: float, q1_max: float, xp: Ops = SCALAR) -> float:
     """Eq. 17 as printed, q1 = d_b / (d_b - ys) with the *signed* ys (asymmetric: weaker to the
     left of the path). Where the formula is undefined or negative (ys >= d_b) it is held at
     q1_max, the least change that keeps the law finite."""
     gap = d_b_m - ys_m
-    if gap <= d_b_m / q1_max:
-        return q1_max
-    return d_b_m / gap
+    held = gap <= d_b_m / q1_max
+    return xp.where(held, q1_max, d_b_m / xp.where(held, 1.0, gap))
 
 
-def _wrap(a: float) -> float:
+def _wrap(a: float, xp: Ops = SCALAR) -> float:
     """An angle wrapped to (-pi, pi]."""
-    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+    return a - 2.0 * math.pi * xp.floor((a + math.pi) / (2.0 * math.pi))
 
 
 def bounded_feedback(
     err: PathError, k_y: float, k_v: float, capture_angle_rad: float, capture_accel_m_s2: float,
     approach_m_s: float | None = None, air_turn: tuple[float, float] | None = None,
+    xp: Ops = SCALAR,
 ) -> tuple[float, float]:
     """(ys, V_ys) as fed to a PD-type law, bounded for large errors (notes, slip 4).
 
@@ -123,46 +130,47 @@ def bounded_feedback(
     """
     vg = err.ground_speed_m_s
     ys = err.ys_m
-    vs = vg * math.sin(capture_angle_rad) if approach_m_s is None else approach_m_s
-    if k_y > 0.0 and k_v > 0.0:
-        c = k_y / k_v
-        mag = ys if ys >= 0.0 else -ys
-        brake = math.sqrt(2.0 * capture_accel_m_s2 * mag)
-        if brake < vs:
-            vs = brake
-        if vs < c * mag:
-            ys = vs / c if ys >= 0.0 else -vs / c
+    vs = vg * xp.sin(capture_angle_rad) if approach_m_s is None else approach_m_s
+    pos = (k_y > 0.0) & (k_v > 0.0)
+    c = xp.where(pos, k_y / xp.where(pos, k_v, 1.0), 1.0)
+    mag = xp.abs(ys)
+    brake = xp.sqrt(2.0 * capture_accel_m_s2 * mag)
+    vs_b = xp.where(brake < vs, brake, vs)
+    bound = xp.where(ys >= 0.0, vs_b / c, -vs_b / c)
+    ys_b = xp.where(vs_b < c * mag, bound, ys)
+    ys = xp.where(pos, ys_b, ys)
+    vs = xp.where(pos, vs_b, vs)
     # the V_ys model holds while turning toward the path raises V_ys: for the nose within
     # 90 deg of the path course (V_ys = V_a sin(heading error) + wind), in still air the course
     e = err.course_error_rad if air_turn is None else air_turn[0]
-    if -_HALF_PI <= e <= _HALF_PI:
-        return ys, err.v_ys_m_s
+    inside = (e >= -_HALF_PI) & (e <= _HALF_PI)
     if air_turn is not None:
         e, gamma = air_turn
     else:
-        gamma = math.asin(min(vs / vg, 1.0)) if vg > 0.0 else capture_angle_rad
-    target = -gamma if err.ys_m >= 0.0 else gamma
-    turn_right = _wrap(target - e) > 0.0
+        moving = vg > 0.0
+        ratio = xp.minimum(vs / xp.where(moving, vg, 1.0), 1.0)
+        gamma = xp.where(moving, xp.asin(xp.maximum(ratio, -1.0)), capture_angle_rad)
+    target = xp.where(err.ys_m >= 0.0, -gamma, gamma)
+    turn_right = _wrap(target - e, xp) > 0.0
     # the full turn demand k_v V_g whatever ys_eff holds: V_ys offset by c |ys_eff|
-    hold = vg + (k_y / k_v * abs(ys) if k_v > 0.0 else 0.0)
-    return ys, (-hold if turn_right else hold)
+    kv_pos = k_v > 0.0
+    hold = vg + xp.where(kv_pos, k_y / xp.where(kv_pos, k_v, 1.0) * abs(ys), 0.0)
+    return ys, xp.where(inside, err.v_ys_m_s, xp.where(turn_right, -hold, hold))
 
 
-def curvature_feedforward(err: PathError, frame: bool = False) -> float:
+def curvature_feedforward(err: PathError, frame: bool = False,
+                          xp: Ops = SCALAR) -> float:
     """a_ff = kappa V_g^2 cos(e), the centripetal acceleration the path needs (0 when flying
     away from the path direction); + right. frame: use the curvature of the concentric
     circle through the vehicle, kappa / (1 - kappa ys) (NPFG's path-frame curvature), held
     within [0.5, 2] times kappa: with it the linear model ys'' = -u holds off an orbit too."""
-    if err.curvature_1_m == 0.0:
-        return 0.0
-    c = math.cos(err.course_error_rad)
-    if c <= 0.0:
-        return 0.0
+    c = xp.cos(err.course_error_rad)
     k = err.curvature_1_m
     if frame:
         f = 1.0 - k * err.ys_m
-        k /= 2.0 if f > 2.0 else (0.5 if f < 0.5 else f)
-    return k * err.ground_speed_m_s**2 * c
+        k = k / xp.where(f > 2.0, 2.0, xp.where(f < 0.5, 0.5, f))
+    ff = xp.where(c <= 0.0, 0.0, k * err.ground_speed_m_s**2 * c)
+    return xp.where(err.curvature_1_m == 0.0, 0.0, ff)
 
 
 class AirData(NamedTuple):
@@ -178,26 +186,27 @@ class AirData(NamedTuple):
     wind_toward_m_s: float
 
 
-def air_data(err: PathError) -> AirData:
+def air_data(err: PathError, xp: Ops = SCALAR) -> AirData:
     course = err.path_course_rad + err.course_error_rad
     vg = err.ground_speed_m_s
     wn, we = err.wind_n_m_s, err.wind_e_m_s
-    an, ae = vg * math.cos(course) - wn, vg * math.sin(course) - we
-    va = math.hypot(an, ae)
-    crab = _wrap(course - math.atan2(ae, an)) if va > 1e-6 and vg > 1e-6 else 0.0
+    an, ae = vg * xp.cos(course) - wn, vg * xp.sin(course) - we
+    va = xp.hypot(an, ae)
+    crab = xp.where((va > 1e-6) & (vg > 1e-6), _wrap(course - xp.atan2(ae, an), xp), 0.0)
     # the right normal of the path is (-sin chi_p, cos chi_p); toward the path is -sign(ys) n
-    w_right = -wn * math.sin(err.path_course_rad) + we * math.cos(err.path_course_rad)
-    return AirData(an, ae, va, math.hypot(wn, we), crab, -w_right if err.ys_m >= 0 else w_right)
+    w_right = -wn * xp.sin(err.path_course_rad) + we * xp.cos(err.path_course_rad)
+    return AirData(an, ae, va, xp.hypot(wn, we), crab,
+                   xp.where(err.ys_m >= 0, -w_right, w_right))
 
 
 def into_wind_accel(air: AirData, wind_n_m_s: float, wind_e_m_s: float,
-                    gain_1_s: float = 0.5) -> float:
+                    gain_1_s: float = 0.5, xp: Ops = SCALAR) -> float:
     """Lateral acceleration (+ right) turning the nose into the wind: a = k V_a (psi_w - psi),
     the heading error wrapped, k in 1/s. Pointing into the wind makes the downwind drift the
     smallest it can be, W - V_a."""
-    psi = math.atan2(air.air_e_m_s, air.air_n_m_s)
-    psi_w = math.atan2(-wind_e_m_s, -wind_n_m_s)
-    return gain_1_s * air.airspeed_m_s * _wrap(psi_w - psi)
+    psi = xp.atan2(air.air_e_m_s, air.air_n_m_s)
+    psi_w = xp.atan2(-wind_e_m_s, -wind_n_m_s)
+    return gain_1_s * air.airspeed_m_s * _wrap(psi_w - psi, xp)
 
 
 @dataclass(frozen=True, slots=True)
@@ -247,92 +256,94 @@ class LqrLaw:
     name: str = "lqr"
     turns: str = "fillet"
 
-    def step(self, err: PathError, memory: float, dt_s: float) -> LawOutput:
-        q1 = adaptive_q1(err.ys_m, self.d_b_m, self.q1_max)
-        air = air_data(err) if self.wind_aware else None
-        if air is not None and air.wind_m_s >= air.airspeed_m_s > 0.0:
-            return LawOutput(into_wind_accel(air, err.wind_n_m_s, err.wind_e_m_s), 0.0, q1)
-        k_y, k_v = lqr_gains(q1, self.q2, self.r0)
-        ff = curvature_feedforward(err, frame=True) if self.feedforward else 0.0
-        brake, approach, air_turn = self._capture(err, air, ff)
+    def step(self, err: PathError, memory: float, dt_s: float, xp: Ops = SCALAR) -> LawOutput:
+        q1 = adaptive_q1(err.ys_m, self.d_b_m, self.q1_max, xp)
+        air = air_data(err, xp) if self.wind_aware else None
+        k_y, k_v = lqr_gains(q1, self.q2, self.r0, xp)
+        ff = curvature_feedforward(err, True, xp) if self.feedforward else 0.0
+        brake, approach, air_turn = self._capture(err, air, ff, xp)
         ys, v_ys = bounded_feedback(err, k_y, k_v, self.capture_angle_rad, brake, approach,
-                                    air_turn)
+                                    air_turn, xp)
         a = -(k_y * ys + k_v * v_ys) + ff + memory
-        a += self._brake_feedforward(err, k_y / k_v, brake, approach)
-        trim = memory
-        if (self.integral_gain_1_s3 > 0.0 and abs(err.ys_m) < 0.5 * self.d_b_m
-                and abs(err.v_ys_m_s) < _TRIM_VYS_M_S):
-            lim = self.integral_limit_m_s2
-            trim = min(max(memory - self.integral_gain_1_s3 * err.ys_m * dt_s, -lim), lim)
-        if air is not None and air_turn is not None:
-            # V_ys' = g tan(phi) cos(heading - path course); in still air cos(course - path
-            # course), the plant the law was tuned on. Undo the wind's change of that gain:
-            # on the path the ratio is 1 / cos(course - heading), the crab (a = g tan(phi)
-            # cos(course - heading)); in still air it is 1. Off the path the larger of that
-            # and 1 / cos(crab): never less drive than the crab alone asks for
-            c_air = math.cos(air_turn[0])
-            c_gnd = math.cos(err.course_error_rad)
-            ratio = (c_gnd if c_gnd > 0.3 else 0.3) / (c_air if c_air > 0.3 else 0.3)
-            c_crab = math.cos(air.crab_rad)
-            crab = 1.0 / (c_crab if c_crab > 0.3 else 0.3)
-            a *= ratio if ratio > crab else crab
-        return LawOutput(a, trim, q1)
+        a = a + self._brake_feedforward(err, k_y / k_v, brake, approach, xp)
+        lim = self.integral_limit_m_s2
+        learn = ((self.integral_gain_1_s3 > 0.0) & (abs(err.ys_m) < 0.5 * self.d_b_m)
+                 & (abs(err.v_ys_m_s) < _TRIM_VYS_M_S))
+        trim = xp.where(learn, xp.minimum(xp.maximum(
+            memory - self.integral_gain_1_s3 * err.ys_m * dt_s, -lim), lim), memory)
+        if air is None or air_turn is None:
+            return LawOutput(a, trim, q1)
+        # V_ys' = g tan(phi) cos(heading - path course); in still air cos(course - path
+        # course), the plant the law was tuned on. Undo the wind's change of that gain:
+        # on the path the ratio is 1 / cos(course - heading), the crab (a = g tan(phi)
+        # cos(course - heading)); in still air it is 1. Off the path the larger of that
+        # and 1 / cos(crab): never less drive than the crab alone asks for
+        c_air = xp.cos(air_turn[0])
+        c_gnd = xp.cos(err.course_error_rad)
+        ratio = xp.where(c_gnd > 0.3, c_gnd, 0.3) / xp.where(c_air > 0.3, c_air, 0.3)
+        c_crab = xp.cos(air.crab_rad)
+        crab = 1.0 / xp.where(c_crab > 0.3, c_crab, 0.3)
+        a = a * xp.where(ratio > crab, ratio, crab)
+        # excess wind (wind >= airspeed): the nose into the wind, no trim
+        excess = (air.wind_m_s >= air.airspeed_m_s) & (air.airspeed_m_s > 0.0)
+        into = into_wind_accel(air, err.wind_n_m_s, err.wind_e_m_s, xp=xp)
+        return LawOutput(xp.where(excess, into, a), xp.where(excess, 0.0, trim), q1)
 
     def _brake_feedforward(self, err: PathError, c: float, brake: float,
-                           approach: float | None) -> float:
+                           approach: float | None, xp: Ops = SCALAR) -> float:
         """On the braking curve V = sqrt(2 a |ys|) the approach must slow at a; the V_ys loop
         alone would lag it by a / k_v and arrive too fast. Feed the deceleration forward
         (+ away from the path side) while the curve is the limit and the vehicle closes
         faster than the 45-deg capture speed (the far approach; nearer in, the lag is what
         the paper's scenarios were tuned with)."""
         mag = abs(err.ys_m)
-        if self.brake_feedforward <= 0.0 or mag <= 0.0:
-            return 0.0
-        v_brake = math.sqrt(2.0 * brake * mag)
-        cap = (err.ground_speed_m_s * math.sin(self.capture_angle_rad)
-               if approach is None else approach)
-        closing = -err.v_ys_m_s if err.ys_m > 0.0 else err.v_ys_m_s
-        base = err.ground_speed_m_s * math.sin(self.capture_angle_rad)
-        if v_brake >= cap or v_brake >= c * mag or closing <= base or abs(
-                err.course_error_rad) > _HALF_PI:
-            return 0.0
-        return self.brake_feedforward * (brake if err.ys_m > 0.0 else -brake)
+        v_brake = xp.sqrt(2.0 * brake * mag)
+        base = err.ground_speed_m_s * xp.sin(self.capture_angle_rad)
+        cap = base if approach is None else approach
+        closing = xp.where(err.ys_m > 0.0, -err.v_ys_m_s, err.v_ys_m_s)
+        off = ((self.brake_feedforward <= 0.0) | (mag <= 0.0) | (v_brake >= cap)
+               | (v_brake >= c * mag) | (closing <= base)
+               | (abs(err.course_error_rad) > _HALF_PI))
+        return xp.where(off, 0.0,
+                        self.brake_feedforward * xp.where(err.ys_m > 0.0, brake, -brake))
 
-    def _capture(self, err: PathError, air: AirData | None,
-                 ff: float) -> tuple[float, float | None, tuple[float, float] | None]:
+    def _capture(self, err: PathError, air: AirData | None, ff: float,
+                 xp: Ops = SCALAR) -> tuple[float, float | None, tuple[float, float] | None]:
         """(braking acceleration, approach speed cap, (heading - path course, air capture
         angle)) for :func:`bounded_feedback`."""
         brake = self.capture_accel_m_s2
         spare = _BRAKE_SHARE * self.accel_limit_m_s2 - abs(ff)
-        if spare < brake:  # what the bank limit leaves beside the feed-forward
-            brake = max(spare, 0.25 * self.capture_accel_m_s2)
+        low = 0.25 * self.capture_accel_m_s2
+        # what the bank limit leaves beside the feed-forward
+        brake = xp.where(spare < brake, xp.maximum(spare, low), brake)
         if air is None:
             return brake, None, None
         va, w_to = air.airspeed_m_s, air.wind_toward_m_s
-        base = va * math.sin(self.capture_angle_rad)
+        base = va * xp.sin(self.capture_angle_rad)
         floor = 0.9 * (va + w_to)
-        approach = max(base + min(w_to, 0.0), min(base, floor))
-        sin_air = (approach - w_to) / va if va > 0.0 else 1.0
-        gamma_air = math.asin(min(max(sin_air, 0.0), 1.0))
-        heading = math.atan2(air.air_e_m_s, air.air_n_m_s)
+        approach = xp.maximum(base + xp.minimum(w_to, 0.0), xp.minimum(base, floor))
+        flying = va > 0.0
+        va_s = xp.where(flying, va, 1.0)
+        sin_air = xp.where(flying, (approach - w_to) / va_s, 1.0)
+        gamma_air = xp.asin(xp.minimum(xp.maximum(sin_air, 0.0), 1.0))
+        heading = xp.atan2(air.air_e_m_s, air.air_n_m_s)
         # on the capture heading a bank moves V_ys only by g tan(phi) cos(gamma_air): brake
         # no harder than that allows
-        brake = max(min(brake, 0.7 * self.accel_limit_m_s2 * math.cos(gamma_air)),
-                    0.25 * self.capture_accel_m_s2)
+        brake = xp.maximum(xp.minimum(brake, 0.7 * self.accel_limit_m_s2 * xp.cos(gamma_air)),
+                           low)
         # far from the path a steeper course closes faster: a second braking curve, at what
         # a bank does on that steeper heading, takes the speed back to the 45-deg one by the
         # distance where the first curve begins
-        far = min(va * math.sin(self.far_capture_angle_rad) + min(w_to, 0.0),
-                  max(floor, approach))
-        if far > approach:
-            sin_far = min(max((far - w_to) / va, 0.0), 1.0) if va > 0.0 else 1.0
-            brake_far = max(0.7 * self.accel_limit_m_s2 * math.sqrt(1.0 - sin_far * sin_far),
-                            0.25 * self.capture_accel_m_s2)
-            beyond = abs(err.ys_m) - approach * approach / (2.0 * brake)
-            if beyond > 0.0:
-                approach = min(far, math.sqrt(approach * approach
-                                              + 2.0 * brake_far * beyond))
-        return brake, approach, (_wrap(heading - err.path_course_rad), gamma_air)
+        far = xp.minimum(va * xp.sin(self.far_capture_angle_rad) + xp.minimum(w_to, 0.0),
+                         xp.maximum(floor, approach))
+        sin_far = xp.where(flying, xp.minimum(xp.maximum((far - w_to) / va_s, 0.0), 1.0), 1.0)
+        brake_far = xp.maximum(0.7 * self.accel_limit_m_s2 * xp.sqrt(1.0 - sin_far * sin_far),
+                               low)
+        beyond = abs(err.ys_m) - approach * approach / (2.0 * brake)
+        steeper = xp.minimum(far, xp.sqrt(approach * approach
+                                          + 2.0 * brake_far * xp.maximum(beyond, 0.0)))
+        approach = xp.where((far > approach) & (beyond > 0.0), steeper, approach)
+        return brake, approach, (_wrap(heading - err.path_course_rad, xp), gamma_air)
 
 
 _BRAKE_SHARE = 0.65  # of g tan(bank limit): braking plus feed-forward stay within it
@@ -355,10 +366,11 @@ class PaperLqrLaw:
     name: str = "lqr-paper"
     turns: str = "fillet"
 
-    def step(self, err: PathError, memory: float, dt_s: float) -> LawOutput:
-        q1 = paper_q1(err.ys_m, self.d_b_m, self.q1_max)
-        k_y, k_v = paper_gains(q1, self.q2, self.r0)
-        ys, v_ys = bounded_feedback(err, k_y, k_v, self.capture_angle_rad, self.capture_accel_m_s2)
+    def step(self, err: PathError, memory: float, dt_s: float, xp: Ops = SCALAR) -> LawOutput:
+        q1 = paper_q1(err.ys_m, self.d_b_m, self.q1_max, xp)
+        k_y, k_v = paper_gains(q1, self.q2, self.r0, xp)
+        ys, v_ys = bounded_feedback(err, k_y, k_v, self.capture_angle_rad, self.capture_accel_m_s2,
+                                    xp=xp)
         return LawOutput(-(k_y * ys + k_v * v_ys), 0.0, q1)
 
 
@@ -374,10 +386,10 @@ class LinearLaw:
     name: str = "linear"
     turns: str = "fillet"
 
-    def step(self, err: PathError, memory: float, dt_s: float) -> LawOutput:
-        k_v = 2.0 * self.damping * math.sqrt(self.k_y)
+    def step(self, err: PathError, memory: float, dt_s: float, xp: Ops = SCALAR) -> LawOutput:
+        k_v = 2.0 * self.damping * xp.sqrt(self.k_y)
         ys, v_ys = bounded_feedback(
-            err, self.k_y, k_v, self.capture_angle_rad, self.capture_accel_m_s2
+            err, self.k_y, k_v, self.capture_angle_rad, self.capture_accel_m_s2, xp=xp
         )
         return LawOutput(-(self.k_y * ys + k_v * v_ys), 0.0, math.nan)
 
@@ -402,64 +414,65 @@ class L1Law:
     name: str = "l1"
     turns: str = "switch"
 
-    def switch_distance_m(self, ground_speed_m_s: float) -> float:
+    def switch_distance_m(self, ground_speed_m_s: float, xp: Ops = SCALAR) -> float:
         """ArduPlane's turn anticipation for a 90 deg (or larger) turn:
         AP_L1_Control::turn_distance(wp_radius) = min(WP_RADIUS, L1 distance), the L1
         distance zeta T V_g / pi; verify_nav_wp scales it by the turn angle below 90 deg
         (done in :func:`companion.core.path.track_mission`). WP_RADIUS defaults to 90 m."""
-        l1 = self.damping * self.period_s * max(ground_speed_m_s, 0.1) / math.pi
-        return min(self.wp_radius_m, l1)
+        l1 = self.damping * self.period_s * xp.maximum(ground_speed_m_s, 0.1) / math.pi
+        return xp.minimum(self.wp_radius_m, l1)
 
-    def step(self, err: PathError, memory: float, dt_s: float) -> LawOutput:
-        vg = max(err.ground_speed_m_s, 0.1)
+    def step(self, err: PathError, memory: float, dt_s: float, xp: Ops = SCALAR) -> LawOutput:
+        vg = xp.maximum(err.ground_speed_m_s, 0.1)
         e = err.course_error_rad
-        v_t = vg * math.cos(e)
-        v_n = vg * math.sin(e)
+        v_t = vg * xp.cos(e)
+        v_n = vg * xp.sin(e)
         k_l1 = 4.0 * self.damping * self.damping
-        if err.curvature_1_m != 0.0:
-            return LawOutput(self._loiter(err, vg, v_t, v_n, k_l1), 0.0, math.nan)
-        l1 = max(self.damping * self.period_s * vg / math.pi, 0.1)
+        loiter = err.curvature_1_m != 0.0
+        acc_loiter = self._loiter(err, vg, v_t, v_n, k_l1, xp)
+        l1 = xp.maximum(self.damping * self.period_s * vg / math.pi, 0.1)
         dist_a = err.start_dist_m
         along = err.along_track_m
-        integ = memory
-        if dist_a > l1 and along / max(dist_a, 1.0) < -0.7071:
-            # To the leg start: Nu is the angle from velocity to the bearing to A, in the leg's
-            # (along, right) axes where ArduPilot's a % b is a_t b_n - a_n b_t.
-            nu = math.atan2(v_t * -err.ys_m - v_n * -along, v_t * -along + v_n * -err.ys_m)
-        else:
-            nu2 = math.atan2(-v_n, v_t)
-            sin_nu1 = min(max(-err.ys_m / l1, -0.7071), 0.7071)
-            nu1 = math.asin(sin_nu1)
-            if self.xtrack_i_gain <= 0.0:
-                integ = 0.0
-            elif abs(nu1) < math.radians(5.0):
-                integ = min(max(integ + nu1 * self.xtrack_i_gain * dt_s, -0.1), 0.1)
-            nu = nu1 + integ + nu2
-        nu = min(max(nu, -_HALF_PI), _HALF_PI)
-        return LawOutput(k_l1 * vg * vg / l1 * math.sin(nu), integ, math.nan)
+        to_start = (dist_a > l1) & (along / xp.maximum(dist_a, 1.0) < -0.7071)
+        # To the leg start: Nu is the angle from velocity to the bearing to A, in the leg's
+        # (along, right) axes where ArduPilot's a % b is a_t b_n - a_n b_t.
+        nu_a = xp.atan2(v_t * -err.ys_m - v_n * -along, v_t * -along + v_n * -err.ys_m)
+        nu2 = xp.atan2(-v_n, v_t)
+        sin_nu1 = xp.minimum(xp.maximum(-err.ys_m / l1, -0.7071), 0.7071)
+        nu1 = xp.asin(sin_nu1)
+        grown = xp.where(abs(nu1) < math.radians(5.0), xp.minimum(xp.maximum(
+            memory + nu1 * self.xtrack_i_gain * dt_s, -0.1), 0.1), memory)
+        integ = xp.where(self.xtrack_i_gain <= 0.0, 0.0, grown)
+        nu = xp.where(to_start, nu_a, nu1 + integ + nu2)
+        integ = xp.where(to_start, memory, integ)
+        nu = xp.minimum(xp.maximum(nu, -_HALF_PI), _HALF_PI)
+        acc = k_l1 * vg * vg / l1 * xp.sin(nu)
+        return LawOutput(xp.where(loiter, acc_loiter, acc), xp.where(loiter, 0.0, integ),
+                         math.nan)
 
-    def _loiter(self, err: PathError, vg: float, v_t: float, v_n: float, k_l1: float) -> float:
-        radius = 1.0 / abs(err.curvature_1_m)
-        direction = 1.0 if err.curvature_1_m > 0.0 else -1.0  # ArduPilot: +1 clockwise
+    def _loiter(self, err: PathError, vg: float, v_t: float, v_n: float, k_l1: float,
+                xp: Ops = SCALAR) -> float:
+        kappa = xp.where(err.curvature_1_m != 0.0, err.curvature_1_m, 1.0)  # 0: not a loiter
+        radius = 1.0 / abs(kappa)
+        direction = xp.where(kappa > 0.0, 1.0, -1.0)  # ArduPilot: +1 clockwise
         omega = 2.0 * math.pi / self.period_s
         kx = omega * omega
         kv = 2.0 * self.damping * omega
-        l1 = self.damping * self.period_s * max(vg, 1.0) / math.pi
+        l1 = self.damping * self.period_s * xp.maximum(vg, 1.0) / math.pi
         xtrack_circ = err.start_dist_m - radius
         radial_out_vel = -direction * v_n
         xtrack_vel_cap = direction * v_t
         ltrack_vel_cap = -radial_out_vel
-        nu = min(max(math.atan2(xtrack_vel_cap, ltrack_vel_cap), -_HALF_PI), _HALF_PI)
-        acc_cap = k_l1 * vg * vg / l1 * math.sin(nu)
+        nu = xp.minimum(xp.maximum(xp.atan2(xtrack_vel_cap, ltrack_vel_cap), -_HALF_PI),
+                        _HALF_PI)
+        acc_cap = k_l1 * vg * vg / l1 * xp.sin(nu)
         pd = xtrack_circ * kx + radial_out_vel * kv
         vel_tangent = xtrack_vel_cap * direction
-        if ltrack_vel_cap < 0.0 and vel_tangent < 0.0:
-            pd = max(pd, 0.0)
-        ctr = vel_tangent * vel_tangent / max(0.5 * radius, radius + xtrack_circ)
+        pd = xp.where((ltrack_vel_cap < 0.0) & (vel_tangent < 0.0), xp.maximum(pd, 0.0), pd)
+        ctr = vel_tangent * vel_tangent / xp.maximum(0.5 * radius, radius + xtrack_circ)
         acc_circ = direction * (pd + ctr)
-        if xtrack_circ > 0.0 and direction * acc_cap < direction * acc_circ:
-            return acc_cap
-        return acc_circ
+        capture = (xtrack_circ > 0.0) & (direction * acc_cap < direction * acc_circ)
+        return xp.where(capture, acc_cap, acc_circ)
 
 
 _NPFG_MIN_RADIUS_M = 0.5
@@ -477,36 +490,36 @@ class NpfgGeometry(NamedTuple):
 
 
 def npfg_bearing(ys_m: float, path_course_rad: float, ground_speed_m_s: float,
-                 time_const_s: float) -> NpfgGeometry:
+                 time_const_s: float, xp: Ops = SCALAR) -> NpfgGeometry:
     """Stastny & Siegwart's bearing field: the track-error bound e_b = V_g T (T = period x
     damping; for V_g < 1 m/s the bound 0.5 T (V_g^2 + 1), to stay away from 0), the
     normalised error e_n = min(|ys| / e_b, 1), the look-ahead angle (pi/2)(e_n - 1)^2 from
     the direction straight to the path toward the path tangent."""
     vg = ground_speed_m_s
-    bound = vg * time_const_s if vg > 1.0 else 0.5 * time_const_s * (vg * vg + 1.0)
-    en = min(abs(ys_m) / bound, 1.0)
+    bound = xp.where(vg > 1.0, vg * time_const_s, 0.5 * time_const_s * (vg * vg + 1.0))
+    en = xp.minimum(abs(ys_m) / bound, 1.0)
     lam = _HALF_PI * (en - 1.0) ** 2
-    tn, te = math.cos(path_course_rad), math.sin(path_course_rad)
-    s = 1.0 if ys_m >= 0.0 else -1.0  # to the path: -sign(ys) times the right normal (-te, tn)
-    cl, sl = math.cos(lam), math.sin(lam)
+    tn, te = xp.cos(path_course_rad), xp.sin(path_course_rad)
+    s = xp.where(ys_m >= 0.0, 1.0, -1.0)  # to the path: -sign(ys) x the right normal (-te, tn)
+    cl, sl = xp.cos(lam), xp.sin(lam)
     bn = cl * (s * te) + sl * tn
     be = cl * (-s * tn) + sl * te
     return NpfgGeometry(bn, be, lam, sl * sl, bound)
 
 
 def bearing_feasibility(wind_cross_m_s: float, wind_dot_m_s: float, airspeed_m_s: float,
-                        wind_m_s: float, buffer_m_s: float) -> float:
+                        wind_m_s: float, buffer_m_s: float, xp: Ops = SCALAR) -> float:
     """How feasible a bearing is, 0..1: sin^2((pi/2) clip((V_a - w_x) / buffer, 0, 1)) with
     w_x the wind across the bearing, or the whole wind speed when it has a component against
     the bearing (the paper's continuous feasibility function)."""
-    wx = wind_m_s if wind_dot_m_s < 0.0 else abs(wind_cross_m_s)
-    x = min(max((airspeed_m_s - wx) / buffer_m_s, 0.0), 1.0)
-    s = math.sin(_HALF_PI * x)
+    wx = xp.where(wind_dot_m_s < 0.0, wind_m_s, abs(wind_cross_m_s))
+    x = xp.minimum(xp.maximum((airspeed_m_s - wx) / buffer_m_s, 0.0), 1.0)
+    s = xp.sin(_HALF_PI * x)
     return s * s
 
 
 def npfg_air_reference(bn: float, be: float, wn: float, we: float, airspeed_m_s: float,
-                       wind_m_s: float) -> tuple[float, float]:
+                       wind_m_s: float, xp: Ops = SCALAR) -> tuple[float, float]:
     """The air-velocity reference (NED m/s) that makes the ground velocity lie along the
     bearing: the wind triangle with the airspeed's along-bearing part sqrt(V_a^2 - w_x^2)
     and its cross part cancelling the wind's. Where no airspeed can hold the bearing (wind
@@ -515,16 +528,18 @@ def npfg_air_reference(bn: float, be: float, wn: float, we: float, airspeed_m_s:
     bearing, so the vehicle drifts back as slowly as it can instead of running away."""
     w_cross = wn * be - we * bn  # cross2D(wind, bearing), + when the wind pushes left
     w_dot = wn * bn + we * be
-    if abs(w_cross) < airspeed_m_s and (w_dot > 0.0 or wind_m_s < airspeed_m_s):
-        along = math.sqrt(max(airspeed_m_s * airspeed_m_s - w_cross * w_cross, 0.0))
-        # along the bearing plus w_cross along its right normal (-be, bn)
-        return along * bn - w_cross * be, w_cross * bn + along * be
-    k = math.sqrt(max(wind_m_s * wind_m_s - airspeed_m_s * airspeed_m_s, 0.0))
+    ok = (abs(w_cross) < airspeed_m_s) & ((w_dot > 0.0) | (wind_m_s < airspeed_m_s))
+    along = xp.sqrt(xp.maximum(airspeed_m_s * airspeed_m_s - w_cross * w_cross, 0.0))
+    # along the bearing plus w_cross along its right normal (-be, bn)
+    on_n, on_e = along * bn - w_cross * be, w_cross * bn + along * be
+    k = xp.sqrt(xp.maximum(wind_m_s * wind_m_s - airspeed_m_s * airspeed_m_s, 0.0))
     rn, re = k * bn - wn, k * be - we
-    norm = math.hypot(rn, re)
-    if norm < 1e-9:
-        return -wn, -we
-    return rn / norm * airspeed_m_s, re / norm * airspeed_m_s
+    norm = xp.hypot(rn, re)
+    tiny = norm < 1e-9
+    norm = xp.where(tiny, 1.0, norm)
+    off_n = xp.where(tiny, -wn, rn / norm * airspeed_m_s)
+    off_e = xp.where(tiny, -we, re / norm * airspeed_m_s)
+    return xp.where(ok, on_n, off_n), xp.where(ok, on_e, off_e)
 
 
 @dataclass(frozen=True, slots=True)
@@ -550,37 +565,35 @@ class NpfgLaw:
     name: str = "npfg"
     turns: str = "fillet"
 
-    def step(self, err: PathError, memory: float, dt_s: float) -> LawOutput:
-        air = air_data(err)
-        va = max(air.airspeed_m_s, 0.1)
+    def step(self, err: PathError, memory: float, dt_s: float, xp: Ops = SCALAR) -> LawOutput:
+        air = air_data(err, xp)
+        va = xp.maximum(air.airspeed_m_s, 0.1)
         wn, we, w = err.wind_n_m_s, err.wind_e_m_s, air.wind_m_s
-        period = max(self.period_s, self.period_safety * math.pi * self.roll_tau_s / self.damping)
+        period = xp.maximum(self.period_s,
+                            self.period_safety * math.pi * self.roll_tau_s / self.damping)
         k_p = 4.0 * math.pi * self.damping / period
         g = npfg_bearing(err.ys_m, err.path_course_rad, err.ground_speed_m_s,
-                         period * self.damping)
-        tn, te = math.cos(err.path_course_rad), math.sin(err.path_course_rad)
-        feas_track = bearing_feasibility(wn * te - we * tn, wn * tn + we * te, va, w,
-                                         self.airspeed_buffer_m_s)
+                         period * self.damping, xp)
+        tn, te = xp.cos(err.path_course_rad), xp.sin(err.path_course_rad)
+        buf = self.airspeed_buffer_m_s
+        feas_track = bearing_feasibility(wn * te - we * tn, wn * tn + we * te, va, w, buf, xp)
         feas = bearing_feasibility(wn * g.bearing_e - we * g.bearing_n,
-                                   wn * g.bearing_n + we * g.bearing_e, va, w,
-                                   self.airspeed_buffer_m_s)
-        rn, re = npfg_air_reference(g.bearing_n, g.bearing_e, wn, we, va, w)
+                                   wn * g.bearing_n + we * g.bearing_e, va, w, buf, xp)
+        rn, re = npfg_air_reference(g.bearing_n, g.bearing_e, wn, we, va, w, xp)
         dot = air.air_n_m_s * rn + air.air_e_m_s * re
         cross = air.air_n_m_s * re - air.air_e_m_s * rn
-        if dot < 0.0:
-            a = k_p * (va if cross >= 0.0 else -va)
-        else:
-            a = k_p * cross / max(math.hypot(rn, re), 1e-6)
+        a = xp.where(dot < 0.0, k_p * xp.where(cross >= 0.0, va, -va),
+                     k_p * cross / xp.maximum(xp.hypot(rn, re), 1e-6))
         kappa = err.curvature_1_m
-        if kappa != 0.0:
-            kappa_here = kappa / max(1.0 - kappa * err.ys_m, abs(kappa) * _NPFG_MIN_RADIUS_M)
-            course = err.path_course_rad + err.course_error_rad
-            v_t = err.ground_speed_m_s * math.cos(course - err.path_course_rad)
-            w_cross = wn * te - we * tn
-            w_dot = wn * tn + we * te
-            ratio = 1.0 + w_dot / max(math.sqrt(max(va * va - w_cross * w_cross, 0.0)), 1e-6)
-            a += feas * feas_track * g.proximity * va * ratio * kappa_here * max(v_t, 0.0)
-        return LawOutput(a, 0.0, math.nan)
+        kappa_here = kappa / xp.maximum(1.0 - kappa * err.ys_m, abs(kappa) * _NPFG_MIN_RADIUS_M)
+        course = err.path_course_rad + err.course_error_rad
+        v_t = err.ground_speed_m_s * xp.cos(course - err.path_course_rad)
+        w_cross = wn * te - we * tn
+        w_dot = wn * tn + we * te
+        ratio = 1.0 + w_dot / xp.maximum(xp.sqrt(xp.maximum(va * va - w_cross * w_cross, 0.0)),
+                                         1e-6)
+        ff = feas * feas_track * g.proximity * va * ratio * kappa_here * xp.maximum(v_t, 0.0)
+        return LawOutput(xp.where(kappa != 0.0, a + ff, a), 0.0, math.nan)
 
 
 LAW_NAMES = ("lqr", "lqr-paper", "linear", "l1", "npfg")

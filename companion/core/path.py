@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from companion.core.units import GRAVITY_M_S2
+from companion.core.xp import SCALAR, Ops
 
 _EPS_M = 1e-6
 
@@ -99,32 +100,39 @@ def line_error(
     from P1 and lambda the angle from the leg to the vehicle. A zero-length leg is flown as a
     direct-to-point: the path course is the bearing to its end and ys is 0.
     """
-    dn = leg.n2_m - leg.n1_m
-    de = leg.e2_m - leg.e1_m
-    length = math.hypot(dn, de)
-    rn = north_m - leg.n1_m
-    re = east_m - leg.e1_m
-    vg = math.hypot(v_n_m_s, v_e_m_s)
-    if length < _EPS_M:
-        tn, te = leg.n2_m - north_m, leg.e2_m - east_m
-        dist = math.hypot(tn, te)
-        if dist < _EPS_M:
-            tn, te, dist = (v_n_m_s, v_e_m_s, vg) if vg > _EPS_M else (1.0, 0.0, 1.0)
-        tn /= dist
-        te /= dist
-        ys = 0.0
-        along = 0.0
-    else:
-        tn = dn / length
-        te = de / length
-        ys = rn * (-te) + re * tn
-        along = rn * tn + re * te
+    return line_error_at(leg.n1_m, leg.e1_m, leg.n2_m, leg.e2_m, north_m, east_m, v_n_m_s,
+                         v_e_m_s, leg_index)
+
+
+def line_error_at(n1_m, e1_m, n2_m, e2_m, north_m, east_m, v_n_m_s, v_e_m_s,
+                  leg_index=0, xp: Ops = SCALAR) -> PathError:
+    """:func:`line_error` of the leg (n1, e1) -> (n2, e2), on floats or arrays (``xp``)."""
+    dn = n2_m - n1_m
+    de = e2_m - e1_m
+    length = xp.hypot(dn, de)
+    rn = north_m - n1_m
+    re = east_m - e1_m
+    vg = xp.hypot(v_n_m_s, v_e_m_s)
+    point = length < _EPS_M
+    moving = vg > _EPS_M
+    # a zero-length leg: the bearing to its end (along the velocity, or north, when there)
+    pn, pe = n2_m - north_m, e2_m - east_m
+    dist = xp.hypot(pn, pe)
+    at = dist < _EPS_M
+    pn = xp.where(at, xp.where(moving, v_n_m_s, 1.0), pn)
+    pe = xp.where(at, xp.where(moving, v_e_m_s, 0.0), pe)
+    dist = xp.where(at, xp.where(moving, vg, 1.0), dist)
+    safe = xp.where(point, 1.0, length)
+    tn = xp.where(point, pn / dist, dn / safe)
+    te = xp.where(point, pe / dist, de / safe)
+    ys = xp.where(point, 0.0, rn * (-te) + re * tn)
+    along = xp.where(point, 0.0, rn * tn + re * te)
     v_ys = v_n_m_s * (-te) + v_e_m_s * tn
     v_along = v_n_m_s * tn + v_e_m_s * te
-    path_course = math.atan2(te, tn)
-    course_error = math.atan2(v_ys, v_along) if vg > _EPS_M else 0.0
+    path_course = xp.atan2(te, tn)
+    course_error = xp.where(moving, xp.atan2(v_ys, v_along), 0.0)
     return PathError(
-        ys, v_ys, path_course, course_error, 0.0, vg, along, math.hypot(rn, re), leg_index
+        ys, v_ys, path_course, course_error, 0.0, vg, along, xp.hypot(rn, re), leg_index
     )
 
 
@@ -139,29 +147,32 @@ def orbit_error(
     chi_d) as in eq. 22, signed to match ys. At the exact centre the radial direction is taken
     from the velocity (from north if the vehicle is also still), as ArduPilot's loiter does.
     """
-    rn = north_m - orbit.centre_n_m
-    re = east_m - orbit.centre_e_m
-    d = math.hypot(rn, re)
-    vg = math.hypot(v_n_m_s, v_e_m_s)
-    if d > _EPS_M:
-        un, ue = rn / d, re / d
-    elif vg > _EPS_M:
-        un, ue = v_n_m_s / vg, v_e_m_s / vg
-    else:
-        un, ue = 1.0, 0.0
-    if orbit.clockwise:
-        tn, te = -ue, un
-        ys = orbit.radius_m - d
-        curvature = 1.0 / orbit.radius_m
-    else:
-        tn, te = ue, -un
-        ys = d - orbit.radius_m
-        curvature = -1.0 / orbit.radius_m
+    return orbit_error_at(orbit.centre_n_m, orbit.centre_e_m, orbit.radius_m, orbit.clockwise,
+                          north_m, east_m, v_n_m_s, v_e_m_s, leg_index)
+
+
+def orbit_error_at(centre_n_m, centre_e_m, radius_m, clockwise, north_m, east_m, v_n_m_s,
+                   v_e_m_s, leg_index=0, xp: Ops = SCALAR) -> PathError:
+    """:func:`orbit_error` of the circle (centre, radius, clockwise), on floats or arrays."""
+    rn = north_m - centre_n_m
+    re = east_m - centre_e_m
+    d = xp.hypot(rn, re)
+    vg = xp.hypot(v_n_m_s, v_e_m_s)
+    off = d > _EPS_M
+    moving = vg > _EPS_M
+    d_s = xp.where(off, d, 1.0)
+    vg_s = xp.where(moving, vg, 1.0)
+    un = xp.where(off, rn / d_s, xp.where(moving, v_n_m_s / vg_s, 1.0))
+    ue = xp.where(off, re / d_s, xp.where(moving, v_e_m_s / vg_s, 0.0))
+    tn = xp.where(clockwise, -ue, ue)
+    te = xp.where(clockwise, un, -un)
+    ys = xp.where(clockwise, radius_m - d, d - radius_m)
+    curvature = xp.where(clockwise, 1.0 / radius_m, -1.0 / radius_m)
     v_ys = v_n_m_s * (-te) + v_e_m_s * tn
     v_along = v_n_m_s * tn + v_e_m_s * te
-    course_error = math.atan2(v_ys, v_along) if vg > _EPS_M else 0.0
+    course_error = xp.where(moving, xp.atan2(v_ys, v_along), 0.0)
     return PathError(
-        ys, v_ys, math.atan2(te, tn), course_error, curvature, vg, 0.0, d, leg_index
+        ys, v_ys, xp.atan2(te, tn), course_error, curvature, vg, 0.0, d, leg_index
     )
 
 
