@@ -49,9 +49,15 @@ Axes (a family's own override the global ones of the same name)
              limit), "into_cw_orbit" (a 1500 m leg onto a clockwise orbit of
              orbit_radius_m, default 300, met tangentially)
 
-Each axis value is a list today (a grid). The format is open: a later version may accept a
-table in place of a list for a random axis (e.g. ``{dist = "uniform", lo = 0, hi = 12}``)
-with ``samples`` and ``seed`` keys; :func:`axis_values` is the one place that reads an axis.
+An axis value is a list (a grid) or a distribution table (a random axis, e.g.
+``{dist = "uniform", lo = 0, hi = 12}``; companion.app.randomaxes): a family with random
+axes flies ``samples`` draws (top-level key, with ``seed``) at every point of its grid, each
+law on the same draws. Disturbance axes (any family; absent: the [base] value):
+turbulence, turbulence_scale, gps_sigma_m, gps_tau_s, latency_s, airspeed_bias_m_s,
+pos_sigma_m, vel_sigma_m_s, telemetry_hz, roll_preset, roll_tau_s, roll_delay_s,
+roll_rate_limit_deg_s, roll_noise_deg (scenario keys: companion.sim.scenario), and seed.
+Top-level ``batch_size`` (runs flown at once per task, default 500) and ``scheduler`` (a Dask
+address; ``--scheduler`` overrides it): companion.app.campaign_exec.
 
 Metrics per run (from the recorded true ys and bank)
     max_abs_ys_m, capture_time_s, max_abs_ys_after_capture_m, overshoot_m, settle_time_s
