@@ -1,12 +1,19 @@
 """``companion campaign SPEC.toml --out DIR``: a grid of scenario families flown offline.
 
-Every run is one :func:`companion.sim.simulate.run_scenario` of a scenario built from the spec;
-runs are spread over the machine's cores (``--jobs``, default all). Outputs in DIR:
+Every run is a scenario built from the spec, flown in batches (companion.sim.batch: the same
+result as :func:`companion.sim.simulate.run_scenario`, many runs at once) spread over the
+machine's cores (``--jobs``, default all) or a Dask cluster (``--scheduler``). Outputs in DIR:
 
 runs.csv / runs.json    one row per run: family, run id, every axis value, the metrics below
+                        (runs.parquet too when pyarrow is installed)
 summary.json / .md      per family and law: runs, worst and median of each metric, the count of
-                        full-swing bank reversals and of never-settled runs
+                        full-swing bank reversals and of never-settled runs; summary.md ends
+                        with the percentile table of stats.json
+stats.json              per family and law: p50/p95/p99/max of steady |ys|, overshoot, settle
+                        time and bank use (max |bank|)
 fig_<family>.png        per family: each run's metrics per law (a strip per law)
+cdf_<family>.png        per family: the CDF of each stats.json metric, a line per law
+parts/                  the finished tasks (companion.app.campaign_exec): a rerun resumes
 
 Spec format (TOML; every length in m, speed in m/s, angle in deg)
 -----------------------------------------------------------------
