@@ -192,3 +192,28 @@ def test_turbulence_runs_are_seeded_and_disturb_the_track():
     assert not np.array_equal(a.trace, c.trace)
     assert a.metrics["steady_rms_ys_m"] > 4 * calm["steady_rms_ys_m"]
     assert calm["steady_max_abs_ys_m"] < 0.1
+
+
+@pytest.mark.parametrize("preset, start_deg, step_deg, band_deg, lo_s, hi_s", [
+    ("arduplane", 0.0, 20.0, 0.2, 0.5, 0.7),  # ArduPlane SITL: +20 deg held to 0.2 deg, 0.5-0.7 s
+    ("px4", -20.0, 20.0, 0.5, 0.8, 1.2),  # PX4 SIH: +/-20 deg steps, about 1 s to settle
+])
+def test_roll_presets_settle_as_the_real_autopilots(preset, start_deg, step_deg, band_deg,
+                                                    lo_s, hi_s):
+    """A bank step through the preset's delay, lag and rate limit (no noise) settles within
+    the band in the time the guidance notes measured on the real autopilot's SITL."""
+    from companion.sim.disturbances import ROLL_PRESETS
+    from companion.sim.dynamics import AirframeParams, Controls, WindParams, start_state, step
+
+    r = ROLL_PRESETS[preset]
+    p = AirframeParams(roll_tau_s=r.tau_s, roll_rate_limit_rad_s=r.rate_limit_rad_s)
+    s = start_state(0.0, 0.0, 100.0, 0.0, p)._replace(bank_rad=math.radians(start_deg))
+    dt, delay = 0.001, int(round(r.delay_s / 0.001))
+    last_out = 0.0
+    for k in range(3000):
+        cmd = math.radians(step_deg if k >= delay else start_deg)
+        s = step(s, Controls(cmd), p, WindParams(), dt)
+        if abs(math.degrees(s.bank_rad) - step_deg) > band_deg:
+            last_out = (k + 1) * dt
+    print(preset, last_out)
+    assert lo_s <= last_out <= hi_s
