@@ -5,7 +5,8 @@ guidance) on all local cores, against the single-process scalar rate in the same
                                    [--scalar-runs 40] [--jobs N]
 
 Campaign: wall time of ``companion.app.campaign.campaign_command`` (spec parse, task plan,
-batched flying on every core, tables; no figures), in a fresh output directory each time;
+batched flying on every core, tables; no figures, except the first run with ``--out``, which
+is kept there with its figures), in a fresh output directory each time;
 median and spread of ``--repeats``. Scalar: ``run_scenario`` one run after another in this
 process on the first ``--scalar-runs`` runs of the same spec (a slice of every law), as runs
 per second; the ratio is the scalar time for the whole campaign over the campaign's median.
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import statistics
 import sys
 import tempfile
@@ -55,6 +57,7 @@ def main() -> None:
     ap.add_argument("--spec", default=str(SPEC))
     ap.add_argument("--scalar-runs", type=int, default=40)
     ap.add_argument("--jobs", type=int, default=None)
+    ap.add_argument("--out", default=None, help="keep the first run here, with its figures")
     a = ap.parse_args()
     spec = campaign.load_spec(a.spec)
     n_runs = len(campaign.expand(spec))
@@ -62,8 +65,12 @@ def main() -> None:
     times = []
     for i in range(a.repeats):
         with tempfile.TemporaryDirectory() as d:
+            keep = a.out is not None and i == 0
+            out = a.out if keep else d
+            if keep:
+                shutil.rmtree(a.out, ignore_errors=True)
             t0 = time.perf_counter()
-            campaign.campaign_command(a.spec, d, jobs=a.jobs, plots=False, progress=False)
+            campaign.campaign_command(a.spec, out, jobs=a.jobs, plots=keep, progress=False)
             times.append(time.perf_counter() - t0)
         print(f"campaign {i + 1}/{a.repeats}: {times[-1]:.1f} s ({load()})")
     med = statistics.median(times)
