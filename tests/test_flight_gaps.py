@@ -4,7 +4,7 @@ fallbacks. Expected figures come from the config (rates, durations) and the prot
 
 import pytest
 from harness import Loop
-from test_loop import MISSION, engaged_loop
+from test_loop import MISSION, engaged_loop, pilot_selects
 
 from companion.flight.controller import CompanionConfig, FailsafeConfig
 from companion.mavlink.wire import M
@@ -87,11 +87,6 @@ def test_px4_abort_fallbacks(abort_mode, expect) -> None:
     assert loop.core.counters.setpoints_outside_guided == 0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known defect (found by this test, 20:40 UTC): after an abort with abort_mode 'none' PX4 "
-    "fails safe to POSCTL, the engage policy's ready-setpoint stream makes PX4 restore its "
-    "intended OFFBOARD, the companion takes that as the pilot handing back, flies and aborts "
-    "again, once a second. Remove this mark when fixed."))
 def test_px4_abort_with_no_fallback_just_stops_and_px4_fails_safe() -> None:
     loop = Loop(MockConfig(flavour="px4", mission=MISSION, start_east_m=400.0),
                 CompanionConfig(engage=True, failsafe=FailsafeConfig(abort_xtrack_m=300.0,
@@ -103,3 +98,26 @@ def test_px4_abort_with_no_fallback_just_stops_and_px4_fails_safe() -> None:
     assert [t for t in loop.sent_setpoint_times if t > t_abort + 0.05] == []
     # no mode asked for: PX4's own offboard-loss failsafe (COM_OF_LOSS_T 1 s) takes it
     assert loop.mock.mode_name == "POSCTL"
+
+
+def test_px4_after_an_abort_offers_setpoints_only_once_the_pilot_chose_a_mode() -> None:
+    """engage = false: the pilot selected OFFBOARD, the companion aborted (no fallback mode),
+    PX4's failsafe took the vehicle. No setpoint may go out then (PX4 would return to OFFBOARD
+    by itself); once the pilot selects a mode of their own, the ready stream is offered again."""
+    loop = Loop(MockConfig(flavour="px4", mission=MISSION, start_east_m=400.0),
+                CompanionConfig(engage=False, failsafe=FailsafeConfig(abort_xtrack_m=300.0,
+                                                                     abort_mode="none")))
+    loop.run(2.0)
+    assert loop.sent_setpoint_times, "PX4 with engage = false offers ready setpoints"
+    pilot_selects(loop, "GUIDED")  # OFFBOARD
+    assert loop.run_until(lambda: loop.core.counters.aborts == 1, 15.0)
+    t_abort = loop.t
+    loop.run(4.0)
+    assert loop.mock.mode_name == "POSCTL"
+    assert [t for t in loop.sent_setpoint_times if t > t_abort + 0.05] == []
+    pilot_selects(loop, "LOITER")  # the pilot's own choice: AUTO_LOITER
+    t_pilot = loop.t
+    loop.run(2.0)
+    assert loop.mock.mode_name == "AUTO_LOITER"
+    assert [t for t in loop.sent_setpoint_times if t > t_pilot + 0.2]
+    assert loop.core.counters.aborts == 1

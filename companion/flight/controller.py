@@ -306,6 +306,9 @@ class CompanionCore:
             self._notice(f"abort: cross-track {res.error.ys_m:+.0f} m beyond "
                          f"{self.cfg.failsafe.abort_xtrack_m:.0f} m, handing back")
             self.modes.ask(self.cfg.failsafe.abort_mode, now_s)
+            assert self.flavour is not None
+            self.engage.on_abort(self.flavour.needs_prestream and
+                                 self.cfg.failsafe.abort_mode == "none")
         self._update_commanding(now_s)
         self.trace.append(now_s, ne[0], ne[1], res.error.ys_m, res.error.v_ys_m_s, self.leg,
                           res.bank_cmd_rad, self.vehicle.bank_rad, self.commanding, self.guided)

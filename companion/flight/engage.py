@@ -51,6 +51,10 @@ class EngagePolicy:
         self._t0 = 0.0
         self.resume_pending = False
         self._resume_t0 = -math.inf
+        # PX4 after our abort with no fallback mode: its offboard-loss failsafe takes the
+        # vehicle but keeps OFFBOARD as the intended mode, so any stream would put it back in
+        # OFFBOARD. No setpoint at all until the pilot selects a mode of their own.
+        self.offer_blocked = False
 
     # -- inputs ---------------------------------------------------------------------------
 
@@ -83,7 +87,8 @@ class EngagePolicy:
     def streaming(self, needs_prestream: bool) -> bool:
         """A (pre-)stream may be running outside commanding (then the shell must wake at the
         setpoint rate): asking, resuming, or PX4 offering setpoints to the pilot."""
-        offer = needs_prestream and (not self.enabled or self.pilot_has_control)
+        offer = (needs_prestream and (not self.enabled or self.pilot_has_control)
+                 and not self.offer_blocked)
         return offer or self.resume_pending or self.state in (
             EngageState.PRESTREAM, EngageState.ASKED, EngageState.ACCEPTED)
 
@@ -95,6 +100,13 @@ class EngagePolicy:
                        own_stop: bool, ours: bool, needs_prestream: bool) -> str | None:
         """The autopilot's mode changed (ours: to the mode we last asked for). Returns the
         operator's line when the pilot took the vehicle or handed it back."""
+        if self.offer_blocked and not guided and not was_guided:
+            # a change away from PX4's failsafe mode: the pilot chose a mode, which is now
+            # PX4's intended one; offering setpoints is safe again (they hand back by
+            # selecting OFFBOARD)
+            self.offer_blocked = False
+            self.pilot_has_control = True
+            return "the pilot has the vehicle after the abort"
         if guided:
             if self.pilot_has_control and not ours:
                 self.pilot_has_control = False
@@ -119,6 +131,14 @@ class EngagePolicy:
             return None
         self.pilot_has_control = True
         return "pilot took over: not engaging again until handed back"
+
+    def on_abort(self, px4_keeps_offboard: bool) -> None:
+        """We handed the vehicle back (the abort): never ask again in this process; with
+        ``px4_keeps_offboard`` (PX4, no abort mode asked) offer no setpoints either until a
+        mode change of the pilot's own after PX4's failsafe."""
+        self.state = EngageState.OFF
+        self.resume_pending = False
+        self.offer_blocked = self.offer_blocked or px4_keeps_offboard
 
     def on_commanding(self) -> None:
         self.resume_pending = False
@@ -158,7 +178,7 @@ class EngagePolicy:
             # PX4 with engage = false, or after a takeover: ready setpoints, so that the pilot
             # can select OFFBOARD (PX4 ignores them in any other mode)
             offer = ((not self.enabled or self.pilot_has_control) and needs_prestream and ready
-                     and airborne and not guided)
+                     and airborne and not guided and not self.offer_blocked)
             return EngageStep(stream=True) if offer else NOTHING
         if not (ready and may_ask) or now_s < self._t0:
             if st is EngageState.PRESTREAM:
