@@ -52,9 +52,15 @@ def test_demo_tlog_replays_to_the_demos_own_metrics(demo) -> None:
     r = replay(str(out / "flight.tlog"), progress=False)
     rm = r.metrics
     assert rm["path_source"] == "log mission"
-    for k in ("max_abs_ys_m", "steady_max_abs_ys_m", "steady_mean_ys_m", "steady_rms_ys_m",
-              "overshoot_m"):
+    for k in ("steady_max_abs_ys_m", "steady_mean_ys_m", "steady_rms_ys_m", "overshoot_m"):
         assert rm[k] == pytest.approx(m[k], abs=0.1), k
+    # the demo measures from its first commanded fix; the replay's max covers AUTO too (the
+    # mock's own L1 turns toward the leg for the second before GUIDED): compare over GUIDED
+    import numpy as np
+
+    guided = r.rows["mode"] == "GUIDED"
+    assert float(np.max(np.abs(r.rows["ys_m"][guided]))) == pytest.approx(m["max_abs_ys_m"],
+                                                                          abs=0.1)
 
 
 def test_demo_through_20_percent_loss_duplication_and_reordering(tmp_path) -> None:
