@@ -246,9 +246,11 @@ def test_geodesy_is_a_run_config_key(tmp_path) -> None:
     assert cfg.companion.geodesy == "spherical"
     with pytest.raises(InputError, match="geodesy"):
         parse_run_config({"companion": {"geodesy": "flat"}}, "x", {})
-    # the automatic turn radius of `run`: (cruise + 10 m/s)^2 / (0.8 g tan(35 deg))
+    # `run` keeps the waypoint geometry unless asked; -1: (cruise + 10 m/s)^2 / (0.8 g tan 35)
+    assert parse_run_config({}, "x", {}).companion.turn_radius_m == 0.0
     want = (25.0 + 10.0) ** 2 / (0.8 * G * math.tan(math.radians(35.0)))
-    assert parse_run_config({}, "x", {}).companion.turn_radius_m == pytest.approx(want)
+    auto = parse_run_config({"guidance": {"turn_radius_m": -1.0}}, "x", {})
+    assert auto.companion.turn_radius_m == pytest.approx(want)
 
 
 def test_run_wind_estimate_from_heading_and_airspeed() -> None:

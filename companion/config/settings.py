@@ -39,8 +39,8 @@ GUIDANCE_SCHEMA: Schema = {
     "bank_slew_deg_s": Field("float", 60.0, 0.0, 720.0, doc="bank command slew limit, 0 = none"),
     "rate_hz": Field("float", 50.0, 1.0, 200.0, doc="guidance update rate"),
     "turn_radius_m": Field(
-        "float", 0.0, 0.0, 1e5, doc="radius of the arcs flown between legs; 0: automatic, "
-        "(airspeed + wind allowance)^2 / (0.8 g tan(bank limit))"),
+        "float", 0.0, -1.0, 1e5, doc="radius of the arcs flown between legs; simulate: 0 "
+        "automatic, (airspeed + wind)^2 / (0.8 g tan(bank limit)); run: 0 none, -1 automatic"),
 }
 
 LQR_SCHEMA: Schema = {

@@ -37,6 +37,15 @@ from companion.shells.transport import Endpoint, parse_endpoint
 RUN_WIND_ALLOWANCE_M_S = 10.0
 
 
+def _run_turn_radius(key_m: float, cruise_m_s: float, bank_limit_rad: float) -> float:
+    """`run` flies the legs to their waypoints unless asked: turn_radius_m = 0 (the default)
+    keeps ArduPilot's and PX4's waypoint geometry (and replay's); > 0 fillets the turns at that
+    radius, -1 at the automatic one, (cruise + 10 m/s)^2 / (0.8 g tan(bank limit))."""
+    if key_m < 0.0:
+        return fillet_radius_m(cruise_m_s, RUN_WIND_ALLOWANCE_M_S, bank_limit_rad)
+    return key_m
+
+
 @dataclass(frozen=True)
 class RunConfig:
     endpoint: Endpoint
@@ -153,7 +162,7 @@ def _companion_config(t: RunTables, origin: str) -> CompanionConfig:
         read_autopilot_params=comp["read_autopilot_params"],
         live_values_hz=comp["live_values_hz"], unset=t.unset,
         engage_policy=_engage_policy(t.engage), path_limits=_limits(t),
-        turn_radius_m=t.guidance["turn_radius_m"] or fillet_radius_m(
-            comp["cruise_airspeed_m_s"], RUN_WIND_ALLOWANCE_M_S, bank.limit_rad),
+        turn_radius_m=_run_turn_radius(t.guidance["turn_radius_m"],
+                                       comp["cruise_airspeed_m_s"], bank.limit_rad),
         geodesy=comp["geodesy"],
     )

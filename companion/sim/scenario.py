@@ -184,7 +184,7 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
     # offline scenario has no home to stay near, so no reach limits
     check_mission_flyable(mission, veh["airspeed_m_s"], bank.limit_rad, origin, NO_REACH_LIMITS)
     tables = {k: raw.get(k, {}) for k in LAW_TABLES}
-    turn_r = guid["turn_radius_m"] or fillet_radius_m(
+    turn_r = guid["turn_radius_m"] if guid["turn_radius_m"] > 0 else fillet_radius_m(
         veh["airspeed_m_s"], wind["speed_m_s"], bank.limit_rad)
     sc = Scenario(
         name=top["name"],
