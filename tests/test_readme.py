@@ -100,3 +100,17 @@ def test_help_has_examples(sub) -> None:
     r = subprocess.run([sys.executable, "-m", "companion", sub, "--help"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "examples:" in r.stdout and "exit codes" in r.stdout
+
+
+@pytest.mark.parametrize("kind", ["a file", "under a file"])
+def test_a_bad_out_dir_is_one_line_and_exit_2(tmp_path, kind) -> None:
+    """issue 9: `replay --out` on an existing file or an uncreatable path gave a traceback."""
+    f = tmp_path / "afile"
+    f.write_text("x")
+    out = f if kind == "a file" else f / "sub"
+    r = subprocess.run([sys.executable, "-m", "companion", "simulate",
+                        str(ROOT / "configs" / "scenarios" / "s3_wind.toml"), "--out", str(out)],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("companion: error: --out ")

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from companion import __version__
@@ -350,6 +352,22 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
 }
 
 
+def _check_out_dir(out: str | None) -> None:
+    """``--out DIR`` made (or found) writable before any work, so that a bad one is a
+    one-line error (exit 2), not a traceback after the work is done."""
+    if not out:
+        return
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise InputError(f"--out {out}: exists and is not a directory")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out {out}: cannot create the directory ({exc.strerror})") from None
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise InputError(f"--out {out}: the directory is not writable")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
@@ -358,6 +376,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     _setup_logging(args.log_level, args.log_file)
     try:
+        _check_out_dir(getattr(args, "out", None))
         return COMMANDS[args.command](args)
     except InputError as exc:
         print(f"companion: error: {exc}", file=sys.stderr)
