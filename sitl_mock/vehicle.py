@@ -377,7 +377,7 @@ class MockAutopilot:
     def handle(self, msg: Any, now_s: float) -> None:
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
-            if "signature" in str(getattr(msg, "reason", "")):
+            if wire.failed_signing(msg):
                 self.stats.refused_unsigned_or_forged += 1
             else:
                 self.stats.bad_frames += 1

@@ -602,7 +602,7 @@ class MavlinkSession:
 
 def _unsigned(s: MavlinkSession, msg: Any, now_s: float, events: list[Event]) -> bool:
     """A BAD_DATA from the signing check: forged, refused, or accepted unsigned."""
-    if s.config.signing_key is None or "signature" not in str(msg.reason):
+    if s.config.signing_key is None or not wire.failed_signing(msg):
         return False
     data = bytes(msg.data)
     if data[:1] == b"\xfd" and len(data) > 2 and data[2] & 1:

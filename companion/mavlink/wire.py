@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from pymavlink.generator.mavcrc import x25crc
 from pymavlink.quaternion import QuaternionBase
 
 M = mavlink2  # the dialect, for callers that need its constants
@@ -259,6 +260,23 @@ def parse(mav: Any, data: bytes) -> list[Any] | None:
         mav.buf = bytearray()
         mav.buf_index = 0
         return None
+
+
+def failed_signing(msg: Any) -> bool:
+    """A BAD_DATA that the signing check refused: its bytes are a whole MAVLink 2 frame of a
+    known message with a correct CRC (X.25 over header and payload, then the message's
+    crc_extra), so the frame itself is intact and only its signature (or the lack of one) was
+    refused. Decided from the frame, never from pymavlink's reason text."""
+    data = bytes(getattr(msg, "data", b""))
+    if len(data) < 12 or data[0] != mavlink2.PROTOCOL_MARKER_V2:
+        return False
+    n = data[1]
+    cls = mavlink2.mavlink_map.get(data[7] | data[8] << 8 | data[9] << 16)
+    if cls is None or len(data) < 12 + n:
+        return False
+    crc = x25crc(data[1:10 + n])
+    crc.accumulate([cls.crc_extra])
+    return crc.crc == (data[10 + n] | data[11 + n] << 8)
 
 
 # ---- decoding and the validation boundary ----------------------------------------------
