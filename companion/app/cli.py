@@ -27,36 +27,31 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress or status output")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="companion",
-        description="Adaptive-optimal LQR lateral guidance for fixed-wing UAVs over MAVLink.",
-        epilog=EPILOG_EXIT,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    ap.add_argument("--version", action="version", version=f"companion {__version__}")
-    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+def _cmd(sub: Any, name: str, help_: str, examples: str) -> argparse.ArgumentParser:
+    """One subcommand's parser, with the common options and the exit-code epilog."""
+    p = sub.add_parser(name, help=help_, description=help_,
+                       epilog=f"examples:\n{examples}\n\n{EPILOG_EXIT}",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_common(p)
+    return p
 
-    def cmd(name: str, help_: str, examples: str) -> argparse.ArgumentParser:
-        p = sub.add_parser(name, help=help_, description=help_,
-                           epilog=f"examples:\n{examples}\n\n{EPILOG_EXIT}",
-                           formatter_class=argparse.RawDescriptionHelpFormatter)
-        _add_common(p)
-        return p
 
-    p = cmd("simulate", "fly one scenario offline in simulated time",
-            "  companion simulate configs/scenarios/s3_wind.toml --out out/s3\n"
-            "  companion simulate configs/scenarios/s1_db4.toml --law l1 --out out/s1_l1")
+def _add_simulate(sub: Any) -> None:
+    p = _cmd(sub, "simulate", "fly one scenario offline in simulated time",
+             "  companion simulate configs/scenarios/s3_wind.toml --out out/s3\n"
+             "  companion simulate configs/scenarios/s1_db4.toml --law l1 --out out/s1_l1")
     p.add_argument("scenario", help="scenario file (TOML; every key in docs/formats.md, "
                    "examples in configs/scenarios/)")
     p.add_argument("--law", choices=LAW_NAMES, help="override the scenario's law")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
-    p = cmd("run", "fly beside an autopilot over MAVLink",
-            "  companion run --connect udpin:127.0.0.1:14550\n"
-            "  companion run --config configs/arduplane.toml --connect tcp:127.0.0.1:5760\n"
-            "  companion run --config configs/px4.toml --engage")
+
+def _add_run(sub: Any) -> None:
+    p = _cmd(sub, "run", "fly beside an autopilot over MAVLink",
+             "  companion run --connect udpin:127.0.0.1:14550\n"
+             "  companion run --config configs/arduplane.toml --connect tcp:127.0.0.1:5760\n"
+             "  companion run --config configs/px4.toml --engage")
     p.add_argument("--config", metavar="FILE",
                    help="companion config (TOML; every key in configs/companion.toml)")
     p.add_argument("--connect", metavar="CONN",
@@ -78,9 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink 2 signing key = sha256(TEXT), as MAVProxy")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file")
 
-    p = cmd("demo", "fly the built-in mock over loopback UDP: a leg and the 600 m orbit in wind",
-            "  companion demo\n  companion demo --realtime\n  companion demo --out out/demo_px4 "
-            "--flavour px4")
+
+def _add_demo(sub: Any) -> None:
+    p = _cmd(sub, "demo",
+             "fly the built-in mock over loopback UDP: a leg and the 600 m orbit in wind",
+             "  companion demo\n  companion demo --realtime\n  companion demo --out out/demo_px4 "
+             "--flavour px4")
     p.add_argument("--out", default="out/demo", metavar="DIR", help="output directory")
     p.add_argument("--speedup", type=float, default=8.0, help="simulated seconds per second")
     p.add_argument("--realtime", action="store_true", help="fly at real time (--speedup 1)")
@@ -95,10 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-passphrase", metavar="TEXT",
                    help="sign the link both ways (companion and mock)")
 
-    p = cmd("proxy", "a seeded loss/duplication/reordering/delay proxy for UDP MAVLink",
-            "  sitl-mock --out udpout:127.0.0.1:14560 &\n"
-            "  companion proxy --listen 127.0.0.1:14560 --to 127.0.0.1:14550 --loss 0.2 &\n"
-            "  companion run --connect udpin:127.0.0.1:14550")
+
+def _add_proxy(sub: Any) -> None:
+    p = _cmd(sub, "proxy", "a seeded loss/duplication/reordering/delay proxy for UDP MAVLink",
+             "  sitl-mock --out udpout:127.0.0.1:14560 &\n"
+             "  companion proxy --listen 127.0.0.1:14560 --to 127.0.0.1:14550 --loss 0.2 &\n"
+             "  companion run --connect udpin:127.0.0.1:14550")
     p.add_argument("--listen", required=True, metavar="HOST:PORT",
                    help="where the autopilot side sends")
     p.add_argument("--to", required=True, metavar="HOST:PORT",
@@ -110,12 +110,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
 
-    p = cmd("replay", "replay a recorded flight (.tlog, DataFlash .bin, ULog .ulg) through the "
-            "guidance code, offline",
-            "  companion replay ../shared/tlogs/plane_sitl_cuav_mission_2018-08-05.tlog "
-            "--out out/cuav\n"
-            "  companion replay out/demo/flight.tlog --out out/demo_replay --law lqr --law l1\n"
-            "  companion replay flight.tlog --out out/r --mission mission.plan --sysid 1")
+
+def _add_replay(sub: Any) -> None:
+    p = _cmd(sub, "replay",
+             "replay a recorded flight (.tlog, DataFlash .bin, ULog .ulg) through the "
+             "guidance code, offline",
+             "  companion replay ../shared/tlogs/plane_sitl_cuav_mission_2018-08-05.tlog "
+             "--out out/cuav\n"
+             "  companion replay out/demo/flight.tlog --out out/demo_replay --law lqr --law l1\n"
+             "  companion replay flight.tlog --out out/r --mission mission.plan --sysid 1")
     p.add_argument("log", help="the log: a tlog, an ArduPilot DataFlash .bin or a PX4 ULog "
                    ".ulg (told apart by content; .ulg needs pip install '.[ulog]')")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -125,16 +128,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sysid", type=int, help="the vehicle, when the log holds several")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
-    p = cmd("reproduce-paper", "run every paper scenario with all four laws; write the report",
-            "  companion reproduce-paper --out out/paper")
+
+def _add_reproduce_paper(sub: Any) -> None:
+    p = _cmd(sub, "reproduce-paper",
+             "run every paper scenario with all four laws; write the report",
+             "  companion reproduce-paper --out out/paper")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--scenarios", metavar="DIR", help="scenario directory (configs/scenarios)")
 
-    p = cmd("campaign", "fly a grid of scenario families offline; tables, worst/median, figures",
-            "  companion campaign configs/campaigns/outside-the-paper.toml --out out/campaign\n"
-            "  companion campaign configs/campaigns/smoke.toml --out out/smoke --jobs 1\n"
-            "  companion campaign configs/campaigns/s3-monte-carlo.toml --out out/mc "
-            "--scheduler tcp://127.0.0.1:8786")
+
+def _add_campaign(sub: Any) -> None:
+    p = _cmd(sub, "campaign",
+             "fly a grid of scenario families offline; tables, worst/median, figures",
+             "  companion campaign configs/campaigns/outside-the-paper.toml --out out/campaign\n"
+             "  companion campaign configs/campaigns/smoke.toml --out out/smoke --jobs 1\n"
+             "  companion campaign configs/campaigns/s3-monte-carlo.toml --out out/mc "
+             "--scheduler tcp://127.0.0.1:8786")
     p.add_argument("spec", help="campaign spec (TOML), format in companion/app/campaign.py")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes (all cores)")
@@ -142,6 +151,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="fly the tasks on this Dask cluster (pip install '.[campaign]'); "
                         "default: the spec's scheduler key, else the local cores")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="companion",
+        description="Adaptive-optimal LQR lateral guidance for fixed-wing UAVs over MAVLink.",
+        epilog=EPILOG_EXIT,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument("--version", action="version", version=f"companion {__version__}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+    _add_simulate(sub)
+    _add_run(sub)
+    _add_demo(sub)
+    _add_proxy(sub)
+    _add_replay(sub)
+    _add_reproduce_paper(sub)
+    _add_campaign(sub)
     return ap
 
 
