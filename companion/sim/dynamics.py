@@ -87,17 +87,10 @@ def ground_velocity(state: VehicleState, wind: WindParams) -> tuple[float, float
     )
 
 
-def step(
-    state: VehicleState,
-    controls: Controls,
-    params: AirframeParams,
-    wind: WindParams,
-    dt_s: float,
-    gust_white: tuple[float, float] = (0.0, 0.0),
-) -> VehicleState:
-    """Advance the vehicle by dt_s (> 0) seconds. Non-finite commands are taken as neutral.
-    (Written with conditionals rather than min()/max(): it runs at the integration rate.)"""
-    exp, sin, cos = math.exp, math.sin, math.cos
+def _limited_commands(controls: Controls, params: AirframeParams) -> tuple[float, float, float]:
+    """The commands step() flies: bank (rad, clamped to the roll limit, then the bank bias
+    added), pitch (rad, clamped to the pitch limit) and throttle (0..1). A non-finite command
+    is taken as neutral (0 rad, trim throttle)."""
     lim = params.roll_limit_rad
     bank_c = controls.bank_cmd_rad
     if not math.isfinite(bank_c):
@@ -113,6 +106,33 @@ def step(
     if not math.isfinite(thr):
         thr = params.throttle_trim
     thr = 1.0 if thr > 1.0 else (0.0 if thr < 0.0 else thr)
+    return bank_c, pitch_c, thr
+
+
+def _gust_step(gn0: float, ge0: float, wind: WindParams, dt_s: float,
+               gust_white: tuple[float, float]) -> tuple[float, float]:
+    """The gust (north, east; m/s) after dt_s: a first-order Gauss-Markov process with time
+    constant gust_tau_s and stationary sigma gust_sigma_m_s, driven by the unit-normal samples
+    gust_white; unchanged when the sigma is 0."""
+    if wind.gust_sigma_m_s > 0.0:
+        a = math.exp(-dt_s / wind.gust_tau_s)
+        b = wind.gust_sigma_m_s * math.sqrt(1.0 - a * a)
+        return gn0 * a + b * gust_white[0], ge0 * a + b * gust_white[1]
+    return gn0, ge0
+
+
+def step(
+    state: VehicleState,
+    controls: Controls,
+    params: AirframeParams,
+    wind: WindParams,
+    dt_s: float,
+    gust_white: tuple[float, float] = (0.0, 0.0),
+) -> VehicleState:
+    """Advance the vehicle by dt_s (> 0) seconds. Non-finite commands are taken as neutral.
+    (Written with conditionals rather than min()/max(): it runs at the integration rate.)"""
+    exp, sin, cos = math.exp, math.sin, math.cos
+    bank_c, pitch_c, thr = _limited_commands(controls, params)
 
     bank0, pitch0, v0 = state.bank_rad, state.pitch_rad, state.airspeed_m_s
     bank = bank_c + (bank0 - bank_c) * exp(-dt_s / params.roll_tau_s)
@@ -139,12 +159,7 @@ def step(
         airspeed = params.min_airspeed_m_s
 
     gn0, ge0 = state.gust_n_m_s, state.gust_e_m_s
-    gn, ge = gn0, ge0
-    if wind.gust_sigma_m_s > 0.0:
-        a = exp(-dt_s / wind.gust_tau_s)
-        b = wind.gust_sigma_m_s * math.sqrt(1.0 - a * a)
-        gn = gn0 * a + b * gust_white[0]
-        ge = ge0 * a + b * gust_white[1]
+    gn, ge = _gust_step(gn0, ge0, wind, dt_s, gust_white)
 
     v_mid = 0.5 * (v0 + airspeed)
     pitch_mid = 0.5 * (pitch0 + pitch)
