@@ -31,6 +31,7 @@ from companion.sim.disturbances import RunDisturbances, run_disturbances
 from companion.sim.dynamics import (
     Controls,
     VehicleState,
+    WindParams,
     ground_velocity,
     measure,
     start_state,
@@ -69,8 +70,25 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
     dt = 1.0 / sc.integration_hz
     n = int(round(sc.duration_s * sc.integration_hz))
     tel_every = max(1, int(round(sc.integration_hz / sc.telemetry_hz)))
-    guid_every = max(1, int(round(sc.integration_hz / sc.guidance_hz)))
-    guid_dt = guid_every * dt
+    gusts, noise = _random_draws(sc, n, tel_every)
+    dist = (run_disturbances(sc.disturbances, sc.seed, n, dt, tel_every,
+                             sc.airframe.trim_airspeed_m_s, sc.start_alt_m)
+            if sc.disturbances.active else None)
+    rows = _fly(sc, law, n, dt, tel_every, gusts, noise, dist)
+    metrics = tracking_metrics(
+        np.fromiter((r[0].t_s for r in rows), float, len(rows)),
+        np.fromiter((r[1].ys_m for r in rows), float, len(rows)),
+        np.fromiter((r[0].bank_rad for r in rows), float, len(rows)),
+        sc.settle_band_m, sc.steady_from_s)
+    infeasible = sc.infeasible_lines()
+    return SimResult(sc, law.name, rows, {"law": law.name, "scenario": sc.name, **metrics,
+                                          "infeasible": infeasible})
+
+
+def _random_draws(sc: Scenario, n: int, tel_every: int
+                  ) -> tuple[list[tuple[float, float]] | None, list[list[float]] | None]:
+    """The seeded unit-normal draws: per integration step the gust's (north, east) white
+    noise, per telemetry sample the 4 measurement noise samples; None where off."""
     gust_on = sc.wind.gust_sigma_m_s > 0.0
     noise_on = sc.pos_sigma_m > 0.0 or sc.vel_sigma_m_s > 0.0
     rng = np.random.default_rng(sc.seed) if gust_on or noise_on else None
@@ -78,11 +96,16 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
              if rng is not None and gust_on else None)
     noise = (rng.standard_normal((n // tel_every + 1, 4)).tolist()
              if rng is not None and noise_on else None)
+    return gusts, noise
 
+
+def _fly(sc: Scenario, law: Law, n: int, dt: float, tel_every: int,
+         gusts: list[tuple[float, float]] | None, noise: list[list[float]] | None,
+         dist: RunDisturbances | None) -> list[Row]:
+    """The integration loop: n steps of dt seconds; one row per guidance update."""
+    guid_every = max(1, int(round(sc.integration_hz / sc.guidance_hz)))
+    guid_dt = guid_every * dt
     airframe, wind, mission, limits = sc.airframe, sc.wind, sc.mission, sc.bank
-    dist = (run_disturbances(sc.disturbances, sc.seed, n, dt, tel_every,
-                             airframe.trim_airspeed_m_s, sc.start_alt_m)
-            if sc.disturbances.active else None)
     exact = noise is None and dist is None
     bias = sc.disturbances.airspeed_bias_m_s
     queue: deque = deque()  # telemetry samples in flight: (step seen, sample)
@@ -92,9 +115,7 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
                         sc.start_heading_rad, airframe)
     target_alt = sc.start_alt_m
     target_speed = airframe.trim_airspeed_m_s
-    m_vn, m_ve, v_d = ground_velocity(state, wind)
-    m_n, m_e = state.north_m, state.east_m
-    seen = (m_n, m_e, m_vn, m_ve, v_d)  # before the first sample arrives: the start state
+    m_n, m_e, m_vn, m_ve, v_d = seen = _sample(state, wind, sc, None, 0)
     applied = 0.0  # the bank command the autopilot is applying
     leg, memory, bank_cmd = 0, 0.0, 0.0
     controls = Controls(0.0, 0.0, airframe.throttle_trim)
@@ -113,15 +134,7 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
     for k in range(n):
         fresh = k % tel_every == 0
         if fresh:
-            if noise is not None:
-                nz = noise[k // tel_every]
-                meas = measure(state, wind, sc.pos_sigma_m, sc.vel_sigma_m_s,
-                               (nz[0], nz[1], nz[2], nz[3]))
-                m_n, m_e, m_vn, m_ve, v_d = (meas.north_m, meas.east_m, meas.v_n_m_s,
-                                             meas.v_e_m_s, meas.v_d_m_s)
-            else:  # exact telemetry: the state itself, without building a Measurement
-                m_vn, m_ve, v_d = ground_velocity(state, wind)
-                m_n, m_e = state.north_m, state.east_m
+            m_n, m_e, m_vn, m_ve, v_d = _sample(state, wind, sc, noise, k // tel_every)
             if dist is not None:
                 i = k // tel_every
                 queue.append((k + dist.latency_steps,
@@ -137,14 +150,9 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
             res = guidance_update(mission, leg, m_n, m_e, m_vn, m_ve, law, memory, bank_cmd,
                                   guid_dt, limits, w_n, w_e, turn_r)
             leg, memory, bank_cmd = res.error.leg_index, res.memory, res.bank_cmd_rad
-            if fresh and exact and same_ref:
-                true_err = res.error
-                ref_leg = true_err.leg_index
-            else:
-                v_n, v_e, v_d = ground_velocity(state, wind)
-                true_err = track_mission(mission, ref_leg, state.north_m, state.east_m, v_n,
-                                         v_e, turn_r)
-                ref_leg = true_err.leg_index
+            true_err, v_d = _true_error(res, state, sc, ref_leg, v_d,
+                                        fresh and exact and same_ref)
+            ref_leg = true_err.leg_index
             rows.append((state, true_err, bank_cmd, res.q1))
             if k >= next_hold_k:
                 # the height/airspeed hold at 10 Hz, as ArduPlane's TECS pitch/throttle update
@@ -156,20 +164,47 @@ def run_scenario(sc: Scenario, law: Law | None = None) -> SimResult:
             if dist is not None:
                 cmds.append((k + dist.roll_delay_steps, bank_cmd))
         if dist is not None:  # the autopilot applies the command after its delay, plus noise
-            while cmds and cmds[0][0] <= k:
-                applied = cmds.popleft()[1]
-            if dist.gusty:
-                state = _gusted(state, dist, k)
-            controls = controls._replace(bank_cmd_rad=applied + dist.roll_err[k])
+            state, controls, applied = _disturbed(state, controls, dist, cmds, applied, k)
         state = step(state, controls, airframe, wind, dt, gusts[k] if gusts else zero2)
-    metrics = tracking_metrics(
-        np.fromiter((r[0].t_s for r in rows), float, len(rows)),
-        np.fromiter((r[1].ys_m for r in rows), float, len(rows)),
-        np.fromiter((r[0].bank_rad for r in rows), float, len(rows)),
-        sc.settle_band_m, sc.steady_from_s)
-    infeasible = sc.infeasible_lines()
-    return SimResult(sc, law.name, rows, {"law": law.name, "scenario": sc.name, **metrics,
-                                          "infeasible": infeasible})
+    return rows
+
+
+def _sample(state: VehicleState, wind: WindParams, sc: Scenario,
+            noise: list[list[float]] | None, i: int
+            ) -> tuple[float, float, float, float, float]:
+    """Telemetry sample i: (north m, east m, v_n m/s, v_e m/s, v_d m/s), measured with the
+    scenario's noise, or (noise None: exact telemetry) the state itself, without building a
+    Measurement."""
+    if noise is not None:
+        nz = noise[i]
+        meas = measure(state, wind, sc.pos_sigma_m, sc.vel_sigma_m_s,
+                       (nz[0], nz[1], nz[2], nz[3]))
+        return (meas.north_m, meas.east_m, meas.v_n_m_s, meas.v_e_m_s, meas.v_d_m_s)
+    m_vn, m_ve, v_d = ground_velocity(state, wind)
+    return state.north_m, state.east_m, m_vn, m_ve, v_d
+
+
+def _true_error(res: Any, state: VehicleState, sc: Scenario, ref_leg: int, v_d: float,
+                reuse: bool) -> tuple[PathError, float]:
+    """The recorded tracking error against the reference path: guidance's own when it saw
+    the exact state on the same path (reuse), else measured from the true state. Also the
+    down velocity (m/s) the height hold then uses: the true one when measured again."""
+    if reuse:
+        return res.error, v_d
+    v_n, v_e, v_d = ground_velocity(state, sc.wind)
+    return (track_mission(sc.mission, ref_leg, state.north_m, state.east_m, v_n, v_e,
+                          sc.turn_radius_m), v_d)
+
+
+def _disturbed(state: VehicleState, controls: Controls, dist: RunDisturbances, cmds: deque,
+               applied: float, k: int) -> tuple[VehicleState, Controls, float]:
+    """Step k's state, controls and applied bank command (rad) under the disturbances: the
+    autopilot applies the newest command whose roll delay has passed, plus its roll error."""
+    while cmds and cmds[0][0] <= k:
+        applied = cmds.popleft()[1]
+    if dist.gusty:
+        state = _gusted(state, dist, k)
+    return state, controls._replace(bank_cmd_rad=applied + dist.roll_err[k]), applied
 
 
 def _gusted(state: VehicleState, dist: RunDisturbances, k: int) -> VehicleState:
