@@ -149,6 +149,51 @@ def _roll_loop(veh: dict[str, Any]) -> RollLoop:
                     veh["roll_noise_tau_s"])
 
 
+def _bank_limits(guid: dict[str, Any], veh: dict[str, Any], origin: str) -> BankLimits:
+    """[guidance]'s bank limits, which must not exceed the airframe's roll limit."""
+    bank = build_bank_limits(guid)
+    if bank.limit_rad > math.radians(veh["roll_limit_deg"]):
+        raise InputError(
+            f"{origin}: guidance.bank_limit_deg {guid['bank_limit_deg']} exceeds the airframe's "
+            f"vehicle.roll_limit_deg {veh['roll_limit_deg']}"
+        )
+    return bank
+
+
+def _airframe(veh: dict[str, Any], roll: RollLoop) -> AirframeParams:
+    """The simulated airframe from [vehicle] (degrees at the edge, radians inside)."""
+    return AirframeParams(
+        trim_airspeed_m_s=veh["airspeed_m_s"],
+        roll_tau_s=roll.tau_s,
+        roll_limit_rad=math.radians(veh["roll_limit_deg"]),
+        roll_rate_limit_rad_s=roll.rate_limit_rad_s,
+        bank_bias_rad=math.radians(veh["bank_bias_deg"]),
+    )
+
+
+def _wind(wind: dict[str, Any]) -> WindParams:
+    """The steady wind and Gauss-Markov gust from [wind]."""
+    return WindParams(
+        speed_m_s=wind["speed_m_s"],
+        from_rad=math.radians(wind["from_deg"]),
+        gust_sigma_m_s=wind["gust_sigma_m_s"],
+        gust_tau_s=wind["gust_tau_s"],
+    )
+
+
+def _disturbances(turb: dict[str, Any], gust: dict[str, Any], noise: dict[str, Any],
+                  roll: RollLoop) -> DisturbanceSpec:
+    """The disturbances from [turbulence], [gust], [noise] and the roll loop."""
+    return DisturbanceSpec(
+        turbulence=turb["intensity"], turbulence_scale=turb["scale"],
+        gust_amplitude_m_s=gust["amplitude_m_s"], gust_length_m=gust["length_m"],
+        gust_start_s=gust["start_s"], gust_from_rad=math.radians(gust["from_deg"]),
+        gps_sigma_m=noise["gps_sigma_m"], gps_tau_s=noise["gps_tau_s"],
+        latency_s=noise["latency_s"], airspeed_bias_m_s=noise["airspeed_bias_m_s"],
+        roll=roll,
+    )
+
+
 def load_scenario(path: str | Path) -> Scenario:
     origin = str(path)
     raw = load_toml(path)
@@ -174,12 +219,7 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
     if "path" not in raw:
         raise InputError(f"{origin}: missing [[path]]")
     mission = build_mission(raw["path"], origin)
-    bank = build_bank_limits(guid)
-    if bank.limit_rad > math.radians(veh["roll_limit_deg"]):
-        raise InputError(
-            f"{origin}: guidance.bank_limit_deg {guid['bank_limit_deg']} exceeds the airframe's "
-            f"vehicle.roll_limit_deg {veh['roll_limit_deg']}"
-        )
+    bank = _bank_limits(guid, veh, origin)
     # the same feasibility check as `companion run` (R_min against speed and bank limit); an
     # offline scenario has no home to stay near, so no reach limits
     check_mission_flyable(mission, veh["airspeed_m_s"], bank.limit_rad, origin, NO_REACH_LIMITS)
@@ -194,19 +234,8 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
         integration_hz=rates["integration_hz"],
         telemetry_hz=rates["telemetry_hz"],
         guidance_hz=guid["rate_hz"],
-        airframe=AirframeParams(
-            trim_airspeed_m_s=veh["airspeed_m_s"],
-            roll_tau_s=roll.tau_s,
-            roll_limit_rad=math.radians(veh["roll_limit_deg"]),
-            roll_rate_limit_rad_s=roll.rate_limit_rad_s,
-            bank_bias_rad=math.radians(veh["bank_bias_deg"]),
-        ),
-        wind=WindParams(
-            speed_m_s=wind["speed_m_s"],
-            from_rad=math.radians(wind["from_deg"]),
-            gust_sigma_m_s=wind["gust_sigma_m_s"],
-            gust_tau_s=wind["gust_tau_s"],
-        ),
+        airframe=_airframe(veh, roll),
+        wind=_wind(wind),
         pos_sigma_m=noise["pos_sigma_m"],
         vel_sigma_m_s=noise["vel_sigma_m_s"],
         start_north_m=start["north_m"],
@@ -220,14 +249,7 @@ def parse_scenario(raw: dict[str, Any], origin: str) -> Scenario:
         steady_from_s=met["steady_from_s"] if met["steady_from_s"] >= 0 else top["duration_s"] / 2,
         tables=tables,
         origin=origin,
-        disturbances=DisturbanceSpec(
-            turbulence=turb["intensity"], turbulence_scale=turb["scale"],
-            gust_amplitude_m_s=gust["amplitude_m_s"], gust_length_m=gust["length_m"],
-            gust_start_s=gust["start_s"], gust_from_rad=math.radians(gust["from_deg"]),
-            gps_sigma_m=noise["gps_sigma_m"], gps_tau_s=noise["gps_tau_s"],
-            latency_s=noise["latency_s"], airspeed_bias_m_s=noise["airspeed_bias_m_s"],
-            roll=roll,
-        ),
+        disturbances=_disturbances(turb, gust, noise, roll),
         turn_radius_m=turn_r,
     )
     for name in LAW_TABLES:
