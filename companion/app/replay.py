@@ -114,27 +114,36 @@ def build_timeline(scan: Scan, sysid: int, compid: int, flavour: Flavour | None)
         rec = wire.decode_payload(mid, scan.payload(i))
         if isinstance(rec, wire.Invalid):  # failed the validation boundary: never used
             continue
-        if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            tl.fixes.append((t, rec))
-        elif mid == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT:
-            tl.nav.append((t, rec))
-        elif mid == M.MAVLINK_MSG_ID_ATTITUDE:
-            tl.attitude.append((t, rec.roll_rad))
-        elif mid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            tl.mission_current.append((t, rec.seq))
-        elif mid == M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT:
-            tl.targets.append((t, rec))
-        elif mid in (M.MAVLINK_MSG_ID_MISSION_ITEM, M.MAVLINK_MSG_ID_MISSION_ITEM_INT):
-            if getattr(rec, "frame", None) is not None:
-                tl.items[rec.seq] = rec
-        elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
-            fl = flavour or vehicle_flavour(rec.autopilot, rec.vehicle_type)
-            name = fl.mode_name(rec.custom_mode) if fl else str(rec.custom_mode)
-            state = (name, rec.armed)
-            if state != last_mode:
-                tl.modes.append((t, name, rec.armed))
-                last_mode = state
+        last_mode = _file_record(tl, mid, t, rec, flavour, last_mode)
     return tl
+
+
+def _file_record(tl: Timeline, mid: int, t: float, rec: Any, flavour: Flavour | None,
+                 last_mode: tuple[str, bool] | None) -> tuple[str, bool] | None:
+    """Files one validated record (message id mid, at t s from the log's start) in tl;
+    returns the (mode name, armed) state last filed, which a HEARTBEAT that changes it adds
+    to tl.modes."""
+    if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+        tl.fixes.append((t, rec))
+    elif mid == M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT:
+        tl.nav.append((t, rec))
+    elif mid == M.MAVLINK_MSG_ID_ATTITUDE:
+        tl.attitude.append((t, rec.roll_rad))
+    elif mid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+        tl.mission_current.append((t, rec.seq))
+    elif mid == M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT:
+        tl.targets.append((t, rec))
+    elif mid in (M.MAVLINK_MSG_ID_MISSION_ITEM, M.MAVLINK_MSG_ID_MISSION_ITEM_INT):
+        if getattr(rec, "frame", None) is not None:
+            tl.items[rec.seq] = rec
+    elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+        fl = flavour or vehicle_flavour(rec.autopilot, rec.vehicle_type)
+        name = fl.mode_name(rec.custom_mode) if fl else str(rec.custom_mode)
+        state = (name, rec.armed)
+        if state != last_mode:
+            tl.modes.append((t, name, rec.armed))
+            last_mode = state
+    return last_mode
 
 
 GPS_FIX_3D = 3  # GPS_FIX_TYPE_3D_FIX; DGPS and RTK (4-6) are better
@@ -393,20 +402,8 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
     file_items = read_mission_file(mission_file) if mission_file else None
     tl, t_end, scan = load_log(path, sysid)
     sid, cid = tl.sysid, tl.compid
-    items = dict(tl.items)
-    path_source = "log mission"
-    if not items and file_items:
-        items = {it.seq: it for it in file_items}
-        path_source = "mission file"
-    if not items:
-        path_source = "autopilot targets" if tl.targets and tl.mission_current else "none"
-    if not tl.fixes:
-        raise InputError(f"{path}: no GLOBAL_POSITION_INT from the vehicle (sysid {sid})")
-    tl.fixes, dropped = usable_fixes(tl)
-    if not tl.fixes:
-        raise InputError(f"{path}: no usable position from the vehicle (sysid {sid}): "
-                         f"{dropped['no_position']} at (0, 0), {dropped['no_3d_fix']} without "
-                         "a 3D GPS fix")
+    items, path_source = _path_items(tl, file_items)
+    dropped = _keep_usable_fixes(tl, path, sid)
     home = items.get(0)
     f0 = tl.fixes[0][1]
     frame = (LocalFrame(home.lat_deg, home.lon_deg, home.alt_m) if home is not None else
@@ -419,23 +416,94 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
     ve = np.array([f[1].v_e_m_s for f in tl.fixes])
     north, east, _ = frame.to_ned_arrays(lat, lon, alt)
     modes = _mode_at(tl.modes, t_fix)
-    guided_mission: Mission | None = None
-    if items:
-        try:
-            guided_mission = items_to_mission(list(items.values()), frame,
-                                              DEFAULT_LOITER_RADIUS_M).mission
-        except InputError:
-            guided_mission = None
+    guided_mission = _guided_mission(items, frame)
     auto = _AutoLegs(items, frame, tl.mission_current, tl.targets)
     refined = auto.refine_from_targets() if items else 0
     bank = BankLimits(math.radians(bank_limit_deg), math.radians(60.0))
     law_objs: list[Law] = [build_law(n, {}, "replay", bank) for n in (laws or ["lqr"])]
+    fix_seq_ap = _seq_at(tl.mission_current, t_fix)
+    paths = _ReplayPaths(tl, auto, frame, guided_mission, path_source)
+    ys, vys, seqs, ap_sign, banks = _fly_fixes(paths, modes, law_objs, bank, t_fix, north,
+                                               east, vn, ve, progress)
+    ap_xtrack = _pair_nav(tl.nav, tl.mission_current, t_fix, fix_seq_ap, "xtrack_error_m")
+    nav_roll = _pair_nav(tl.nav, tl.mission_current, t_fix, fix_seq_ap, "nav_roll_rad")
+    ap_ours = ap_xtrack if tl.xtrack_convention == "ours" else ap_sign * ap_xtrack
+    roll = (np.interp(t_fix, [a[0] for a in tl.attitude], [a[1] for a in tl.attitude])
+            if tl.attitude else np.full(t_fix.size, np.nan))
+    rows = {"t_s": t_fix, "lat_deg": lat, "lon_deg": lon, "north_m": north, "east_m": east,
+            "seq": seqs, "ys_m": ys, "v_ys_m_s": vys, "autopilot_ys_m": ap_ours,
+            "autopilot_xtrack_m": ap_xtrack, "nav_roll_deg": np.degrees(nav_roll),
+            "roll_deg": np.degrees(roll)}
+    for name, b in banks.items():
+        rows[f"bank_{name}_deg"] = np.degrees(b)
+    rows["mode"] = np.array(modes, dtype=object)
+    metrics = _replay_metrics(scan, tl, rows, t_end, path_source, len(items), sid, cid,
+                              [law.name for law in law_objs])
+    metrics["items_refined_from_targets"] = refined
+    metrics["fixes_left_out"] = dropped
+    metrics["plots"] = ["track.png"] + (["ys.png"] if np.isfinite(ys).any() else [])
+    mission_for_plot = guided_mission
+    return ReplayResult(metrics, rows, mission_for_plot)
+
+
+def _path_items(tl: Timeline, file_items: list[Any] | None) -> tuple[dict[int, Any], str]:
+    """The mission items to measure against (the log's, else the mission file's) and where
+    the path comes from: "log mission", "mission file", "autopilot targets" or "none"."""
+    items = dict(tl.items)
+    path_source = "log mission"
+    if not items and file_items:
+        items = {it.seq: it for it in file_items}
+        path_source = "mission file"
+    if not items:
+        path_source = "autopilot targets" if tl.targets and tl.mission_current else "none"
+    return items, path_source
+
+
+def _keep_usable_fixes(tl: Timeline, path: str, sid: int) -> dict[str, int]:
+    """Leaves only the usable fixes in tl.fixes (InputError when none); returns how many
+    were left out and why."""
+    if not tl.fixes:
+        raise InputError(f"{path}: no GLOBAL_POSITION_INT from the vehicle (sysid {sid})")
+    tl.fixes, dropped = usable_fixes(tl)
+    if not tl.fixes:
+        raise InputError(f"{path}: no usable position from the vehicle (sysid {sid}): "
+                         f"{dropped['no_position']} at (0, 0), {dropped['no_3d_fix']} without "
+                         "a 3D GPS fix")
+    return dropped
+
+
+def _guided_mission(items: dict[int, Any], frame: LocalFrame) -> Mission | None:
+    """The items as a Mission in the local frame, or None (no items, or not convertible)."""
+    if not items:
+        return None
+    try:
+        return items_to_mission(list(items.values()), frame, DEFAULT_LOITER_RADIUS_M).mission
+    except InputError:
+        return None
+
+
+@dataclass(frozen=True)
+class _ReplayPaths:
+    """What a fix's reference segment is chosen from."""
+
+    tl: Timeline
+    auto: _AutoLegs
+    frame: LocalFrame
+    guided_mission: Mission | None
+    path_source: str
+
+
+def _fly_fixes(paths: _ReplayPaths, modes: list[str], law_objs: list[Law], bank: BankLimits,
+               t_fix: np.ndarray, north: np.ndarray, east: np.ndarray, vn: np.ndarray,
+               ve: np.ndarray, progress: bool
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """At every fix: ys (m), v_ys (m/s), the segment's seq, ArduPilot's xtrack sign, and each
+    law's bank command (rad) against the segment of the fix's mode; NaN / -1 without one."""
     n_fix = t_fix.size
     ys = np.full(n_fix, np.nan)
     vys = np.full(n_fix, np.nan)
     seqs = np.full(n_fix, -1)
     ap_sign = np.full(n_fix, np.nan)
-    fix_seq_ap = _seq_at(tl.mission_current, t_fix)
     banks = {law.name: np.full(n_fix, np.nan) for law in law_objs}
     law_state = {law.name: (0.0, 0.0) for law in law_objs}  # memory, previous bank
     guided_leg = 0
@@ -443,27 +511,12 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
     bar = Progress(n_fix, "replay", enabled=progress and n_fix > 20000)
     for k in range(n_fix):
         t, n, e = float(t_fix[k]), float(north[k]), float(east[k])
-        seg: Segment | None = None
         if modes[k] != prev_mode:
             if modes[k] in ("AUTO", "AUTO_MISSION"):
-                auto.restart()
+                paths.auto.restart()
             prev_mode = modes[k]
-        if modes[k] in ("GUIDED", "OFFBOARD") and guided_mission is None or (
-                modes[k] == "GUIDED" and not tl.companion_setpoints):
-            # the autopilot's own GUIDED: a loiter at its target point (WP_LOITER_RAD)
-            if modes[k] == "GUIDED" and tl.targets:
-                tk = max(int(np.searchsorted(auto.tt, t, side="right")) - 1, 0)
-                tg = tl.targets[tk][1]
-                tn, te, _ = frame.to_ned(tg.lat_deg, tg.lon_deg, frame.alt0_m)
-                r = tl.params.get("WP_LOITER_RAD", DEFAULT_LOITER_RADIUS_M) or 60.0
-                seg = Orbit(tn, te, abs(r), clockwise=r >= 0)
-        elif modes[k] in ("GUIDED", "OFFBOARD") and guided_mission is not None:
-            err0 = track_mission(guided_mission, guided_leg, n, e, float(vn[k]), float(ve[k]))
-            guided_leg = err0.leg_index
-            seg = guided_mission.segments[guided_leg]
-            seqs[k] = guided_leg
-        elif path_source != "none":
-            seg, seqs[k] = auto.segment(t, n, e)
+        seg, seqs[k], guided_leg = _fix_segment(paths, modes[k], t, n, e, float(vn[k]),
+                                                float(ve[k]), guided_leg)
         if seg is None:
             continue
         err = segment_error(seg, n, e, float(vn[k]), float(ve[k]), int(seqs[k]))
@@ -479,25 +532,33 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
             banks[law.name][k] = res.bank_cmd_rad
         if k % 5000 == 0:
             bar.update(min(5000, n_fix - k))
-    ap_xtrack = _pair_nav(tl.nav, tl.mission_current, t_fix, fix_seq_ap, "xtrack_error_m")
-    nav_roll = _pair_nav(tl.nav, tl.mission_current, t_fix, fix_seq_ap, "nav_roll_rad")
-    ap_ours = ap_xtrack if tl.xtrack_convention == "ours" else ap_sign * ap_xtrack
-    roll = (np.interp(t_fix, [a[0] for a in tl.attitude], [a[1] for a in tl.attitude])
-            if tl.attitude else np.full(n_fix, np.nan))
-    rows = {"t_s": t_fix, "lat_deg": lat, "lon_deg": lon, "north_m": north, "east_m": east,
-            "seq": seqs, "ys_m": ys, "v_ys_m_s": vys, "autopilot_ys_m": ap_ours,
-            "autopilot_xtrack_m": ap_xtrack, "nav_roll_deg": np.degrees(nav_roll),
-            "roll_deg": np.degrees(roll)}
-    for name, b in banks.items():
-        rows[f"bank_{name}_deg"] = np.degrees(b)
-    rows["mode"] = np.array(modes, dtype=object)
-    metrics = _replay_metrics(scan, tl, rows, t_end, path_source, len(items), sid, cid,
-                              [law.name for law in law_objs])
-    metrics["items_refined_from_targets"] = refined
-    metrics["fixes_left_out"] = dropped
-    metrics["plots"] = ["track.png"] + (["ys.png"] if np.isfinite(ys).any() else [])
-    mission_for_plot = guided_mission
-    return ReplayResult(metrics, rows, mission_for_plot)
+    return ys, vys, seqs, ap_sign, banks
+
+
+def _fix_segment(paths: _ReplayPaths, mode: str, t: float, n: float, e: float, vn: float,
+                 ve: float, guided_leg: int) -> tuple[Segment | None, int, int]:
+    """The segment a fix (t s, NED n, e m, velocity vn, ve m/s) in this mode is measured
+    against, its seq (-1 for none) and the guided mission's leg after it."""
+    tl, auto, frame, guided_mission = paths.tl, paths.auto, paths.frame, paths.guided_mission
+    seg: Segment | None = None
+    seq = -1
+    if mode in ("GUIDED", "OFFBOARD") and guided_mission is None or (
+            mode == "GUIDED" and not tl.companion_setpoints):
+        # the autopilot's own GUIDED: a loiter at its target point (WP_LOITER_RAD)
+        if mode == "GUIDED" and tl.targets:
+            tk = max(int(np.searchsorted(auto.tt, t, side="right")) - 1, 0)
+            tg = tl.targets[tk][1]
+            tn, te, _ = frame.to_ned(tg.lat_deg, tg.lon_deg, frame.alt0_m)
+            r = tl.params.get("WP_LOITER_RAD", DEFAULT_LOITER_RADIUS_M) or 60.0
+            seg = Orbit(tn, te, abs(r), clockwise=r >= 0)
+    elif mode in ("GUIDED", "OFFBOARD") and guided_mission is not None:
+        err0 = track_mission(guided_mission, guided_leg, n, e, vn, ve)
+        guided_leg = err0.leg_index
+        seg = guided_mission.segments[guided_leg]
+        seq = guided_leg
+    elif paths.path_source != "none":
+        seg, seq = auto.segment(t, n, e)
+    return seg, seq, guided_leg
 
 
 def _off_path_agreement(ys: np.ndarray, ap: np.ndarray, both: np.ndarray,
