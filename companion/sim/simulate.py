@@ -106,30 +106,22 @@ def _fly(sc: Scenario, law: Law, n: int, dt: float, tel_every: int,
     guid_every = max(1, int(round(sc.integration_hz / sc.guidance_hz)))
     guid_dt = guid_every * dt
     airframe, wind, mission, limits = sc.airframe, sc.wind, sc.mission, sc.bank
-    exact = noise is None and dist is None
     bias = sc.disturbances.airspeed_bias_m_s
     queue: deque = deque()  # telemetry samples in flight: (step seen, sample)
     cmds: deque = deque()  # bank commands in the autopilot's delay: (step applied, command)
     hold = HoldGains(throttle_trim=airframe.throttle_trim)
     state = start_state(sc.start_north_m, sc.start_east_m, sc.start_alt_m,
                         sc.start_heading_rad, airframe)
-    target_alt = sc.start_alt_m
-    target_speed = airframe.trim_airspeed_m_s
     m_n, m_e, m_vn, m_ve, v_d = seen = _sample(state, wind, sc, None, 0)
     applied = 0.0  # the bank command the autopilot is applying
-    leg, memory, bank_cmd = 0, 0.0, 0.0
+    leg, memory, bank_cmd, ref_leg = 0, 0.0, 0.0, 0
     controls = Controls(0.0, 0.0, airframe.throttle_trim)
     rows: list[Row] = []
     zero2 = (0.0, 0.0)
     hold_every = max(1, int(round(sc.integration_hz / 10.0)))
-    next_hold_k = 0
-    pitch_c, thr = 0.0, airframe.throttle_trim
-    # ys is recorded against one reference path for every law: the mission with its turns
-    # filleted at the scenario's turn radius (what lqr, npfg, linear and lqr-paper fly; l1
-    # switches legs early, ArduPlane's way, and is measured against the same arcs)
-    turn_r = sc.turn_radius_m
-    same_ref = getattr(law, "turns", "") == "fillet"
-    ref_leg = 0
+    next_hold_k, pitch_c, thr = 0, 0.0, airframe.throttle_trim
+    # guidance's own error is the recorded one with exact telemetry on the same path
+    exact_same_ref = noise is None and dist is None and getattr(law, "turns", "") == "fillet"
     cos, sin = math.cos, math.sin
     for k in range(n):
         fresh = k % tel_every == 0
@@ -148,17 +140,16 @@ def _fly(sc: Scenario, law: Law, n: int, dt: float, tel_every: int,
             w_n = m_vn - (state.airspeed_m_s + bias) * cos(state.heading_rad)
             w_e = m_ve - (state.airspeed_m_s + bias) * sin(state.heading_rad)
             res = guidance_update(mission, leg, m_n, m_e, m_vn, m_ve, law, memory, bank_cmd,
-                                  guid_dt, limits, w_n, w_e, turn_r)
+                                  guid_dt, limits, w_n, w_e, sc.turn_radius_m)
             leg, memory, bank_cmd = res.error.leg_index, res.memory, res.bank_cmd_rad
-            true_err, v_d = _true_error(res, state, sc, ref_leg, v_d,
-                                        fresh and exact and same_ref)
+            true_err, v_d = _true_error(res, state, sc, ref_leg, v_d, fresh and exact_same_ref)
             ref_leg = true_err.leg_index
             rows.append((state, true_err, bank_cmd, res.q1))
             if k >= next_hold_k:
                 # the height/airspeed hold at 10 Hz, as ArduPlane's TECS pitch/throttle update
                 pitch_c, thr = altitude_airspeed_hold(
-                    -state.down_m, -v_d, state.airspeed_m_s + bias, target_alt, target_speed,
-                    state.bank_rad, hold)
+                    -state.down_m, -v_d, state.airspeed_m_s + bias, sc.start_alt_m,
+                    airframe.trim_airspeed_m_s, state.bank_rad, hold)
                 next_hold_k = k + hold_every
             controls = Controls(bank_cmd, pitch_c, thr)
             if dist is not None:
@@ -186,9 +177,12 @@ def _sample(state: VehicleState, wind: WindParams, sc: Scenario,
 
 def _true_error(res: Any, state: VehicleState, sc: Scenario, ref_leg: int, v_d: float,
                 reuse: bool) -> tuple[PathError, float]:
-    """The recorded tracking error against the reference path: guidance's own when it saw
-    the exact state on the same path (reuse), else measured from the true state. Also the
-    down velocity (m/s) the height hold then uses: the true one when measured again."""
+    """The recorded tracking error against the reference path, the same for every law: the
+    mission with its turns filleted at the scenario's turn radius (what lqr, npfg, linear and
+    lqr-paper fly; l1 switches legs early, ArduPlane's way, and is measured against the same
+    arcs). It is guidance's own when it saw the exact state on the same path (reuse), else
+    measured from the true state. Also the down velocity (m/s) the height hold then uses: the
+    true one when measured again."""
     if reuse:
         return res.error, v_d
     v_n, v_e, v_d = ground_velocity(state, sc.wind)
