@@ -187,31 +187,11 @@ async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
                                    "signing_passphrase": passphrase})
     # the mock listens on a port the OS picks (port 0) and says which; the companion (or the
     # fault proxy in front of it) connects there: no port is picked, closed and reused
-    mock_cmd = [
-        sys.executable, "-m", "sitl_mock", "--flavour", flavour,
-        "--listen", "udpin:127.0.0.1:0", "--speedup", str(speedup),
-        "--mission", str(mission_file), "--wind-speed", str(WIND_M_S),
-        "--wind-from", str(WIND_FROM_DEG), "--start-north", str(START_NORTH_M),
-        "--start-east", str(START_EAST_M), "--heading", "0", "--mode", "AUTO",
-        "--duration", str(duration_s + 60.0), "--quiet", *extra_mock_args,
-    ]
     mock_key = mock_passphrase if mock_passphrase is not None else passphrase
-    if mock_key:
-        mock_cmd += ["--signing-passphrase", mock_key]
-    mock, mock_port = await start_mock(mock_cmd)
+    mock, mock_port = await start_mock(_mock_command(flavour, speedup, mission_file,
+                                                     duration_s, extra_mock_args, mock_key))
     stop_proxy = asyncio.Event()
-    proxy = None
-    port = mock_port
-    if faults > 0:
-        from companion.shells.faults import FaultSpec, run_proxy
-
-        # the proxy listens for the companion and forwards to the mock
-        spec = FaultSpec(loss=faults, duplicate=faults, reorder=faults, seed=fault_seed)
-        ready, bound = asyncio.Event(), list[int]()
-        proxy = asyncio.create_task(run_proxy(("127.0.0.1", 0), ("127.0.0.1", mock_port),
-                                              spec, stop_proxy, ready, bound))
-        await asyncio.wait_for(ready.wait(), 5)
-        port = bound[0]
+    proxy, port = await _start_proxy(faults, fault_seed, mock_port, stop_proxy)
     cfg = replace(cfg, endpoint=parse_endpoint(f"udpout:127.0.0.1:{port}"),
                   companion=replace(cfg.companion, engage=True, path_source="autopilot"),
                   record=True)
@@ -219,11 +199,7 @@ async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
         outcome = await run_companion(cfg, speedup=speedup, duration_s=duration_s, quiet=quiet)
     finally:
         stop_proxy.set()
-        mock.terminate()
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            mock.wait(timeout=5)
-        if mock.poll() is None:
-            mock.kill()
+        _stop_mock(mock)
     metrics = flight_metrics(outcome.core, cfg.companion.law.name)
     metrics["flavour"] = flavour
     metrics["speedup"] = speedup
@@ -243,17 +219,64 @@ async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     written = ["metrics.json", "flight.tlog", "mission.waypoints", *write_plots(out, outcome.core)]
     if not quiet:
-        print(summary_table(metrics))
-        r = metrics["resources"]
-        print(f"memory: {r['start']['rss_mb']:.1f} MB at start, "
-              f"{r['after_warmup']['rss_mb']:.1f} MB after {r['warmup_s']:.0f} s warm-up, "
-              f"{r['end']['rss_mb']:.1f} MB at the end ({r['rss_growth_after_warmup_mb']:+.2f} "
-              "MB)")
-        print(f"tasks {r['after_warmup']['tasks']:.0f} -> {r['end']['tasks']:.0f}, "
-              f"open files {r['after_warmup']['fds']:.0f} -> {r['end']['fds']:.0f}")
-        print(f"wrote {len(written)} files in {out}/:")
-        print("  " + ", ".join(written))
+        _print_summary(metrics, out, written)
     return metrics
+
+
+def _mock_command(flavour: str, speedup: float, mission_file: Path, duration_s: float,
+                  extra_mock_args: tuple[str, ...], mock_key: str | None) -> list[str]:
+    """The sitl_mock command line: listening on a port the OS picks, flying the demo's
+    mission in its wind from its start point, for 60 s longer than the companion."""
+    mock_cmd = [
+        sys.executable, "-m", "sitl_mock", "--flavour", flavour,
+        "--listen", "udpin:127.0.0.1:0", "--speedup", str(speedup),
+        "--mission", str(mission_file), "--wind-speed", str(WIND_M_S),
+        "--wind-from", str(WIND_FROM_DEG), "--start-north", str(START_NORTH_M),
+        "--start-east", str(START_EAST_M), "--heading", "0", "--mode", "AUTO",
+        "--duration", str(duration_s + 60.0), "--quiet", *extra_mock_args,
+    ]
+    if mock_key:
+        mock_cmd += ["--signing-passphrase", mock_key]
+    return mock_cmd
+
+
+async def _start_proxy(faults: float, fault_seed: int, mock_port: int,
+                       stop_proxy: asyncio.Event) -> tuple[asyncio.Task | None, int]:
+    """With faults > 0, the seeded fault proxy in front of the mock: its task and the port
+    the companion connects to; else (None, the mock's port)."""
+    if not faults > 0:
+        return None, mock_port
+    from companion.shells.faults import FaultSpec, run_proxy
+
+    # the proxy listens for the companion and forwards to the mock
+    spec = FaultSpec(loss=faults, duplicate=faults, reorder=faults, seed=fault_seed)
+    ready, bound = asyncio.Event(), list[int]()
+    proxy = asyncio.create_task(run_proxy(("127.0.0.1", 0), ("127.0.0.1", mock_port),
+                                          spec, stop_proxy, ready, bound))
+    await asyncio.wait_for(ready.wait(), 5)
+    return proxy, bound[0]
+
+
+def _stop_mock(mock: subprocess.Popen) -> None:
+    """Terminate the mock; kill it if it has not gone after 5 s."""
+    mock.terminate()
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        mock.wait(timeout=5)
+    if mock.poll() is None:
+        mock.kill()
+
+
+def _print_summary(metrics: dict[str, Any], out: Path, written: list[str]) -> None:
+    print(summary_table(metrics))
+    r = metrics["resources"]
+    print(f"memory: {r['start']['rss_mb']:.1f} MB at start, "
+          f"{r['after_warmup']['rss_mb']:.1f} MB after {r['warmup_s']:.0f} s warm-up, "
+          f"{r['end']['rss_mb']:.1f} MB at the end ({r['rss_growth_after_warmup_mb']:+.2f} "
+          "MB)")
+    print(f"tasks {r['after_warmup']['tasks']:.0f} -> {r['end']['tasks']:.0f}, "
+          f"open files {r['after_warmup']['fds']:.0f} -> {r['end']['fds']:.0f}")
+    print(f"wrote {len(written)} files in {out}/:")
+    print("  " + ", ".join(written))
 
 
 def demo_command(out_dir: str, speedup: float, realtime: bool, duration_s: float,
