@@ -26,6 +26,7 @@ from companion.flight.config import (  # noqa: F401  (re-exported: the flight lo
     CompanionCounters,
     FailsafeConfig,
 )
+from companion.flight.dispatch import dispatch, follow_autopilot, next_timer_s
 from companion.flight.engage import EngagePolicy, EngageStep
 from companion.flight.failsafes import Failsafes
 from companion.flight.live import LiveValues
@@ -39,28 +40,7 @@ from companion.flight.trace import TraceBuffer
 from companion.flight.tracking import PathTracker
 from companion.mavlink import wire
 from companion.mavlink.autopilots import Flavour
-from companion.mavlink.session import (
-    AutopilotFound,
-    AutopilotRebooted,
-    CancelReason,
-    CommandAcked,
-    CommandCancelled,
-    CommandTimedOut,
-    Event,
-    HeartbeatReceived,
-    LinkLost,
-    LinkRestored,
-    LinkStats,
-    MavlinkSession,
-    MissionDownloaded,
-    MissionDownloadFailed,
-    OtherControllerGone,
-    OtherControllerSeen,
-    ParamsRead,
-    StatusText,
-    TelemetryUpdated,
-)
-from companion.mavlink.wire import M
+from companion.mavlink.session import Event, LinkStats, MavlinkSession
 
 # stops that were ours, not the pilot's
 OWN_STOPS = (StopReason.STALE, StopReason.LINK_LOST, StopReason.SETPOINT_REFUSED)
@@ -73,28 +53,6 @@ def rate_hz(times: deque[float], now_s: float) -> float:
     if len(recent) < 2:
         return 0.0
     return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
-
-
-def link_event_text(ev: Event) -> str | None:
-    """The operator's line for an event that only informs (None for the others)."""
-    if isinstance(ev, CommandTimedOut):
-        return f"command {wire.command_name(ev.command)} not acknowledged"
-    if isinstance(ev, LinkLost):
-        return f"link lost ({ev.silent_s:.1f} s without a heartbeat)"
-    if isinstance(ev, LinkRestored):
-        return "link restored"
-    if isinstance(ev, StatusText):
-        return f"autopilot says: {ev.text}"
-    if isinstance(ev, AutopilotRebooted):
-        return (f"the autopilot rebooted (time_boot {ev.time_boot_s:.1f} s, expected "
-                f"{ev.expected_time_boot_s:.1f} s)")
-    if isinstance(ev, OtherControllerSeen):
-        ids = " (our own sysid/compid!)" if ev.same_ids else ""
-        return (f"another controller, sysid {ev.sysid} compid {ev.compid}{ids}, is sending "
-                f"{ev.msg_type} to the autopilot")
-    if isinstance(ev, OtherControllerGone):
-        return f"the other controller sysid {ev.sysid} compid {ev.compid} went quiet"
-    return None
 
 
 def signing_problem(st: LinkStats, notify: Callable[..., None]) -> bool:
@@ -167,84 +125,8 @@ class CompanionCore:
 
     def handle(self, events: list[Event], now_s: float) -> None:
         for ev in events:
-            if isinstance(ev, TelemetryUpdated):
-                self._on_telemetry(ev.record, now_s)
-            elif isinstance(ev, HeartbeatReceived):
-                self._on_heartbeat(ev, now_s)
-            elif isinstance(ev, AutopilotFound):
-                self._on_autopilot(ev, now_s)
-            elif isinstance(ev, ParamsRead):
-                self._on_params(ev, now_s)
-            elif isinstance(ev, MissionDownloaded):
-                self.airborne.on_items(ev.items, self.paths.rules.home_item)
-                self.paths.on_downloaded(ev.items)
-            elif isinstance(ev, MissionDownloadFailed):
-                self.paths.on_download_failed(ev.reason, now_s)
-            elif isinstance(ev, CommandAcked):
-                self._on_ack(ev, now_s)
-            elif isinstance(ev, CommandCancelled):
-                if (ev.command == M.MAV_CMD_DO_SET_MODE and ev.reason is CancelReason.MODE_CHANGED
-                        and self.engage.on_mode_changed_elsewhere()):
-                    self._notice("the mode changed while asking for guided: not asking again",
-                                 gcs=False)
-            elif (text := link_event_text(ev)) is not None:
-                self._notice(text, gcs=False)
-                self.link_up = self.link_up and not isinstance(ev, LinkLost)
-                if isinstance(ev, CommandTimedOut) and ev.command == M.MAV_CMD_DO_SET_MODE:
-                    self.engage.on_mode_timeout()
-                if isinstance(ev, AutopilotRebooted):
-                    # mode and arming as last heard belong to the autopilot before its
-                    # restart: not guided, not armed until its next HEARTBEAT says so
-                    self.guided = self.armed = False
+            dispatch(self, ev, now_s)
         self._update_commanding(now_s)
-
-    def _on_autopilot(self, ev: AutopilotFound, now_s: float) -> None:
-        self.flavour = self.modes.flavour = ev.flavour
-        self.paths.set_rules(ev.flavour.mission)
-        self._notice(f"autopilot {ev.flavour.name} sysid {ev.sysid} compid {ev.compid}",
-                     gcs=False)
-        for mid, rate in self.cfg.telemetry_hz.items():
-            self.session.set_message_interval(mid, rate, now_s)
-        if not self.params.start(self.session, ev.flavour.name, now_s):
-            self.paths.on_autopilot(now_s)
-
-    def _on_params(self, ev: ParamsRead, now_s: float) -> None:
-        """Adopt the autopilot's parameters, then read the path (its flyability depends on
-        the bank limit and airspeed agreed here)."""
-        if self.flavour is None:
-            return
-        cfg = self.params.on_read(ev, self.cfg, self.flavour.name)
-        if cfg is not None:
-            self.cfg = self.paths.cfg = cfg
-            self.tracker.law, self.tracker.bank = cfg.law, cfg.bank
-            self.shaper = Shaper(cfg.cruise_airspeed_m_s, cfg.cruise_alt_m)  # trims follow it
-            self.paths.on_autopilot(now_s)
-
-    def _on_ack(self, ev: CommandAcked, now_s: float) -> None:
-        if ev.command == M.MAV_CMD_SET_MESSAGE_INTERVAL and ev.result != M.MAV_RESULT_ACCEPTED:
-            self._notice(f"the autopilot refused the {wire.message_name(ev.params)} interval "
-                         f"({wire.result_name(ev.result)}); using its own rate", gcs=False)
-        if ev.command == M.MAV_CMD_DO_SET_MODE and self.engage.on_mode_ack(
-                ev.result == M.MAV_RESULT_ACCEPTED, now_s):
-            self._notice(f"guided mode refused ({wire.result_name(ev.result)}); asking again",
-                         gcs=False)
-
-    def _on_heartbeat(self, ev: HeartbeatReceived, now_s: float) -> None:
-        assert self.flavour is not None
-        self.link_up = True
-        self.mode_name = ev.mode_name
-        was_guided = self.guided
-        self.guided = self.flavour.is_guided(ev.heartbeat.custom_mode)
-        self.armed = ev.heartbeat.armed
-        if ev.mode_changed:
-            self._notice(f"mode {ev.mode_name}", gcs=False)
-            ours = self.modes.on_mode(ev.heartbeat.custom_mode)
-            if not self.guided:
-                self.failsafes.on_left_guided()
-            text = self.engage.on_mode_change(self.guided, was_guided, self.commanding,
-                                              self._own_stop, ours, self.flavour.needs_prestream)
-            if text:
-                self._notice(f"{text} ({ev.mode_name})")
 
     def _on_telemetry(self, rec: Any, now_s: float) -> None:
         if isinstance(rec, wire.GlobalPosition):
@@ -252,7 +134,7 @@ class CompanionCore:
         elif isinstance(rec, wire.MissionCurrent):
             self.airborne.current_seq = rec.seq
             self.paths.on_mission_current(rec, now_s)
-            self._follow_autopilot(rec)
+            follow_autopilot(self, rec)
         elif isinstance(rec, wire.ExtendedSysState):
             self.airborne.on_landed_state(rec.landed_state)
         elif isinstance(rec, wire.HomePosition):
@@ -261,17 +143,6 @@ class CompanionCore:
             self.paths.on_mission_ack(rec, now_s)
         else:
             self.vehicle.update(rec)
-
-    def _follow_autopilot(self, rec: wire.MissionCurrent) -> None:
-        """In the autopilot's AUTO the autopilot advances the mission: follow its item."""
-        hb = self.session.heartbeat
-        if (self.flavour is None or self.mission is None or self.commanding or hb is None
-                or self.cfg.path_source != "autopilot"
-                or hb.custom_mode != self.flavour.fallback_mode("AUTO")):
-            return
-        if self.tracker.follow_autopilot(self.mission, rec.seq):
-            self._notice(f"leg {self.tracker.leg} (the autopilot's item {rec.seq})", gcs=False)
-            self.leg = self.tracker.leg
 
     def _on_fix(self, fix: wire.GlobalPosition, now_s: float) -> None:
         ne = self.paths.ne_of(fix)
@@ -409,19 +280,7 @@ class CompanionCore:
         and the shell ticks after every event too. Conservative: an early tick is harmless."""
         if self._last_tick_s is None:
             return 0.0
-        period = self.stream.period_s
-        t = [self._refused_until, *self.engage.deadlines()]
-        if self.fixes.last_fix_s is not None:
-            t.append(self.fixes.last_fix_s + self.cfg.stale_after_s + 1e-6)
-        if self.commanding:
-            t += [self.stream.last_s + 1.25 * period + 1e-6, self.live.next_s]
-        prestream = self.flavour is not None and self.flavour.needs_prestream
-        if (self.engage.streaming(prestream)
-                or self.failsafes.wings_level_until_s > self.stream.last_s):
-            t.append(self.stream.last_s + period + 1e-6)
-        last = self._last_tick_s
-        future = [x for x in t if x > last and math.isfinite(x)]
-        return min(future) if future else None
+        return next_timer_s(self)
 
     def _grounded(self) -> bool:
         """Not (yet) flying its mission; the reason is kept for the status line."""
