@@ -119,33 +119,17 @@ async def run_companion(
     if tlog is not None:
         session.record_raw = True
     status = StatusLine(sys.stderr, not quiet)
-    for text in latch.take_notices():
-        status.say(f"companion: {text}")
-    if tlog is not None:
-        status.say(f"companion: recording {tlog.path}"
-                   + (" (the name asked for already exists: never overwritten)"
-                      if tlog.renamed else ""))
+    _say_opening(status, latch, tlog)
     loop = asyncio.get_running_loop()
     shell = _Shell(clock, session, core, status, tlog, duration_s, stop, loop)
     shell.latch = latch
-    datagrams = cfg.endpoint.kind in ("udpin", "udpout")
-    link = make_link(cfg.endpoint, shell.on_datagram if datagrams else shell.on_bytes,
-                     pin_silence_s=cfg.session.link_timeout_s / speedup,
-                     on_event=shell.announce, on_reset=session.reset_parser)
-    shell.link = link
+    link = shell.link = _make_link(cfg, shell, speedup)
     interrupted: list[str] = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            loop.add_signal_handler(sig, _on_signal, sig, interrupted, stop)
+    _add_signal_handlers(loop, interrupted, stop)
     wall0 = time.monotonic()
     try:
         await link.start()
-        if bound is not None and cfg.endpoint.kind == "udpin":
-            bound.append(link.local_port)  # type: ignore[union-attr]
-        if ready is not None:
-            ready.set()
-        status.say(f"companion: {cfg.endpoint} (law {cfg.companion.law.name}"
-                   f"{', engage' if cfg.companion.engage else ''})")
+        _started(cfg, link, bound, ready, status)
         shell.on_timer()
         await stop.wait()
     finally:
@@ -154,13 +138,52 @@ async def run_companion(
         await link.close()
         if tlog is not None:
             tlog.close()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError):
-                loop.remove_signal_handler(sig)
+        _remove_signal_handlers(loop)
     shell.resources.append(resource_sample(clock.now()))
     return RunOutcome(core, session, str(tlog.path) if tlog else None, clock.now(),
                       time.monotonic() - wall0, shell.resources,
                       interrupted[0] if interrupted else None, getattr(link, "ignored", 0))
+
+
+def _say_opening(status: StatusLine, latch: PilotLatch, tlog: TlogWriter | None) -> None:
+    """The latch's notices and where the tlog goes, before the link opens."""
+    for text in latch.take_notices():
+        status.say(f"companion: {text}")
+    if tlog is not None:
+        status.say(f"companion: recording {tlog.path}"
+                   + (" (the name asked for already exists: never overwritten)"
+                      if tlog.renamed else ""))
+
+
+def _make_link(cfg: RunConfig, shell: _Shell, speedup: float) -> Link:
+    datagrams = cfg.endpoint.kind in ("udpin", "udpout")
+    return make_link(cfg.endpoint, shell.on_datagram if datagrams else shell.on_bytes,
+                     pin_silence_s=cfg.session.link_timeout_s / speedup,
+                     on_event=shell.announce, on_reset=shell.session.reset_parser)
+
+
+def _started(cfg: RunConfig, link: Link, bound: list[int] | None,
+             ready: asyncio.Event | None, status: StatusLine) -> None:
+    """The link is open: report a udpin link's port, signal ready, say what runs."""
+    if bound is not None and cfg.endpoint.kind == "udpin":
+        bound.append(link.local_port)  # type: ignore[union-attr]
+    if ready is not None:
+        ready.set()
+    status.say(f"companion: {cfg.endpoint} (law {cfg.companion.law.name}"
+               f"{', engage' if cfg.companion.engage else ''})")
+
+
+def _add_signal_handlers(loop: asyncio.AbstractEventLoop, interrupted: list[str],
+                         stop: asyncio.Event) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, _on_signal, sig, interrupted, stop)
+
+
+def _remove_signal_handlers(loop: asyncio.AbstractEventLoop) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.remove_signal_handler(sig)
 
 
 def _on_signal(sig: signal.Signals, interrupted: list[str], stop: asyncio.Event) -> None:
