@@ -23,14 +23,47 @@ ALL_UNSET = frozenset({"bank_limit", "cruise_airspeed", "loiter_radius"})
 
 def test_reconcile_adopts_unset_values_and_announces_each():
     want = Wanted(math.radians(35.0), 25.0, 80.0, 25.0, ALL_UNSET)
-    got = reconcile("arduplane", want, {"ROLL_LIMIT_DEG": 65.0, "AIRSPEED_CRUISE": 22.0,
+    got = reconcile("arduplane", want, {"ROLL_LIMIT_DEG": 45.0, "AIRSPEED_CRUISE": 22.0,
                                         "WP_LOITER_RAD": -60.0})
     assert got.refusal is None
-    assert math.degrees(got.bank_limit_rad) == pytest.approx(65.0)
+    assert math.degrees(got.bank_limit_rad) == pytest.approx(45.0)
     assert (got.cruise_airspeed_m_s, got.loiter_radius_m) == (22.0, 60.0)
-    assert got.notices == ("bank limit 65 deg from the autopilot's ROLL_LIMIT_DEG",
+    assert got.notices == ("bank limit 45 deg from the autopilot's ROLL_LIMIT_DEG",
                            "cruise airspeed 22 m/s from the autopilot's AIRSPEED_CRUISE",
                            "loiter radius -60 m from the autopilot's WP_LOITER_RAD")
+
+
+def test_adopted_values_stay_within_the_companions_own_ranges():
+    """ArduPlane allows ROLL_LIMIT_DEG up to 90 (Parameters.cpp, @Range 0 90): the companion
+    never adopts more than its own 60 deg maximum (the config schema's bound); a limit below
+    its 5 deg minimum, or a cruise airspeed outside 5-100 m/s, refuses to engage; a loiter
+    radius outside 10-10000 m falls back to the config's default."""
+    want = Wanted(math.radians(35.0), 25.0, 80.0, 25.0, ALL_UNSET)
+    steep = reconcile("arduplane", want, {"ROLL_LIMIT_DEG": 65.0, "AIRSPEED_CRUISE": 22.0,
+                                          "WP_LOITER_RAD": 0.0})
+    assert steep.refusal is None
+    assert math.degrees(steep.bank_limit_rad) == pytest.approx(60.0)
+    assert steep.loiter_radius_m == 80.0
+    assert steep.notices[0] == ("bank limit 60 deg: the autopilot's ROLL_LIMIT_DEG 65 deg is "
+                                "beyond the companion's 60 deg")
+    assert steep.notices[2] == ("the autopilot's WP_LOITER_RAD 0 m is outside 10-10000 m: "
+                                "loiter radius 80 m from the defaults")
+    at_max = reconcile("arduplane", want, {"ROLL_LIMIT_DEG": 60.0})
+    assert math.degrees(at_max.bank_limit_rad) == pytest.approx(60.0)
+    assert at_max.notices[0] == "bank limit 60 deg from the autopilot's ROLL_LIMIT_DEG"
+    flat = reconcile("px4", want, {"FW_R_LIM": 4.0, "FW_AIRSPD_TRIM": 15.0})
+    assert flat.refusal == ("refusing to engage: the autopilot's FW_R_LIM 4 deg is below the "
+                            "companion's minimum bank limit 5 deg")
+    assert reconcile("px4", want, {"FW_R_LIM": 5.0, "FW_AIRSPD_TRIM": 5.0}).refusal is None
+    for bad in (4.0, 101.0):
+        slow = reconcile("px4", want, {"FW_R_LIM": 35.0, "FW_AIRSPD_TRIM": bad})
+        assert slow.refusal == (f"refusing to engage: the autopilot's FW_AIRSPD_TRIM "
+                                f"{bad:.0f} m/s is outside the companion's cruise airspeed "
+                                "range 5-100 m/s")
+    # a value the config sets is the config's, whatever the autopilot reports
+    mine = reconcile("px4", Wanted(math.radians(35.0), 25.0, 80.0, 25.0, frozenset()),
+                     {"FW_R_LIM": 4.0, "FW_AIRSPD_TRIM": 101.0})
+    assert mine.refusal is not None and "config bank limit 35 deg" in mine.refusal
 
 
 def test_reconcile_refuses_beyond_the_limits_with_both_values():

@@ -14,17 +14,25 @@ setpoint timeout    (fixed 3 s)             COM_OF_LOSS_T (s)       a setpoint p
                                                                     beyond it: refuse
 ==================  ======================  ======================  =======================
 
-A value the config leaves unset is taken from the autopilot; one it sets and the autopilot
-disagrees with is announced (the config's value is flown, being within the limit); one the
-autopilot does not report (older firmware, the parameter renamed, the read timed out) is
-announced and the config's value or default is flown. The parameter names and defaults are
-from the autopilots' sources, cited in :mod:`sitl_mock.params`.
+A value the config leaves unset is taken from the autopilot, but only within the range the
+companion's own config accepts (:data:`ADOPT_RANGES`, the schemas' bounds): the bank limit is
+capped at the companion's maximum (the autopilot allows more, so flying less is within both);
+a bank limit below the companion's minimum or a cruise airspeed outside its range refuses to
+engage (the aircraft is configured for something the companion cannot fly); a loiter radius
+outside the range is replaced by the config's default. Each is announced. One it sets and
+the autopilot disagrees with is announced (the config's value is flown, being within the
+limit); one the autopilot does not report (older firmware, the parameter renamed, the read
+timed out) is announced and the config's value or default is flown. The parameter names and
+defaults are from the autopilots' sources, cited in :mod:`sitl_mock.params`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from companion.config.run_schema import COMPANION_SCHEMA
+from companion.config.settings import GUIDANCE_SCHEMA
 
 PARAMS = {
     "arduplane": ("ROLL_LIMIT_DEG", "AIRSPEED_CRUISE", "WP_LOITER_RAD"),
@@ -57,6 +65,18 @@ class Agreed:
     refusal: str | None
 
 
+def _range(field) -> tuple[float, float]:
+    return float(field.lo), float(field.hi)
+
+
+# The companion's own bounds on an adopted value (units as announced: deg, m/s, m).
+ADOPT_RANGES = {
+    "bank_limit": _range(GUIDANCE_SCHEMA["bank_limit_deg"]),
+    "cruise_airspeed": _range(COMPANION_SCHEMA["cruise_airspeed_m_s"]),
+    "loiter_radius": _range(COMPANION_SCHEMA["default_loiter_radius_m"]),
+}
+
+
 def param_names(flavour: str) -> tuple[str, ...]:
     return PARAMS.get(flavour, ())
 
@@ -75,6 +95,16 @@ def _one(label: str, unit: str, key: str, ours: float, pname: str,
                      f"from the {'defaults' if key in unset else 'config'}")
         return ours
     if key in unset:
+        lo, hi = ADOPT_RANGES[key]
+        if key == "bank_limit" and theirs > hi:
+            notes.append(f"bank limit {_fmt(hi)} deg: the autopilot's {pname} "
+                         f"{_fmt(theirs)} deg is beyond the companion's {_fmt(hi)} deg")
+            return hi
+        if key == "loiter_radius" and not lo <= abs(theirs) <= hi:
+            notes.append(f"the autopilot's {pname} {_fmt(theirs)} {unit} is outside "
+                         f"{_fmt(lo)}-{_fmt(hi)} {unit}: loiter radius {_fmt(ours)} {unit} "
+                         "from the defaults")
+            return ours
         notes.append(f"{label} {_fmt(theirs)} {unit} from the autopilot's {pname}")
         return theirs
     if abs(theirs - ours) > 1e-3 * max(1.0, abs(ours)):
@@ -109,6 +139,10 @@ def reconcile(flavour: str, want: Wanted, params: dict[str, float]) -> Agreed:
 
 def _refusal(flavour: str, want: Wanted, params: dict[str, float], bank_deg: float,
              speed: float, bank_p: str) -> str | None:
+    out_of_range = _adopted_out_of_range(want, params, bank_deg, speed, bank_p,
+                                         PARAMS[flavour][1])
+    if out_of_range is not None:
+        return out_of_range
     limit = params.get(bank_p)
     if limit is not None and "bank_limit" not in want.unset and bank_deg > limit + 1e-6:
         return (f"refusing to engage: config bank limit {_fmt(bank_deg)} deg exceeds the "
@@ -121,4 +155,19 @@ def _refusal(flavour: str, want: Wanted, params: dict[str, float], bank_deg: flo
     if loss is not None and loss > 0 and 1.0 / want.setpoint_rate_hz >= loss:
         return (f"refusing to engage: setpoint period {1.0 / want.setpoint_rate_hz:.2f} s is "
                 f"not below the autopilot's COM_OF_LOSS_T {loss:.2f} s")
+    return None
+
+
+def _adopted_out_of_range(want: Wanted, params: dict[str, float], bank_deg: float,
+                          speed: float, bank_p: str, speed_p: str) -> str | None:
+    """A refusal when an adopted bank limit is below the companion's minimum or an adopted
+    cruise airspeed is outside its range (flying either would build every setpoint on it)."""
+    lo, _ = ADOPT_RANGES["bank_limit"]
+    if "bank_limit" in want.unset and bank_p in params and bank_deg < lo:
+        return (f"refusing to engage: the autopilot's {bank_p} {_fmt(bank_deg)} deg is below "
+                f"the companion's minimum bank limit {_fmt(lo)} deg")
+    lo, hi = ADOPT_RANGES["cruise_airspeed"]
+    if "cruise_airspeed" in want.unset and speed_p in params and not lo <= speed <= hi:
+        return (f"refusing to engage: the autopilot's {speed_p} {_fmt(speed)} m/s is outside "
+                f"the companion's cruise airspeed range {_fmt(lo)}-{_fmt(hi)} m/s")
     return None
