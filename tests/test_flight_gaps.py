@@ -121,3 +121,28 @@ def test_px4_after_an_abort_offers_setpoints_only_once_the_pilot_chose_a_mode() 
     assert loop.mock.mode_name == "AUTO_LOITER"
     assert [t for t in loop.sent_setpoint_times if t > t_pilot + 0.2]
     assert loop.core.counters.aborts == 1
+
+
+def test_telemetry_rate_zero_leaves_the_stream_as_it_is() -> None:
+    """A [telemetry] rate of 0 sends no SET_MESSAGE_INTERVAL for that message (interval -1
+    would stop the stream: MAVLink common.xml, MAV_CMD_SET_MESSAGE_INTERVAL param2); every
+    other rate is asked for as 1e6 / rate_hz microseconds. Read back with pymavlink."""
+    from dataclasses import replace
+
+    rates = {M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 25.0, M.MAVLINK_MSG_ID_ATTITUDE: 0.0,
+             M.MAVLINK_MSG_ID_HEARTBEAT: 10.0, M.MAVLINK_MSG_ID_VFR_HUD: 0.0}
+    loop = Loop(MockConfig(flavour="arduplane", mission=MISSION),
+                replace(CompanionConfig(), telemetry_hz=rates))
+    asked: dict[int, float] = {}
+    reader = M.MAVLink(None)
+
+    def tap(f: bytes) -> bool:
+        for m in reader.parse_buffer(f) or []:
+            if (m.get_type() == "COMMAND_LONG"
+                    and m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL):
+                asked[int(m.param1)] = m.param2
+        return True
+    loop.to_mock = tap
+    loop.run(3.0)
+    assert asked == {M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1e6 / 25.0,
+                     M.MAVLINK_MSG_ID_HEARTBEAT: 1e6 / 10.0}

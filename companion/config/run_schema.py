@@ -14,7 +14,8 @@ Sections and keys (units in the names; degrees only here):
               guidance.bank_limit_deg are taken from the autopilot's parameters at start
               (companion.flight.autopilot_params); set, they are checked against them
 [telemetry]   position_hz (25), attitude_hz (10), vfr_hud_hz (4), mission_current_hz (1),
-              home_position_hz (0.5: the path's anchor), nav_controller_hz (0 = leave as is)
+              home_position_hz (0.5: the path's anchor), nav_controller_hz (0); any rate 0 =
+              leave the autopilot's rate as it is (no SET_MESSAGE_INTERVAL is sent)
 [mission]     source ("autopilot" | "file" | "config"), file (path, .plan or .waypoints),
               origin_lat_deg / origin_lon_deg / origin_alt_m (the local frame of [[path]];
               default: the first position fix)

@@ -89,7 +89,8 @@ def on_autopilot(core: CompanionCore, ev: AutopilotFound, now_s: float) -> None:
     core._notice(f"autopilot {ev.flavour.name} sysid {ev.sysid} compid {ev.compid}",
                  gcs=False)
     for mid, rate in core.cfg.telemetry_hz.items():
-        core.session.set_message_interval(mid, rate, now_s)
+        if rate > 0:  # 0 = leave the autopilot's rate as it is (interval -1 would stop it)
+            core.session.set_message_interval(mid, rate, now_s)
     if not core.params.start(core.session, ev.flavour.name, now_s):
         core.paths.on_autopilot(now_s)
 
