@@ -67,9 +67,11 @@ class ProtocolMixin(TelemetryMixin):
         elif cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = msg.param1 >= 0.5
             result = M.MAV_RESULT_ACCEPTED
+        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            result = self._request_message(int(msg.param1), now_s)
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             mid, interval_us = int(msg.param1), msg.param2
-            if mid not in DEFAULT_RATES_HZ:
+            if mid not in DEFAULT_RATES_HZ or mid in self.cfg.unstreamed:
                 result = M.MAV_RESULT_DENIED
             else:
                 if interval_us < 0:
@@ -81,6 +83,18 @@ class ProtocolMixin(TelemetryMixin):
                 self._next_due[mid] = now_s
                 result = M.MAV_RESULT_ACCEPTED
         self._send(wire.command_ack(cmd, result, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _request_message(self, mid: int, now_s: float) -> int:
+        """MAV_CMD_REQUEST_MESSAGE: one message now. Both autopilots answer it for their
+        streams (ArduPilot GCS_MAVLINK::handle_command_request_message; PX4 MavlinkReceiver,
+        the stream's request_message()); HOME_POSITION only once home is set (PX4's
+        HOME_POSITION stream sends nothing without a valid home: the request fails)."""
+        if mid not in DEFAULT_RATES_HZ:
+            return M.MAV_RESULT_DENIED
+        if mid == M.MAVLINK_MSG_ID_HOME_POSITION and not self.has_home:
+            return M.MAV_RESULT_FAILED
+        self._send(self._telemetry_message(mid, now_s))
+        return M.MAV_RESULT_ACCEPTED
 
     def _on_item_request(self, msg: Any) -> None:
         seq = msg.seq

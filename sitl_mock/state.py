@@ -61,6 +61,9 @@ class MockConfig:
     signing_key: bytes | None = None  # as ArduPilot with a key: refuse unsigned frames
     signing_unix_time_s: float = 0.0
     on_ground: bool = False  # start parked at home on the runway: see sitl_mock.ground
+    # message ids this autopilot neither streams nor lets a SET_MESSAGE_INTERVAL turn on (a
+    # stream left off in its config); MAV_CMD_REQUEST_MESSAGE still sends one
+    unstreamed: tuple[int, ...] = ()
 
 
 @dataclass

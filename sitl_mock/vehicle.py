@@ -82,7 +82,8 @@ class MockAutopilot(ProtocolMixin):
         self.armed = cfg.armed
         self.custom_mode = self._mode_from_name(cfg.mode)
         self.intended_mode = self.custom_mode  # PX4: OFFBOARD survives its own failsafe
-        self.rates_hz = dict(DEFAULT_RATES_HZ)
+        self.rates_hz = {mid: 0.0 if mid in cfg.unstreamed else hz
+                         for mid, hz in DEFAULT_RATES_HZ.items()}
         self._next_due: dict[int, float] = {k: 0.0 for k in self.rates_hz}
         self._dt = 1.0 / cfg.integration_hz
         self._nav_every = max(1, int(round(cfg.integration_hz / cfg.nav_hz)))

@@ -146,3 +146,33 @@ def test_telemetry_rate_zero_leaves_the_stream_as_it_is() -> None:
     loop.run(3.0)
     assert asked == {M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1e6 / 25.0,
                      M.MAVLINK_MSG_ID_HEARTBEAT: 1e6 / 10.0}
+
+
+def test_px4_without_a_home_stream_asks_for_home_and_flies() -> None:
+    """PX4 numbers its mission from 0 with no home item, so the path waits for HOME_POSITION.
+    An autopilot that neither streams it nor takes the interval (refused: DENIED) is asked
+    with MAV_CMD_REQUEST_MESSAGE(242) after pathkeeper.HOME_REQUEST_S; the frame is anchored
+    on its answer and the mission flown. Without the request it waits for ever."""
+    from companion.flight.pathkeeper import HOME_REQUEST_S
+
+    home_id = M.MAVLINK_MSG_ID_HOME_POSITION
+    loop = Loop(MockConfig(flavour="px4", mission=MISSION, start_east_m=40.0,
+                           unstreamed=(home_id,)), CompanionConfig(engage=True))
+    requests: list[float] = []
+    reader = M.MAVLink(None)
+
+    def tap(f: bytes) -> bool:
+        for m in reader.parse_buffer(f) or []:
+            if m.get_type() == "COMMAND_LONG" and m.command == M.MAV_CMD_REQUEST_MESSAGE:
+                assert int(m.param1) == home_id
+                requests.append(loop.t)
+        return True
+    loop.to_mock = tap
+    assert loop.run_until(lambda: loop.core.commanding, 15.0)
+    notes = [n for _, n in loop.notices]
+    assert "no home from the autopilot yet: asking for HOME_POSITION" in notes
+    assert any("HOME_POSITION interval" in n for n in notes)  # the refusal, named
+    assert len(requests) == 1 and HOME_REQUEST_S - 0.5 < requests[0] < HOME_REQUEST_S + 0.5
+    loop.run(20.0)
+    assert abs(loop.core.result.error.ys_m) < 0.2
+    assert len(requests) == 1  # home came: never asked again

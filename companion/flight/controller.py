@@ -220,6 +220,7 @@ class CompanionCore:
             self.counters.commanded_s += now_s - self._last_tick_s
         self._last_tick_s = now_s
         self._update_commanding(now_s)
+        self.paths.request_home(now_s)
         # The timer only fills gaps (1.25 periods): with telemetry at or above the setpoint
         # rate every setpoint goes out on a fresh fix, without waiting for the timer.
         if self.commanding and self.stream.due(now_s, 1.25):

@@ -176,6 +176,8 @@ def next_timer_s(core: CompanionCore) -> float | None:
     t = [core._refused_until, *core.engage.deadlines()]
     if core.fixes.last_fix_s is not None:
         t.append(core.fixes.last_fix_s + core.cfg.stale_after_s + 1e-6)
+    if core.paths.waiting_for_home:
+        t.append(core.paths.next_home_request_s)
     if core.commanding:
         t += [core.stream.last_s + 1.25 * period + 1e-6, core.live.next_s]
     prestream = core.flavour is not None and core.flavour.needs_prestream

@@ -19,9 +19,15 @@ from companion.flight.missions import LocalMission
 from companion.mavlink import wire
 from companion.mavlink.autopilots import ARDUPLANE_RULES, MissionRules
 from companion.mavlink.session import MavlinkSession
-from companion.mavlink.wire import MissionItem
+from companion.mavlink.wire import M, MissionItem
 
 Notify = Callable[..., None]  # (text, gcs=True)
+
+
+# With no home after this long, ask for HOME_POSITION by MAV_CMD_REQUEST_MESSAGE (param1 =
+# 242, as MAV_CMD_GET_HOME_POSITION's note in common.xml says), and again at this period: the
+# stream may be refused (SET_MESSAGE_INTERVAL) or off, and the frame waits for a home.
+HOME_REQUEST_S = 3.0
 
 
 class PathKeeper:
@@ -36,6 +42,8 @@ class PathKeeper:
         self.rules: MissionRules = ARDUPLANE_RULES
         self.watch = MissionWatch(self.rules)
         self._autopilot_items: tuple[MissionItem, ...] | None = None
+        self.next_home_request_s = math.inf  # set once the autopilot is known
+        self.home_requests = 0
         if cfg.path_source == "mission" and cfg.origin is not None:
             self.frame = LocalFrame(*cfg.origin, model=cfg.geodesy)
 
@@ -45,6 +53,7 @@ class PathKeeper:
         self.watch = MissionWatch(rules)
 
     def on_autopilot(self, now_s: float) -> None:
+        self.next_home_request_s = min(self.next_home_request_s, now_s + HOME_REQUEST_S)
         if self.cfg.path_source == "autopilot":
             self.session.start_mission_download(now_s)
         else:
@@ -71,6 +80,22 @@ class PathKeeper:
         self.frame = LocalFrame(lat, lon, alt, model=self.cfg.geodesy)
         self.notify(f"home {'moved to' if moved else 'at'} {lat:.7f} {lon:.7f}: the local "
                     "frame is anchored there", gcs=False)
+
+    @property
+    def waiting_for_home(self) -> bool:
+        """The autopilot's mission can be placed only on a home, and none has come."""
+        return self.cfg.path_source == "autopilot" and self.frame is None
+
+    def request_home(self, now_s: float) -> None:
+        """Timer: ask for HOME_POSITION while waiting for one (see ``HOME_REQUEST_S``)."""
+        if not self.waiting_for_home or now_s < self.next_home_request_s:
+            return
+        if not self.home_requests:
+            self.notify("no home from the autopilot yet: asking for HOME_POSITION", gcs=False)
+        self.home_requests += 1
+        self.session.command(M.MAV_CMD_REQUEST_MESSAGE,
+                             (float(M.MAVLINK_MSG_ID_HOME_POSITION),), now_s)
+        self.next_home_request_s = now_s + HOME_REQUEST_S
 
     def on_home(self, rec: wire.HomePosition) -> bool:
         """HOME_POSITION: True when the frame moved (and the path was rebuilt in it)."""
