@@ -9,7 +9,6 @@ import contextlib
 import math
 import re
 import shutil
-import socket
 import sys
 
 import pytest
@@ -23,20 +22,16 @@ from sitl_mock.vehicle import MockAutopilot, MockConfig
 MISSION = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0), wp(3, 3000, 1000))
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @contextlib.asynccontextmanager
-async def mock_serving(mock: MockAutopilot, endpoint: str):
-    stop, ready = asyncio.Event(), asyncio.Event()
-    task = asyncio.create_task(serve(mock, [parse_endpoint(endpoint)], 1.0, stop=stop,
-                                     ready=ready))
+async def mock_serving(mock: MockAutopilot):
+    """The mock listening on 127.0.0.1 port 0 (udpin); yields the port the OS gave it. The
+    client connects out to it (udpout) and the mock answers whoever sent to it."""
+    stop, ready, bound = asyncio.Event(), asyncio.Event(), []
+    task = asyncio.create_task(serve(mock, [parse_endpoint("udpin:127.0.0.1:0")], 1.0,
+                                     stop=stop, ready=ready, bound=bound))
     await asyncio.wait_for(ready.wait(), 5)
     try:
-        yield mock
+        yield bound[0]
     finally:
         stop.set()
         await asyncio.wait_for(task, 5)
@@ -100,11 +95,10 @@ async def test_mavproxy_param_fetch_set_wp_list_and_mode(tmp_path) -> None:
     exe = shutil.which("mavproxy.py")
     if exe is None:
         pytest.skip("MAVProxy (pip install MAVProxy) not installed")
-    port = free_udp_port()
     mock = MockAutopilot(MockConfig(flavour="arduplane", mission=MISSION))
-    async with mock_serving(mock, f"udpout:127.0.0.1:{port}"):
+    async with mock_serving(mock) as port:
         proc = await asyncio.create_subprocess_exec(
-            sys.executable, exe, f"--master=udpin:127.0.0.1:{port}", "--no-state",
+            sys.executable, exe, f"--master=udpout:127.0.0.1:{port}", "--no-state",
             stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
             stderr=asyncio.subprocess.STDOUT, cwd=tmp_path)
         con = Console(proc)
@@ -173,12 +167,11 @@ async def test_mavsdk_telemetry_mission_params_and_mode(flavour) -> None:
     from mavsdk.asyncio.plugins.param import ParamAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-    port = free_udp_port()
     mock = MockAutopilot(MockConfig(flavour=flavour, mission=MISSION))
-    async with mock_serving(mock, f"udpout:127.0.0.1:{port}"):
+    async with mock_serving(mock) as port:
         cfg = sdk.Configuration.create_with_component_type(sdk.ComponentType.GROUND_STATION)
         async with sdk.Mavsdk(cfg) as client:
-            await client.add_any_connection(f"udpin://127.0.0.1:{port}")
+            await client.add_any_connection(f"udpout://127.0.0.1:{port}")
             system = await client.first_autopilot(timeout_s=10.0)
             assert system is not None
             pos = await _first_fix(TelemetryAsync(system))

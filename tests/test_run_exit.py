@@ -3,18 +3,13 @@ autopilot was ever heard (a signing-key mismatch too), 130 on Ctrl-C, one line (
 traceback) for a port in use, an address not of this machine and an unwritable tlog."""
 
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
 
 from conftest import ROOT
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def run(state_dir, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
@@ -33,19 +28,26 @@ def one_line_error(r: subprocess.CompletedProcess, fragment: str) -> None:
 
 def test_no_autopilot_heard_exits_1(tmp_path) -> None:
     # old code: exit 0
-    port = free_udp_port()
-    r = run(tmp_path, "--connect", f"udpin:127.0.0.1:{port}", "--duration", "1.5", "--quiet")
+    r = run(tmp_path, "--connect", "udpin:127.0.0.1:0", "--duration", "1.5", "--quiet")
     assert r.returncode == 1
-    one_line_error(r, f"no autopilot heard on udpin:127.0.0.1:{port}")
+    one_line_error(r, "no autopilot heard on udpin:127.0.0.1:0")
+
+
+def listening_mock(*args: str) -> tuple[subprocess.Popen, int]:
+    """sitl-mock listening on 127.0.0.1 port 0, and the port it reports having bound."""
+    mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--listen", "udpin:127.0.0.1:0",
+                             *args], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    assert mock.stdout is not None
+    for line in mock.stdout:
+        if line.startswith("sitl-mock: listening on udpin:127.0.0.1:"):
+            return mock, int(line.rsplit(":", 1)[1])
+    raise AssertionError("sitl-mock never said where it listens")
 
 
 def test_a_signing_key_mismatch_exits_1(tmp_path) -> None:
-    port = free_udp_port()
-    mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--out",
-                             f"udpout:127.0.0.1:{port}", "--signing-passphrase", "theirs",
-                             "--duration", "30", "--quiet"], cwd=ROOT)
+    mock, port = listening_mock("--signing-passphrase", "theirs", "--duration", "30", "--quiet")
     try:
-        r = run(tmp_path, "--connect", f"udpin:127.0.0.1:{port}", "--duration", "4", "--quiet",
+        r = run(tmp_path, "--connect", f"udpout:127.0.0.1:{port}", "--duration", "4", "--quiet",
                 "--signing-passphrase", "ours")
     finally:
         mock.terminate()
@@ -56,14 +58,13 @@ def test_a_signing_key_mismatch_exits_1(tmp_path) -> None:
 
 def test_ctrl_c_exits_130(tmp_path) -> None:
     # old code: exit 0
-    port = free_udp_port()
     env = dict(os.environ, XDG_STATE_HOME=str(tmp_path))
     p = subprocess.Popen([sys.executable, "-m", "companion", "run", "--no-tlog", "--connect",
-                          f"udpin:127.0.0.1:{port}"], cwd=ROOT, stderr=subprocess.PIPE,
+                          "udpin:127.0.0.1:0"], cwd=ROOT, stderr=subprocess.PIPE,
                          text=True, env=env)
     assert p.stderr is not None
-    for line in p.stderr:  # started once it names its link
-        if line.startswith(f"companion: udpin:127.0.0.1:{port}"):
+    for line in p.stderr:  # started once it names its link, with the port it was given
+        if re.match(r"companion: udpin:127\.0\.0\.1:[1-9]\d* \(law lqr\)", line):
             break
     p.send_signal(signal.SIGINT)
     rest = p.communicate(timeout=30)[1]
@@ -88,10 +89,9 @@ def test_an_address_not_of_this_machine_is_bad_input(tmp_path) -> None:
 
 def test_an_unwritable_tlog_is_bad_input(tmp_path) -> None:
     (tmp_path / "file").write_text("not a directory")
-    port = free_udp_port()
     bad = tmp_path / "file" / "x.tlog"
     r = subprocess.run([sys.executable, "-m", "companion", "run", "--connect",
-                        f"udpin:127.0.0.1:{port}", "--tlog", str(bad), "--duration", "1",
+                        "udpin:127.0.0.1:0", "--tlog", str(bad), "--duration", "1",
                         "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=60,
                        env=dict(os.environ, XDG_STATE_HOME=str(tmp_path)))
     assert r.returncode == 2

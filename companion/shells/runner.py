@@ -14,7 +14,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TextIO
 
 from companion.core.errors import InputError
@@ -164,12 +164,16 @@ def _make_link(cfg: RunConfig, shell: _Shell, speedup: float) -> Link:
 
 def _started(cfg: RunConfig, link: Link, bound: list[int] | None,
              ready: asyncio.Event | None, status: StatusLine) -> None:
-    """The link is open: report a udpin link's port, signal ready, say what runs."""
+    """The link is open: report a udpin link's port, signal ready, say what runs (a listening
+    link on port 0 named with the port the OS gave it)."""
     if bound is not None and cfg.endpoint.kind == "udpin":
         bound.append(link.local_port)  # type: ignore[union-attr]
     if ready is not None:
         ready.set()
-    status.say(f"companion: {cfg.endpoint} (law {cfg.companion.law.name}"
+    shown = cfg.endpoint
+    if shown.kind in ("udpin", "tcpin") and shown.port == 0:
+        shown = replace(shown, port=link.local_port)  # type: ignore[union-attr]
+    status.say(f"companion: {shown} (law {cfg.companion.law.name}"
                f"{', engage' if cfg.companion.engage else ''})")
 
 
