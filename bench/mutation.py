@@ -51,7 +51,16 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
         "controller", "engage", "failsafes", "plausibility", "shaping", "pathkeeper",
         "tracking", "modes", "feasibility")],
         ["tests/test_loop.py", "tests/test_safety.py", "tests/test_flight_gaps.py",
-         "tests/test_engage.py", "tests/test_ground.py", "tests/test_link_loop.py"]),
+         "tests/test_engage.py", "tests/test_ground.py", "tests/test_link_loop.py",
+         "tests/test_feasibility.py", "tests/test_flight_mut.py"]),
+}
+
+# Fast tests (milliseconds each) run first over every mutant of the group, in a scratch
+# directory of their own (GROUP-quick); only their survivors then meet the group's whole test
+# list (the closed loops against the mock take seconds per mutant). The quick list is part of
+# the group's list, so the verdict is the same as one run of the whole list.
+QUICK: dict[str, list[str]] = {
+    "flight": ["tests/test_flight_mut.py"],
 }
 
 # The eight hand-made mutants of issue 10 that the suite once let through: (file, original
@@ -165,12 +174,29 @@ def results(work: Path, env: dict[str, str]) -> dict[str, str]:
 
 
 def run_group(name: str, children: int, base: Path, sample: int = 0,
-              fresh: bool = False) -> dict[str, str]:
+              fresh: bool = False, quick_only: bool = False) -> dict[str, str]:
     """mutmut's verdict on every mutant of the group, or, with ``sample``, on that many drawn
     at random (seed 10) from the mutants a previous run generated. mutmut keeps a verdict
-    until the mutated function changes, even when the tests change: ``fresh`` starts over."""
+    until the mutated function changes, even when the tests change: ``fresh`` starts over.
+    With a QUICK list the fast tests go first and the whole list sees only their survivors
+    (``quick_only``: stop after the fast tests)."""
     modules, tests = GROUPS[name]
-    work = base / name
+    quick = QUICK.get(name)
+    if quick is None:
+        return run_stage(base / name, modules, tests, children, sample, fresh)
+    first = run_stage(base / f"{name}-quick", modules, quick, children, sample, fresh)
+    left = sorted(k for k, s in first.items() if s not in KILLED)
+    if quick_only or not left:
+        return first
+    return {**first, **run_stage(base / name, modules, tests, children, fresh=fresh,
+                                 names=left)}
+
+
+def run_stage(work: Path, modules: list[str], tests: list[str], children: int,
+              sample: int = 0, fresh: bool = False,
+              names: list[str] | None = None) -> dict[str, str]:
+    """One mutmut run in ``work``: every mutant (mutmut's cache keeps verdicts), ``sample``
+    of them, or exactly ``names`` (re-tested whatever the cache says)."""
     if fresh:
         shutil.rmtree(work / "mutants", ignore_errors=True)
     work.mkdir(parents=True, exist_ok=True)
@@ -178,7 +204,7 @@ def run_group(name: str, children: int, base: Path, sample: int = 0,
     configure(work, modules, tests)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["HYPOTHESIS_PROFILE"] = "mutation"  # 40 derandomised examples (tests/conftest.py)
-    names: list[str] = []
+    names = list(names or [])
     if sample:
         everything = sorted(results(work, env))
         names = random.Random(10).sample(everything, min(sample, len(everything)))
@@ -217,6 +243,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", action="store_true")
     ap.add_argument("--fresh", action="store_true",
                     help="forget mutmut's cached verdicts (they survive changes to the tests)")
+    ap.add_argument("--quick-only", action="store_true",
+                    help="stop after the group's fast tests (QUICK): a first look")
     ap.add_argument("--named", action="store_true",
                     help="apply issue 10's eight hand-made mutants, each must be killed")
     args = ap.parse_args(argv)
@@ -233,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
     equiv = equivalents()
     results = []
     for g in args.groups or list(GROUPS):
-        s = summarise(g, run_group(g, args.children, base, args.sample, args.fresh), equiv)
+        s = summarise(g, run_group(g, args.children, base, args.sample, args.fresh,
+                                       args.quick_only), equiv)
         results.append(s)
         print(f"{g:9s} {s['killed']}/{s['mutants']} killed ({100 * s['score']:.1f}%), "
               f"95% CI {s['ci95']}, {s['equivalent']} equivalent: "

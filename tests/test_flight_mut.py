@@ -1,0 +1,1127 @@
+"""The flight logic's parts through their public inputs, in milliseconds (issue 10's mutation
+score for the group ``flight`` in bench/mutation.py, whose fast first stage this is).
+
+Each part is driven as the core drives it (its methods, with time as an argument) or, for the
+core itself, with MAVLink frames packed by pymavlink into a real sans-IO session; outputs are
+read back as the autopilot would see them (frames decoded by pymavlink) or as the operator
+would (notices, counters, states). Expected values come from the config, the documented
+constants and the protocol, never from running the code under test."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from test_missions import F, wp
+
+from companion.core.hold import HoldGains, PiGains, PiState, Trims, altitude_airspeed_hold, pi_hold
+from companion.flight.config import CompanionConfig, CompanionCounters, FailsafeConfig
+from companion.flight.controller import CompanionCore
+from companion.flight.engage import (
+    ACCEPTED_WAIT_S,
+    NOTHING,
+    REFUSED_BACKOFF_S,
+    RESUME_WINDOW_S,
+    EngagePolicy,
+    EngageStep,
+)
+from companion.flight.failsafes import Failsafes
+from companion.flight.modes import ModeRequests
+from companion.flight.plausibility import (
+    ACCEPTED,
+    REANCHOR_AFTER,
+    FixGate,
+    FixTracker,
+    FixVerdict,
+    why_implausible,
+)
+from companion.flight.shaping import Setpoint, SetpointStream, Shaper, VehicleView, shape
+from companion.flight.states import EngageState, Rejection, StaleAction
+from companion.mavlink.autopilots import (
+    ARDUPLANE,
+    ARDUPLANE_GUIDED,
+    ARDUPLANE_LOITER,
+    ARDUPLANE_RTL,
+    PX4,
+)
+from companion.mavlink.session import MavlinkSession
+from companion.mavlink.wire import Attitude, GlobalPosition, M, VfrHud
+
+# -- the engage policy -------------------------------------------------------------------------
+
+PRE_S = 0.5  # the pre-stream used below (PX4 needs a running stream before OFFBOARD)
+
+
+def policy(engage: bool = True, pilot: bool = False, pre_s: float = PRE_S) -> EngagePolicy:
+    return EngagePolicy(engage, pre_s, pilot)
+
+
+def ready_step(p: EngagePolicy, t: float, px4: bool = False, guided: bool = False,
+               ready: bool = True, may_ask: bool = True, airborne: bool = True) -> EngageStep:
+    return p.step(t, ready, may_ask, airborne, guided, px4)
+
+
+def test_engage_states_at_start() -> None:
+    assert policy().state is EngageState.IDLE
+    assert policy(engage=False).state is EngageState.OFF
+    assert policy(pilot=True).state is EngageState.OFF  # a latched takeover: never ask
+    p = policy(pilot=True)
+    assert p.pilot_has_control and p.enabled
+    assert p.resume_pending is False and p.offer_blocked is False
+    assert policy(engage=False).enabled is False and policy().pilot_has_control is False
+    assert EngagePolicy(True, PRE_S).pilot_has_control is False  # the default: nobody took it
+    assert policy(pre_s=2.5).prestream_s == 2.5
+
+
+def test_arduplane_asks_at_once_when_ready_and_never_on_the_ground() -> None:
+    p = policy()
+    assert ready_step(p, 1.0, may_ask=False) == NOTHING  # e.g. on the ground
+    assert ready_step(p, 1.0, ready=False) == NOTHING
+    assert p.state is EngageState.IDLE
+    assert ready_step(p, 1.0) == EngageStep(ask=True)  # no pre-stream for ArduPlane
+    p.asked()
+    assert p.state is EngageState.ASKED
+    # asked, not answered: nothing more (no stream for ArduPlane)
+    assert ready_step(p, 1.1) == EngageStep(stream=False)
+
+
+def test_px4_prestreams_for_prestream_s_then_asks() -> None:
+    p = policy()
+    first = ready_step(p, 10.0, px4=True)
+    assert first == EngageStep(stream=True, ask=False,
+                               notice="streaming setpoints before asking for OFFBOARD")
+    assert p.state is EngageState.PRESTREAM
+    assert ready_step(p, 10.0 + PRE_S - 0.01, px4=True) == EngageStep(stream=True)
+    assert ready_step(p, 10.0 + PRE_S, px4=True) == EngageStep(stream=True, ask=True)
+    p.asked()
+    assert ready_step(p, 10.6, px4=True) == EngageStep(stream=True)  # until OFFBOARD shows
+    # a deadline at the end of the pre-stream, so that the shell wakes for it
+    assert p.deadlines()[1] == pytest.approx(10.0 + PRE_S + 1e-6)
+
+
+def test_px4_prestream_starts_over_when_no_longer_allowed() -> None:
+    p = policy()
+    ready_step(p, 0.0, px4=True)
+    assert ready_step(p, 0.3, px4=True, may_ask=False) == NOTHING
+    assert p.state is EngageState.IDLE
+    # allowed again: a fresh notice and a full pre-stream from here
+    again = ready_step(p, 1.0, px4=True)
+    assert again.stream and not again.ask and again.notice
+    assert not ready_step(p, 1.0 + PRE_S - 0.01, px4=True).ask
+    assert ready_step(p, 1.0 + PRE_S, px4=True).ask
+
+
+def test_a_refused_request_backs_off_then_asks_again() -> None:
+    p = policy()
+    ready_step(p, 5.0)
+    p.asked()
+    assert p.on_mode_ack(False, 5.2) is True
+    assert p.state is EngageState.IDLE
+    assert ready_step(p, 5.2 + REFUSED_BACKOFF_S - 0.01) == NOTHING
+    assert ready_step(p, 5.2 + REFUSED_BACKOFF_S) == EngageStep(ask=True)
+    assert p.deadlines()[0] == pytest.approx(5.2 + REFUSED_BACKOFF_S)
+
+
+def test_an_ack_counts_only_for_a_pending_request() -> None:
+    p = policy()
+    assert p.on_mode_ack(False, 1.0) is False and p.state is EngageState.IDLE
+    assert p.on_mode_ack(True, 1.0) is False and p.state is EngageState.IDLE
+    assert ready_step(p, 1.0) == EngageStep(ask=True)  # no back-off was set
+
+
+def test_accepted_but_never_shown_asks_again_after_the_wait() -> None:
+    p = policy()
+    ready_step(p, 0.0, px4=True)
+    ready_step(p, PRE_S, px4=True)
+    p.asked()
+    assert p.on_mode_ack(True, 2.0) is False
+    assert p.state is EngageState.ACCEPTED
+    assert p.deadlines()[2] == pytest.approx(2.0 + ACCEPTED_WAIT_S + 1e-6)
+    assert ready_step(p, 2.0 + ACCEPTED_WAIT_S, px4=True) == EngageStep(stream=True)
+    assert p.state is EngageState.ACCEPTED
+    assert ready_step(p, 2.0 + ACCEPTED_WAIT_S + 0.01, px4=True) == EngageStep(stream=True)
+    assert p.state is EngageState.IDLE
+    # ArduPlane: the same wait, and no stream meanwhile
+    q = policy()
+    ready_step(q, 0.0)
+    q.asked()
+    q.on_mode_ack(True, 0.0)
+    assert ready_step(q, 1.0) == EngageStep(stream=False)
+    assert ready_step(q, ACCEPTED_WAIT_S + 0.01) == EngageStep(stream=False)
+    assert q.state is EngageState.IDLE
+    assert ready_step(q, ACCEPTED_WAIT_S + 0.02) == EngageStep(ask=True)
+
+
+def test_guided_shown_is_done_and_nothing_is_asked() -> None:
+    p = policy()
+    ready_step(p, 0.0)
+    p.asked()
+    assert ready_step(p, 0.1, guided=True) == NOTHING
+    assert p.state is EngageState.DONE
+    assert ready_step(p, 0.2) == NOTHING  # done: a later drop out of guided asks nothing
+    off = policy(engage=False)
+    ready_step(off, 0.0, guided=True)
+    assert off.state is EngageState.OFF  # guided never turns OFF into DONE
+
+
+def test_px4_offers_ready_setpoints_when_not_engaging() -> None:
+    """engage = false, or after a takeover: PX4 gets ready setpoints while airborne, so that
+    the pilot can select OFFBOARD; never on the ground, never when not ready, never in
+    OFFBOARD itself (the core streams then), never to ArduPlane."""
+    for p in (policy(engage=False), policy(pilot=True)):
+        assert ready_step(p, 0.0, px4=True) == EngageStep(stream=True)
+        assert ready_step(p, 0.0, px4=True, airborne=False) == NOTHING
+        assert ready_step(p, 0.0, px4=True, ready=False) == NOTHING
+        assert ready_step(p, 0.0, px4=True, guided=True) == NOTHING
+        assert ready_step(p, 0.0) == NOTHING
+        assert p.streaming(True) and not p.streaming(False)
+    # engaging by itself and done: no offer (the core commands instead)
+    p = policy()
+    ready_step(p, 0.0, guided=True, px4=True)
+    assert ready_step(p, 1.0, px4=True) == NOTHING
+    assert not p.streaming(True)
+
+
+def test_the_offer_is_blocked_after_px4_keeps_offboard_until_the_pilot_chooses() -> None:
+    p = policy(engage=False)
+    p.on_abort(px4_keeps_offboard=True)
+    assert p.offer_blocked and p.state is EngageState.OFF
+    assert ready_step(p, 0.0, px4=True) == NOTHING
+    assert not p.streaming(True)
+    # PX4's failsafe takes it (a change out of OFFBOARD, not ours): the takeover latch
+    # (conservative), and still blocked
+    assert p.on_mode_change(False, True, False, False, False, True).startswith("pilot took")
+    assert p.offer_blocked and p.pilot_has_control
+    assert ready_step(p, 0.5, px4=True) == NOTHING
+    # the pilot chooses a mode of their own: offering again, and the pilot has it
+    text = p.on_mode_change(False, False, False, False, False, True)
+    assert text == "the pilot has the vehicle after the abort"
+    assert p.offer_blocked is False and p.pilot_has_control
+    assert ready_step(p, 1.0, px4=True) == EngageStep(stream=True)
+    # an abort that PX4 does not keep in OFFBOARD does not block, and never unblocks
+    q = policy(engage=False)
+    q.on_abort(px4_keeps_offboard=False)
+    assert not q.offer_blocked
+    p.on_abort(px4_keeps_offboard=True)
+    p.on_abort(px4_keeps_offboard=False)
+    assert p.offer_blocked
+
+
+def test_abort_and_commanding_end_the_resume() -> None:
+    p = policy()
+    p.on_mode_change(False, True, True, True, False, True)  # PX4's failsafe after our stop
+    assert p.resume_pending and p.streaming(False)
+    p.on_commanding()
+    assert p.resume_pending is False
+    p.on_mode_change(False, True, True, True, False, True)
+    p.on_abort(px4_keeps_offboard=False)
+    assert p.resume_pending is False and p.state is EngageState.OFF
+
+
+def test_pilot_takeover_latches_and_hands_back_only_by_selecting_guided() -> None:
+    p = policy()
+    ready_step(p, 0.0, guided=True)  # DONE
+    # commanding, the pilot selects another mode (not ours, not our stop)
+    text = p.on_mode_change(False, True, True, False, False, False)
+    assert text == "pilot took over: not engaging again until handed back"
+    assert p.pilot_has_control and p.state is EngageState.OFF and p.resume_pending is False
+    assert ready_step(p, 1.0) == NOTHING
+    # a second change while the pilot has it: no second announcement
+    assert p.on_mode_change(False, False, False, False, False, False) is None
+    assert p.pilot_has_control
+    # our own request shown as guided does not hand back; the pilot's selection does
+    assert p.on_mode_change(True, False, False, False, True, False) is None
+    assert p.pilot_has_control
+    assert p.on_mode_change(True, False, False, False, False, False) == \
+        "the pilot handed the vehicle back"
+    assert p.pilot_has_control is False
+    assert p.on_mode_change(True, True, False, False, False, False) is None
+
+
+@pytest.mark.parametrize("state_setup", ["prestream", "asked", "accepted", "done"])
+def test_any_mode_change_while_trying_is_a_takeover(state_setup) -> None:
+    p = policy()
+    px4 = state_setup != "asked"
+    ready_step(p, 0.0, px4=px4)
+    if state_setup in ("asked", "accepted"):
+        ready_step(p, PRE_S, px4=px4)
+        p.asked()
+    if state_setup == "accepted":
+        p.on_mode_ack(True, PRE_S)
+    if state_setup == "done":
+        ready_step(p, 1.0, px4=True, guided=True)
+        assert p.state is EngageState.DONE
+    # neither guided before nor commanding: only "trying" makes it the pilot's
+    text = p.on_mode_change(False, False, False, False, False, px4)
+    assert text and text.startswith("pilot took over")
+    assert p.state is EngageState.OFF
+
+
+def test_a_mode_change_while_idle_is_nobodys_business() -> None:
+    p = policy()
+    assert p.on_mode_change(False, False, False, False, False, False) is None
+    assert p.state is EngageState.IDLE and not p.pilot_has_control
+    assert ready_step(p, 0.0) == EngageStep(ask=True)
+
+
+def test_our_own_mode_change_is_no_takeover() -> None:
+    p = policy()
+    ready_step(p, 0.0, guided=True)
+    # our abort mode shown (ours), out of guided: handed back for good
+    assert p.on_mode_change(False, True, True, False, True, False) is None
+    assert p.state is EngageState.OFF and not p.pilot_has_control
+    # ours while not in guided before (e.g. a fallback while idle): state kept
+    q = policy()
+    assert q.on_mode_change(False, False, True, False, True, False) is None
+    assert q.state is EngageState.IDLE and not q.pilot_has_control
+
+
+def test_px4_failsafe_after_our_stop_resumes_within_the_window() -> None:
+    p = policy()
+    ready_step(p, 0.0, guided=True, px4=True)
+    # our stop (stale), PX4's offboard-loss failsafe: not a takeover
+    assert p.on_mode_change(False, True, False, True, False, True) is None
+    assert p.resume_pending and not p.pilot_has_control
+    assert p.resume_step(1.0, ready=False, guided=False) == NOTHING
+    assert p.resume_step(1.0, ready=True, guided=True) == NOTHING  # back in OFFBOARD
+    start = p.resume_step(2.0, ready=True, guided=False)
+    assert start == EngageStep(stream=True, notice="resuming the setpoint stream for PX4 to "
+                                                   "return to OFFBOARD")
+    assert p.deadlines()[3] == pytest.approx(2.0 + RESUME_WINDOW_S + 1e-6)
+    assert p.resume_step(2.0 + RESUME_WINDOW_S, True, False) == EngageStep(stream=True)
+    end = p.resume_step(2.0 + RESUME_WINDOW_S + 0.01, True, False)
+    assert end == EngageStep(notice="PX4 did not return to OFFBOARD: leaving the vehicle to "
+                                    "the pilot")
+    assert p.resume_pending is False
+    assert p.resume_step(6.0, True, False) == NOTHING
+
+
+def test_px4_resume_window_restarts_when_readiness_drops() -> None:
+    p = policy()
+    p.on_mode_change(False, True, False, True, False, True)
+    p.resume_step(0.0, True, False)
+    assert p.resume_step(2.0, False, False) == NOTHING
+    again = p.resume_step(2.5, True, False)
+    assert again.stream and again.notice  # a new window from 2.5
+    assert p.resume_step(2.5 + RESUME_WINDOW_S - 0.01, True, False).stream
+    # ArduPlane (no pre-stream): its own stop and a mode change is no resume
+    q = policy()
+    ready_step(q, 0.0, guided=True)
+    q.on_mode_change(False, True, False, True, False, False)
+    assert not q.resume_pending
+
+
+def test_resume_is_not_pending_at_start_and_its_deadline_is_not_finite() -> None:
+    p = policy()
+    assert p.resume_step(0.0, True, False) == NOTHING
+    d = p.deadlines()
+    assert len(d) == 4 and d[0] == 0.0 and d[1] == pytest.approx(PRE_S + 1e-6)
+    assert d[2] == pytest.approx(ACCEPTED_WAIT_S + 1e-6) and d[3] == -math.inf
+
+
+def test_mode_changed_elsewhere_and_timeouts() -> None:
+    p = policy()
+    assert p.on_mode_changed_elsewhere() is False and p.state is EngageState.IDLE
+    ready_step(p, 0.0)
+    p.asked()
+    p.on_mode_timeout()
+    assert p.state is EngageState.IDLE  # a lost request: ask again
+    ready_step(p, 0.0)
+    p.asked()
+    assert p.on_mode_changed_elsewhere() is True and p.state is EngageState.OFF
+    q = policy()
+    ready_step(q, 0.0)
+    q.asked()
+    q.on_mode_ack(True, 0.0)
+    assert q.on_mode_changed_elsewhere() is True and q.state is EngageState.OFF
+    r = policy()
+    r.on_mode_timeout()
+    assert r.state is EngageState.IDLE
+    s = policy(engage=False)
+    s.on_mode_timeout()
+    assert s.state is EngageState.OFF
+
+
+def test_streaming_states() -> None:
+    p = policy()
+    assert not p.streaming(True) and not p.streaming(False)
+    ready_step(p, 0.0, px4=True)
+    assert p.streaming(True) and p.streaming(False)  # PRESTREAM
+    p.asked()
+    assert p.streaming(False)
+    p.on_mode_ack(True, 0.0)
+    assert p.streaming(False)
+
+
+def test_engage_deadlines_are_just_after_the_instant_each_wait_ends() -> None:
+    """A tick at each deadline must act: the waits end strictly after their duration."""
+    p = policy()
+    ready_step(p, 0.0, px4=True)
+    assert ready_step(p, p.deadlines()[1], px4=True).ask  # the pre-stream is over
+    p.asked()
+    p.on_mode_ack(True, 1.0)
+    ready_step(p, p.deadlines()[2] - 2e-6, px4=True)
+    assert p.state is EngageState.ACCEPTED
+    ready_step(p, p.deadlines()[2], px4=True)
+    assert p.state is EngageState.IDLE  # the wait is over at its deadline
+    q = policy()
+    q.on_mode_change(False, True, False, True, False, True)
+    q.resume_step(3.0, True, False)
+    assert q.resume_step(q.deadlines()[3] - 2e-6, True, False).stream
+    assert not q.resume_step(q.deadlines()[3], True, False).stream  # the window is over
+
+
+# -- failsafes ---------------------------------------------------------------------------------
+
+def failsafes(**kw) -> Failsafes:
+    return Failsafes(FailsafeConfig(**kw))
+
+
+def test_abort_beyond_the_distance_once_then_latched_until_guided_is_left() -> None:
+    f = failsafes(abort_xtrack_m=50.0)
+    assert f.aborted is False
+    assert not f.abort_due(True, 50.0)  # at the distance: not beyond
+    assert not f.abort_due(True, -50.0)
+    assert not f.abort_due(False, 80.0)  # not commanding: never
+    assert f.aborted is False
+    assert f.abort_due(True, -50.1)
+    assert f.aborted is True
+    assert not f.abort_due(True, 200.0)  # latched: once
+    f.on_left_guided()
+    assert f.aborted is False
+    assert f.abort_due(True, 51.0)
+
+
+def test_abort_on_a_non_finite_error_and_never_with_a_zero_distance() -> None:
+    assert failsafes(abort_xtrack_m=50.0).abort_due(True, math.nan)
+    assert failsafes(abort_xtrack_m=50.0).abort_due(True, math.inf)
+    off = failsafes(abort_xtrack_m=0.0)
+    assert not off.abort_due(True, 1e6) and not off.abort_due(True, math.nan)
+    assert not failsafes(abort_xtrack_m=-1.0).abort_due(True, 1e6)
+    assert failsafes(abort_xtrack_m=0.01).abort_due(True, 0.02)
+
+
+def test_stale_actions_and_their_notices() -> None:
+    wl = failsafes(stale_action="wings_level", wings_level_s=4.0)
+    assert wl.stale_action is StaleAction.WINGS_LEVEL
+    assert not wl.wings_level(0.0)  # nothing before any stale event
+    assert wl.wings_level_until_s == -math.inf
+    assert wl.on_stale(10.0) is StaleAction.WINGS_LEVEL
+    assert wl.wings_level(10.0) and wl.wings_level(13.99)
+    assert not wl.wings_level(14.0)  # wings_level_s after the stale instant
+    assert wl.stale_notice() == ("telemetry stale: wings level for 4 s", True)
+    wl.on_commanding()  # fresh telemetry, commanding again: wings level is over
+    assert not wl.wings_level(10.5)
+    stop = failsafes(stale_action="stop", wings_level_s=4.0)
+    assert stop.on_stale(10.0) is StaleAction.STOP
+    assert not stop.wings_level(10.5)
+    assert stop.stale_notice() == ("telemetry stale: leaving it to the autopilot's own "
+                                   "timeout", True)
+    mode = failsafes(stale_action="mode")
+    assert mode.on_stale(1.0) is StaleAction.MODE and not mode.wings_level(1.1)
+
+
+# -- plausibility ------------------------------------------------------------------------------
+
+FS = FailsafeConfig(max_ground_speed_m_s=50.0, max_jump_m=100.0)
+
+
+def gfix(lat=47.0, lon=8.0, alt=500.0, vn=0.0, ve=20.0, vd=0.0, rel=100.0) -> GlobalPosition:
+    return GlobalPosition(0.0, lat, lon, alt, rel, vn, ve, vd, None)
+
+
+@pytest.mark.parametrize("field", ["lat", "lon", "alt", "vn", "ve", "vd"])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_field_is_refused(field, bad) -> None:
+    assert why_implausible(gfix(**{field: bad}), None, None, 0.0, FS) == (
+        Rejection.NON_FINITE, "non-finite")
+
+
+@pytest.mark.parametrize("lat, lon, ok", [(0.0, 0.0, False), (0.0, 1e-7, True),
+                                          (1e-7, 0.0, True), (90.0, 180.0, True),
+                                          (-90.0, -180.0, True), (90.0001, 8.0, False),
+                                          (-90.0001, 8.0, False), (47.0, 180.0001, False),
+                                          (47.0, -180.0001, False)])
+def test_no_position_outside_the_globe_or_at_null_island(lat, lon, ok) -> None:
+    why = why_implausible(gfix(lat=lat, lon=lon), None, None, 0.0, FS)
+    assert why == (None if ok else (Rejection.NO_POSITION, "no position"))
+
+
+def test_too_fast_over_the_ground_by_the_horizontal_speed_only() -> None:
+    # 30-40-50: exactly the limit is believed, a hair more is not; the vertical is not counted
+    assert why_implausible(gfix(vn=30.0, ve=40.0, vd=80.0), None, None, 0.0, FS) is None
+    assert why_implausible(gfix(vn=30.0, ve=40.01), None, None, 0.0, FS) == (
+        Rejection.TOO_FAST, "ground speed beyond the airframe's")
+    assert why_implausible(gfix(vn=-30.01, ve=-40.0), None, None, 0.0, FS)[0] is Rejection.TOO_FAST
+
+
+def test_a_jump_beyond_what_the_speed_explains_plus_the_margin() -> None:
+    last = (0.0, 0.0, 10.0)
+    # 2 s at 50 m/s plus 100 m: 200 m is believed, 200.5 m is not (3-4-5 geometry)
+    assert why_implausible(gfix(), (120.0, 160.0), last, 12.0, FS) is None
+    assert why_implausible(gfix(), (120.3, 160.4), last, 12.0, FS) == (
+        Rejection.JUMP, "a jump of 200 m")
+    assert why_implausible(gfix(), (-120.3, -160.4), last, 12.0, FS)[0] is Rejection.JUMP
+    # a fix from before the last one gives no speed allowance, only the margin
+    assert why_implausible(gfix(), (100.0, 0.0), last, 9.0, FS) is None
+    assert why_implausible(gfix(), (100.1, 0.0), last, 9.0, FS)[0] is Rejection.JUMP
+    # without a frame or a last fix there is nothing to compare
+    assert why_implausible(gfix(), None, last, 12.0, FS) is None
+    assert why_implausible(gfix(), (1e6, 0.0), None, 12.0, FS) is None
+    assert why_implausible(gfix(), (math.nan, 0.0), last, 12.0, FS)[0] is Rejection.JUMP
+
+
+def test_the_gate_remembers_the_last_believed_fix_and_reanchors_after_25() -> None:
+    g = FixGate(FS)
+    assert g.check(gfix(), (0.0, 0.0), 0.0) == ACCEPTED
+    assert g.last_ne_t == (0.0, 0.0, 0.0) and g.rejected_in_a_row == 0
+    assert g.check(gfix(), (10.0, 5.0), 1.0) == ACCEPTED
+    assert g.last_ne_t == (10.0, 5.0, 1.0)
+    far = (10.0 + 3000.0, 5.0)
+    verdicts = [g.check(gfix(), far, 1.0 + 0.04 * k) for k in range(1, REANCHOR_AFTER + 1)]
+    assert verdicts[0] == FixVerdict(Rejection.JUMP, "a jump of 3000 m", True, False)
+    assert all(v.rejection is Rejection.JUMP and not v.first for v in verdicts[1:])
+    assert [v.reanchored for v in verdicts] == [False] * (REANCHOR_AFTER - 1) + [True]
+    assert g.rejected_in_a_row == 0 and g.last_ne_t is None
+    assert g.check(gfix(), far, 2.1) == ACCEPTED  # the new position is believed
+    assert g.last_ne_t == (far[0], far[1], 2.1)
+    # a fix without a frame is believed but remembers nothing
+    g2 = FixGate(FS)
+    assert g2.check(gfix(), None, 0.0) == ACCEPTED and g2.last_ne_t is None
+
+
+def test_the_gate_counts_only_rejections_in_a_row_and_never_reanchors_on_other_reasons() -> None:
+    g = FixGate(FS)
+    g.check(gfix(), (0.0, 0.0), 0.0)
+    for k in range(3):
+        assert g.check(gfix(), (5000.0, 0.0), 0.1 + k * 0.01).rejection is Rejection.JUMP
+    assert g.rejected_in_a_row == 3
+    assert g.check(gfix(), (1.0, 0.0), 0.2) == ACCEPTED
+    assert g.rejected_in_a_row == 0
+    first = g.check(gfix(), (5000.0, 0.0), 0.3)
+    assert first.first  # a new run of rejections is announced again
+    fast = [g.check(gfix(ve=99.0), (0.0, 0.0), 0.4 + k * 0.01) for k in range(40)]
+    assert not any(v.reanchored for v in fast) and g.last_ne_t is not None
+    assert g.rejected_in_a_row == 41
+
+
+class Said:
+    """A notify callback: what was announced, with the gcs flag."""
+
+    def __init__(self) -> None:
+        self.lines: list[tuple[str, bool]] = []
+
+    def __call__(self, text: str, gcs: bool = True) -> None:
+        self.lines.append((text, gcs))
+
+    @property
+    def texts(self) -> list[str]:
+        return [t for t, _ in self.lines]
+
+
+def test_the_tracker_counts_fixes_announces_rejections_and_reports_dt() -> None:
+    said, counters = Said(), CompanionCounters()
+    tr = FixTracker(CompanionConfig(stale_after_s=0.5, failsafe=FS), counters, said)
+    assert not tr.fresh(0.0) and tr.last_fix_s is None
+    assert tr.take(gfix(), (0.0, 0.0), 1.0) == 0.0  # the first: no interval
+    assert tr.take(gfix(), (1.0, 0.0), 1.25) == pytest.approx(0.25)
+    assert counters.fixes == 2 and list(tr.times) == [1.0, 1.25]
+    assert tr.fresh(1.75) and not tr.fresh(1.7501)
+    assert tr.take(gfix(ve=80.0), (1.0, 0.0), 1.3) is None
+    assert tr.take(gfix(ve=80.0), (1.0, 0.0), 1.35) is None
+    assert counters.rejected_fixes == 2 and counters.fixes == 2
+    assert said.lines == [("ignoring implausible telemetry: ground speed beyond the "
+                           "airframe's", True)]
+    assert tr.last_fix_s == 1.25  # a refused fix is not fresh telemetry
+    assert tr.take(gfix(), (1.0, 0.0), 1.4) == pytest.approx(0.15)
+    for k in range(REANCHOR_AFTER):
+        assert tr.take(gfix(), (9000.0, 0.0), 1.5 + 0.01 * k) is None
+    assert said.texts[1:] == ["ignoring implausible telemetry: a jump of 8999 m",
+                              "position re-anchored after a sustained jump"]
+    assert counters.rejected_fixes == 2 + REANCHOR_AFTER
+    assert tr.take(gfix(), (9000.0, 0.0), 2.0) == pytest.approx(0.6)
+    assert counters.fixes == 4
+    assert tr.times.maxlen == 64
+
+
+# -- mode requests -----------------------------------------------------------------------------
+
+def sent(session: MavlinkSession) -> list:
+    """The frames the session queued, decoded by pymavlink."""
+    mav = M.MAVLink(None)
+    out = []
+    for f in session.outgoing():
+        out += mav.parse_buffer(f) or []
+    return out
+
+
+def linked_session(autopilot: int = M.MAV_AUTOPILOT_ARDUPILOTMEGA) -> MavlinkSession:
+    s = MavlinkSession()
+    s.receive(heartbeat(custom_mode=0, autopilot=autopilot), 0.0)
+    sent(s)
+    return s
+
+
+def heartbeat(custom_mode: int = ARDUPLANE_GUIDED, armed: bool = True,
+              autopilot: int = M.MAV_AUTOPILOT_ARDUPILOTMEGA, sysid: int = 1) -> bytes:
+    base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    return M.MAVLink_heartbeat_message(M.MAV_TYPE_FIXED_WING, autopilot, base, custom_mode,
+                                       M.MAV_STATE_ACTIVE, 3).pack(M.MAVLink(None, sysid, 1))
+
+
+def set_mode_commands(msgs: list) -> list[tuple[float, float, float]]:
+    return [(m.param1, m.param2, m.param3) for m in msgs
+            if m.get_type() == "COMMAND_LONG" and m.command == M.MAV_CMD_DO_SET_MODE]
+
+
+def test_mode_requests_send_do_set_mode_and_announce() -> None:
+    s, said = linked_session(), Said()
+    mr = ModeRequests(s, said)
+    mr.ask("LOITER", 1.0)  # no flavour yet: nothing
+    assert sent(s) == [] and said.lines == [] and mr.requested is None
+    mr.flavour = ARDUPLANE
+    mr.ask("none", 1.0)
+    assert sent(s) == [] and said.lines == []
+    mr.ask("RTL", 1.0)
+    custom = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert set_mode_commands(sent(s)) == [(custom, ARDUPLANE_RTL, 0.0)]
+    assert said.lines == [("asking for RTL", True)] and mr.requested == ARDUPLANE_RTL
+    mr.ask_guided(2.0)
+    assert set_mode_commands(sent(s)) == [(custom, ARDUPLANE_GUIDED, 0.0)]
+    assert said.lines[-1] == ("asking for GUIDED", False)  # the pilot hears of it on arrival
+    assert mr.requested == ARDUPLANE_GUIDED
+
+
+def test_a_mode_change_ends_the_pending_request_and_says_whose_it_was() -> None:
+    s, said = linked_session(), Said()
+    mr = ModeRequests(s, said)
+    mr.flavour = ARDUPLANE
+    mr.ask_guided(1.0)
+    sent(s)
+    assert mr.on_mode(ARDUPLANE_GUIDED) is True  # ours
+    assert mr.requested is None and said.lines == [("asking for GUIDED", False)]
+    assert s.cancel_command(M.MAV_CMD_DO_SET_MODE) is False  # nothing pending any more
+    mr.ask_guided(2.0)
+    assert mr.on_mode(ARDUPLANE_LOITER) is False  # the pilot's
+    assert said.lines[-1] == ("cancelled the pending mode request: the mode changed to "
+                              "LOITER", False)
+    assert mr.requested is None
+    # nothing pending, a mode we never asked for: nothing said
+    n = len(said.lines)
+    assert mr.on_mode(ARDUPLANE_RTL) is False and len(said.lines) == n
+    # the session stops resending it (the pilot keeps the vehicle)
+    assert set_mode_commands(sent(s)) == [(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                           ARDUPLANE_GUIDED, 0.0)]
+    s.poll(60.0)
+    assert set_mode_commands(sent(s)) == []
+
+
+def test_px4_mode_requests_use_main_and_sub_modes() -> None:
+    s, said = linked_session(M.MAV_AUTOPILOT_PX4), Said()
+    mr = ModeRequests(s, said)
+    mr.flavour = PX4
+    mr.ask_guided(0.0)
+    assert set_mode_commands(sent(s)) == [(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6.0, 0.0)]
+    assert said.texts == ["asking for OFFBOARD"]
+    mr.ask("RTL", 0.5)  # AUTO (4), RTL (5)
+    assert set_mode_commands(sent(s)) == [(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4.0, 5.0)]
+    assert said.texts[-1] == "asking for AUTO_RTL"
+
+
+# -- setpoint shaping --------------------------------------------------------------------------
+
+def roll_pitch_yaw(q) -> tuple[float, float, float]:
+    """Euler angles (rad) of a unit quaternion (w, x, y, z), the aerospace 3-2-1 closed form."""
+    w, x, y, z = q
+    return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+            math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+            math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def test_vehicle_view_takes_attitude_and_airspeed_only() -> None:
+    v = VehicleView()
+    assert (v.bank_rad, v.pitch_rad, v.yaw_rad, v.airspeed_m_s, v.rel_alt_m, v.climb_m_s) == (
+        0.0, 0.0, 0.0, 25.0, 0.0, 0.0)
+    v.update(Attitude(1.0, 0.1, -0.2, 0.3))
+    assert (v.bank_rad, v.pitch_rad, v.yaw_rad) == (0.1, -0.2, 0.3)
+    v.update(VfrHud(17.0, 19.0, 1.0, 0.5, 120.0, 2.0))
+    assert v.airspeed_m_s == 17.0 and v.climb_m_s == 0.0 and v.rel_alt_m == 0.0
+    v.update(gfix())  # other records: ignored
+    assert (v.bank_rad, v.airspeed_m_s) == (0.1, 17.0)
+
+
+def test_arduplane_setpoint_is_the_roll_alone() -> None:
+    v = VehicleView(bank_rad=0.2, pitch_rad=0.1, yaw_rad=1.2, airspeed_m_s=15.0,
+                    rel_alt_m=80.0, climb_m_s=1.0)
+    assert shape(0.3, v, ARDUPLANE, 100.0, 20.0, HoldGains()) == Setpoint(0.3, 0.0, 1.2, 0.0)
+    sh = Shaper(20.0, 100.0)
+    assert sh.shape(-0.3, v, ARDUPLANE, 5.0) == Setpoint(-0.3, 0.0, 1.2, 0.0)
+    assert sh.limited is None
+
+
+def test_px4_stateless_shape_is_the_height_airspeed_hold() -> None:
+    v = VehicleView(bank_rad=0.4, yaw_rad=-0.5, airspeed_m_s=18.0, rel_alt_m=90.0,
+                    climb_m_s=0.5)
+    g = HoldGains()
+    p, t = altitude_airspeed_hold(90.0, 0.5, 18.0, 100.0, 20.0, 0.4, g)
+    assert shape(0.1, v, PX4, 100.0, 20.0, g) == Setpoint(0.1, p, -0.5, t)
+    p0, t0 = altitude_airspeed_hold(90.0, 0.5, 18.0, 90.0, 20.0, 0.4, g)  # hold where it is
+    assert shape(0.1, v, PX4, None, 20.0, g) == Setpoint(0.1, p0, -0.5, t0)
+    assert Shaper(20.0, 100.0).shape(0.1, v, PX4) == Setpoint(0.1, p, -0.5, t)  # no time
+
+
+def test_px4_shaper_runs_the_pi_hold_with_the_time_step_and_default_trims() -> None:
+    cruise = 20.0
+    trims = Trims(airspeed_trim_m_s=cruise, airspeed_min_m_s=0.6 * cruise,
+                  airspeed_max_m_s=1.3 * cruise)
+    sh = Shaper(cruise, None)
+    assert sh.trims == trims and sh.hold_alt_m is None and sh.limited is None
+    assert sh.gains == HoldGains() and sh.pi_gains == PiGains() and sh.state == PiState()
+    v = VehicleView(bank_rad=0.3, yaw_rad=0.7, airspeed_m_s=17.0, rel_alt_m=80.0, climb_m_s=-1)
+    sh.on_engaged(v)
+    assert sh.hold_alt_m == 80.0  # the height at engaging
+    v.rel_alt_m = 75.0  # then it sinks: the hold climbs back to 80 m
+    st, pg = PiState(), PiGains()
+    # binary-exact instants: the first step, 0.25 s, a gap (held to 0.5 s), back in time, 1/8 s
+    for now, dt in ((1.0, 0.0), (1.25, 0.25), (3.0, 0.5), (2.5, 0.0), (2.625, 0.125)):
+        out = pi_hold(75.0, -1.0, 17.0, 80.0, cruise, 0.3, trims, pg, st, dt)
+        st = out.state
+        assert sh.shape(0.2, v, PX4, now) == Setpoint(0.2, out.pitch_rad, 0.7, out.throttle)
+        assert sh.state == st
+    assert st.i_alt_rad > 0.0 and st.i_speed > 0.0  # the integrals acted: dt was not all 0
+    # a configured cruise altitude is kept at engaging; the integrators restart, what full
+    # thrust was shown to reach is kept
+    held = Shaper(cruise, 150.0, trims=Trims(airspeed_max_m_s=22.0))
+    held.on_engaged(v)
+    assert held.hold_alt_m == 150.0 and held.trims == Trims(airspeed_max_m_s=22.0)
+    sh.state = PiState(0.1, 0.2, 1.0, 21.0)  # as a long saturation would leave it
+    sh.on_engaged(v)
+    assert sh.state == PiState(reachable_m_s=21.0)
+    first = pi_hold(75.0, -1.0, 17.0, 80.0, cruise, 0.3, trims, pg, PiState(reachable_m_s=21.0),
+                    0.0)
+    assert sh.shape(0.0, v, PX4, 9.0) == Setpoint(0.0, first.pitch_rad, 0.7, first.throttle)
+
+
+def test_px4_shaper_says_when_the_airspeed_is_limited() -> None:
+    sh = Shaper(30.0, 100.0, trims=Trims(airspeed_trim_m_s=20.0, airspeed_min_m_s=15.0,
+                                         airspeed_max_m_s=25.0))
+    sh.shape(0.0, VehicleView(airspeed_m_s=24.0, rel_alt_m=100.0), PX4, 0.0)
+    assert sh.limited == "airspeed target 30.0 m/s beyond FW_AIRSPD_MAX: holding 25.0 m/s"
+
+
+def test_setpoint_stream_sends_checked_setpoints_and_counts_them() -> None:
+    s, counters = linked_session(), CompanionCounters()
+    st = SetpointStream(s, counters, 20.0)
+    assert st.period_s == pytest.approx(0.05) and st.last_s == -math.inf
+    assert st.due(0.0) and st.due(-1e9)
+    assert st.send(Setpoint(0.3, 0.05, 1.0, 0.6), PX4, 1.0, guided=True,
+                   roll_limit_rad=0.5) is None
+    (m,) = sent(s)
+    assert m.get_type() == "SET_ATTITUDE_TARGET" and m.type_mask == PX4.type_mask
+    assert m.time_boot_ms == 1000 and m.thrust == pytest.approx(0.6)
+    assert roll_pitch_yaw(m.q) == pytest.approx((0.3, 0.05, 1.0), abs=1e-6)
+    assert (m.target_system, m.target_component) == (1, 1)
+    assert st.last_s == 1.0 and list(st.times) == [1.0] and st.times.maxlen == 64
+    assert (counters.setpoints_sent, counters.setpoints_outside_guided,
+            counters.prestream_setpoints, counters.wings_level_setpoints) == (1, 0, 0, 0)
+    assert not st.due(1.0499) and st.due(1.05)
+    assert not st.due(1.02, 0.6) and st.due(1.03, 0.6)
+    st.send(Setpoint(0.0, 0.0, 0.0, 0.0), ARDUPLANE, 1.1, guided=False, roll_limit_rad=0.5,
+            prestream=True)
+    assert sent(s)[0].type_mask == ARDUPLANE.type_mask
+    assert (counters.setpoints_sent, counters.setpoints_outside_guided,
+            counters.prestream_setpoints) == (2, 0, 1)
+    st.send(Setpoint(0.0, 0.0, 0.0, 0.0), ARDUPLANE, 1.2, guided=False, roll_limit_rad=0.5,
+            wings_level=True)
+    assert (counters.setpoints_sent, counters.setpoints_outside_guided,
+            counters.wings_level_setpoints, counters.prestream_setpoints) == (3, 1, 1, 1)
+    st.send(Setpoint(0.0, 0.0, 0.0, 0.0), ARDUPLANE, 1.3, guided=True, roll_limit_rad=0.5,
+            wings_level=True)
+    assert (counters.setpoints_sent, counters.setpoints_outside_guided,
+            counters.wings_level_setpoints) == (4, 1, 2)
+
+
+@pytest.mark.parametrize("sp, why", [(Setpoint(0.6, 0.0, 0.0, 0.5), "roll 34.4 deg beyond "
+                                                                     "the bank limit"),
+                                     (Setpoint(math.nan, 0.0, 0.0, 0.5), "roll not finite"),
+                                     (Setpoint(0.1, 0.0, 0.0, 1.5), "thrust 1.5 outside 0..1")])
+def test_a_setpoint_that_fails_its_check_is_never_sent(sp, why) -> None:
+    s, counters = linked_session(), CompanionCounters()
+    st = SetpointStream(s, counters, 25.0)
+    assert st.send(sp, PX4, 2.0, guided=True, roll_limit_rad=0.5) == why
+    assert sent(s) == [] and st.last_s == -math.inf and list(st.times) == []
+    assert counters.setpoints_refused == 1 and counters.setpoints_sent == 0
+
+
+# -- the core, through frames ------------------------------------------------------------------
+# A straight leg north from home (0, 0) to (3000, 0) m, 100 m up; the aircraft flies north at
+# 20 m/s, EAST_M east of the leg. Cruise 25 m/s (the default): the engage checks want at least
+# 30 m above home and 0.75 x 25 m/s (config defaults).
+
+LEG = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0))
+EAST_M = 40.0
+PX4_OFFBOARD = 6 << 16
+PX4_POSCTL = 3 << 16
+
+
+class Rig:
+    """A CompanionCore on a real MavlinkSession, fed the frames an autopilot (sysid 1,
+    compid 1) sends, packed by pymavlink; everything the companion sends is decoded back."""
+
+    def __init__(self, flavour: str = "arduplane", **cfg) -> None:
+        cfg.setdefault("path_source", "items")
+        cfg.setdefault("mission_items", LEG)
+        cfg.setdefault("read_autopilot_params", False)
+        cfg.setdefault("live_values_hz", 0.0)
+        self.px4 = flavour == "px4"
+        self.autopilot = M.MAV_AUTOPILOT_PX4 if self.px4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA
+        self.guided_mode = PX4_OFFBOARD if self.px4 else ARDUPLANE_GUIDED
+        self.other_mode = PX4_POSCTL if self.px4 else ARDUPLANE_LOITER
+        self.session = MavlinkSession()
+        self.core = CompanionCore(CompanionConfig(**cfg), self.session)
+        self.mav = M.MAVLink(None, 1, 1)
+        self.t = 0.0
+        self.n_m = 0.0
+        self.msgs: list[tuple[float, object]] = []  # (time, decoded message sent)
+        self.notices: list[tuple[float, str]] = []
+        self.mode = self.guided_mode
+        self.armed = True
+        self.rel_alt_m = 100.0
+        self.airspeed_m_s = 22.0
+        self.east_m = EAST_M
+
+    def feed(self, msg) -> None:
+        self.core.handle(self.session.receive(msg.pack(self.mav), self.t), self.t)
+        self.collect()
+
+    def collect(self) -> None:
+        mav = M.MAVLink(None)
+        for f in self.session.outgoing():
+            for m in mav.parse_buffer(f) or []:
+                self.msgs.append((self.t, m))
+        self.notices += [(self.t, n) for n in self.core.take_notices()]
+
+    def heartbeat(self, mode: int | None = None, armed: bool | None = None) -> None:
+        self.mode = self.mode if mode is None else mode
+        self.armed = self.armed if armed is None else armed
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+            M.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        self.feed(M.MAVLink_heartbeat_message(M.MAV_TYPE_FIXED_WING, self.autopilot, base,
+                                              self.mode, M.MAV_STATE_ACTIVE, 3))
+
+    def fix(self, n_m: float | None = None, east_m: float | None = None, v_n: float = 20.0,
+            v_e: float = 0.0, v_d: float = 0.0) -> None:
+        n = self.n_m if n_m is None else n_m
+        e = self.east_m if east_m is None else east_m
+        lat, lon, _ = F.to_geodetic(n, e, 0)
+        self.feed(M.MAVLink_global_position_int_message(
+            int(self.t * 1000), round(lat * 1e7), round(lon * 1e7), int(self.rel_alt_m * 1000),
+            int(self.rel_alt_m * 1000), int(v_n * 100), int(v_e * 100), int(v_d * 100), 65535))
+
+    def vfr(self) -> None:
+        self.feed(M.MAVLink_vfr_hud_message(self.airspeed_m_s, 20.0, 0, 50, self.rel_alt_m, 0))
+
+    def tick(self) -> None:
+        self.core.handle(self.session.poll(self.t), self.t)
+        self.core.tick(self.t)
+        self.collect()
+
+    def fly(self, seconds: float, fixes: bool = True, hb: bool = True,
+            fix_hz: float = 25.0) -> None:
+        """Time on in 10 ms ticks: a HEARTBEAT each second, fixes at fix_hz (north at
+        20 m/s), as an autopilot streams them."""
+        end = self.t + seconds
+        k = 0
+        while self.t < end - 1e-9:
+            self.t = round(self.t + 0.01, 6)
+            k += 1
+            self.n_m += 20.0 * 0.01
+            if hb and k % 100 == 1:
+                self.heartbeat()
+            if fixes and k % round(100 / fix_hz) == 0:
+                self.fix()
+            self.tick()
+
+    def start(self) -> None:
+        self.heartbeat()
+        self.vfr()
+        self.fly(0.2)
+
+    def sent(self, kind: str, after_s: float = -1.0) -> list:
+        return [m for t, m in self.msgs if m.get_type() == kind and t > after_s]
+
+    def setpoint_times(self, after_s: float = -1.0) -> list[float]:
+        return [t for t, m in self.msgs if m.get_type() == "SET_ATTITUDE_TARGET" and t > after_s]
+
+    def said(self, after_s: float = -1.0) -> list[str]:
+        return [n for t, n in self.notices if t >= after_s]
+
+    def gcs_texts(self) -> list[str]:
+        return [m.text for m in self.sent("STATUSTEXT")]
+
+    def mode_asks(self, after_s: float = -1.0) -> list[float]:
+        return [m.param2 for m in self.sent("COMMAND_LONG", after_s)
+                if m.command == M.MAV_CMD_DO_SET_MODE]
+
+
+def test_core_commands_in_guided_with_the_guidance_bank_at_the_stream_rate() -> None:
+    r = Rig()
+    assert r.core.stop_reason == "waiting for the autopilot"
+    assert not r.core.commanding and r.core.get_timer() == 0.0
+    r.start()
+    assert r.core.commanding and r.core.stop_reason == ""
+    assert r.said()[:4] == ["autopilot arduplane sysid 1 compid 1",
+                            "mission file: 3 items, 1 segments", "mode GUIDED",
+                            "commanding: GUIDED, armed, leg 0"]
+    assert "companion: commanding: GUIDED, armed, leg 0" in r.gcs_texts()
+    assert "companion: mode GUIDED" not in r.gcs_texts()  # the shell's only
+    assert r.core.counters.engagements == 1
+    t0 = r.t
+    r.fly(2.0)
+    sps = r.sent("SET_ATTITUDE_TARGET", t0)
+    # one per fix at 25 Hz (fixes at the setpoint rate: none from the timer)
+    assert len(sps) == 50
+    res = r.core.result
+    assert res is not None and res.error.ys_m == pytest.approx(EAST_M, abs=0.1)  # + right
+    assert r.core.leg == 0 and r.core.mission is r.core.paths.mission
+    roll, _, _ = roll_pitch_yaw(sps[-1].q)
+    assert roll == pytest.approx(res.bank_cmd_rad, abs=1e-6)
+    assert roll < 0.0  # east of a leg north: bank left, towards it
+    assert all(m.type_mask == ARDUPLANE.type_mask for m in sps)
+    c = r.core.counters
+    assert c.setpoints_sent == len(r.sent("SET_ATTITUDE_TARGET"))
+    assert c.setpoints_outside_guided == 0 and c.prestream_setpoints == 0
+    assert c.fixes == len(r.core.trace) and c.rejected_fixes == 0
+    assert c.commanded_s == pytest.approx(r.t - 0.01 * round(
+        min(t for t, n in r.notices if n.startswith("commanding")) / 0.01), abs=0.011)
+    line = r.core.status_line(r.t)
+    assert line.startswith("GUIDED     leg 0  ys ")
+    assert line.endswith("fix 25.0 Hz sp 25.0 Hz | FLYING")
+    assert f"bank {math.degrees(res.bank_cmd_rad):+5.1f} deg" in line
+    assert f"ys {res.error.ys_m:+7.2f} m" in line
+
+
+def test_core_timer_fills_gaps_when_fixes_come_slower_than_the_setpoint_rate() -> None:
+    r = Rig(stale_after_s=1.0)
+    r.start()
+    t0 = r.t
+    r.fly(2.0, fix_hz=10.0)
+    times = r.setpoint_times(t0)
+    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
+    # fixes every 0.1 s send at once; the timer fills in after 1.25 periods (0.05 s)
+    assert max(gaps) <= 0.05 + 0.011 and len(times) >= 2.0 / 0.06
+    assert r.core.get_timer() is not None and r.core.get_timer() > r.t
+
+
+def test_core_stops_at_once_on_each_reason_and_says_why() -> None:
+    r = Rig()
+    r.start()
+    r.fly(0.5)
+    t = r.t
+    r.heartbeat(armed=False)
+    assert not r.core.commanding and r.core.stop_reason == "disarmed"
+    assert r.said(t - 1e-9)[-1] == "stopped commanding: disarmed"
+    r.fly(0.5)
+    assert r.setpoint_times(t) == []
+    r.heartbeat(armed=True)
+    assert r.core.commanding and r.core.counters.engagements == 2
+    t = r.t
+    r.heartbeat(mode=ARDUPLANE_LOITER)
+    assert r.core.stop_reason == "not in guided mode (LOITER)"
+    assert "stopped commanding: not in guided mode (LOITER)" in r.said(t - 1e-9)
+    r.fly(1.0)
+    assert r.setpoint_times(t) == [] and r.mode_asks() == []  # engage = false
+    assert r.core.status_line(r.t).endswith("| idle: not in guided mode (LOITER)")
+
+
+def test_core_never_starts_on_the_ground_and_touchdown_stops() -> None:
+    r = Rig()
+    r.rel_alt_m = 5.0  # below the 30 m engage height
+    r.start()
+    r.fly(1.0)
+    assert not r.core.commanding and r.setpoint_times() == []
+    assert r.core.stop_reason == "not airborne: below the engage height"
+    r.rel_alt_m = 100.0
+    r.fly(0.1)
+    assert r.core.commanding
+    # commanding: a lower height does not stop (a descent), the landed state does
+    r.rel_alt_m = 5.0
+    r.fly(0.2)
+    assert r.core.commanding
+    t = r.t
+    r.feed(M.MAVLink_extended_sys_state_message(0, M.MAV_LANDED_STATE_ON_GROUND))
+    assert not r.core.commanding
+    r.tick()
+    assert r.core.stop_reason == "not airborne: on the ground (landed state)"
+    r.fly(0.5)
+    assert r.setpoint_times(t) == []
+
+
+def test_core_stale_telemetry_stops_and_fresh_resumes() -> None:
+    r = Rig(stale_after_s=0.5)
+    r.start()
+    r.fly(1.0)
+    t = r.t
+    r.fly(1.0, fixes=False)
+    assert not r.core.commanding and r.core.stop_reason == "telemetry stale"
+    late = r.setpoint_times(t)
+    assert late and late[-1] <= t + 0.5 + 0.011
+    assert r.core.counters.stale_events == 1
+    assert "stopped commanding: telemetry stale" in r.said(t)
+    assert "telemetry stale: leaving it to the autopilot's own timeout" in r.said(t)
+    r.fly(0.2)
+    assert r.core.commanding and r.core.counters.engagements == 2
+
+
+def test_core_stale_wings_level_then_nothing() -> None:
+    r = Rig(stale_after_s=0.5, failsafe=FailsafeConfig(stale_action="wings_level",
+                                                       wings_level_s=1.0))
+    r.start()
+    r.fly(1.0)
+    t = r.t
+    r.fly(3.0, fixes=False)
+    stale_at = t + 0.5
+    late = [m for tm, m in r.msgs
+            if m.get_type() == "SET_ATTITUDE_TARGET" and tm > stale_at + 0.011]
+    assert late and all(abs(roll_pitch_yaw(m.q)[0]) < 1e-6 for m in late)
+    times = r.setpoint_times(stale_at + 0.011)
+    assert times[-1] == pytest.approx(stale_at + 1.0, abs=0.05)
+    n = r.core.counters.wings_level_setpoints
+    assert 0.8 * 25 <= n <= 25 + 1  # 1 s at 25 Hz
+    assert "telemetry stale: wings level for 1 s" in r.said(t)
+    # wings level is sent only in guided and armed
+    r2 = Rig(stale_after_s=0.5, failsafe=FailsafeConfig(stale_action="wings_level",
+                                                        wings_level_s=1.0))
+    r2.start()
+    r2.fly(0.5)
+    r2.fly(0.6, fixes=False)
+    t2 = r2.t
+    r2.heartbeat(armed=False)
+    r2.fly(0.5, fixes=False, hb=False)
+    assert r2.setpoint_times(t2) == []
+
+
+def test_core_stale_mode_asks_for_the_stale_mode() -> None:
+    r = Rig(stale_after_s=0.5, failsafe=FailsafeConfig(stale_action="mode", stale_mode="RTL"))
+    r.start()
+    r.fly(0.5)
+    t = r.t
+    r.fly(1.0, fixes=False)
+    assert r.mode_asks(t) == [ARDUPLANE_RTL]
+    assert "asking for RTL" in r.said(t)
+
+
+def test_core_link_loss_stops_and_is_our_own_stop() -> None:
+    r = Rig()
+    r.start()
+    r.fly(1.0)
+    t = r.t
+    r.fly(4.0, hb=False, fixes=False)  # silence: the link times out (3 s)
+    assert not r.core.commanding and r.core.stop_reason == "link lost"
+    assert any(n.startswith("link lost (") for n in r.said(t))
+    r.heartbeat()
+    assert "link restored" in r.said(t) and not r.core.commanding
+    r.fly(0.1)
+    assert r.core.commanding
+
+
+def test_core_abort_beyond_the_distance_hands_back_and_never_again() -> None:
+    r = Rig(failsafe=FailsafeConfig(abort_xtrack_m=100.0, abort_mode="LOITER"))
+    r.start()
+    r.fly(0.5)
+    assert r.core.commanding
+    t = r.t
+    r.east_m = 130.0  # a step within what the jump check believes (100 m + speed)
+    r.fly(0.1)
+    assert not r.core.commanding and r.core.counters.aborts == 1
+    assert r.core.stop_reason == "aborted (cross-track beyond the abort distance)"
+    assert "abort: cross-track +130 m beyond 100 m, handing back" in r.said(t)
+    assert r.mode_asks(t) == [ARDUPLANE_LOITER]
+    r.east_m = 0.0
+    r.fly(1.0)
+    assert not r.core.commanding  # latched while still in guided
+    r.heartbeat(mode=ARDUPLANE_LOITER)
+    r.heartbeat(mode=ARDUPLANE_GUIDED)  # a fresh entry by the pilot may fly again
+    r.fly(0.1)
+    assert r.core.commanding and r.core.counters.aborts == 1
+
+
+def test_core_engage_asks_for_guided_from_an_allowed_mode_when_airborne() -> None:
+    r = Rig(engage=True)
+    r.mode = ARDUPLANE_LOITER
+    r.rel_alt_m = 10.0
+    r.start()
+    r.fly(1.0)
+    assert r.mode_asks() == []  # low: never on the ground
+    r.rel_alt_m = 100.0
+    t = r.t
+    r.fly(0.1)
+    assert r.mode_asks(t) == [ARDUPLANE_GUIDED]
+    assert "asking for GUIDED" in r.said(t)
+    r.feed(M.MAVLink_command_ack_message(M.MAV_CMD_DO_SET_MODE, M.MAV_RESULT_ACCEPTED))
+    r.heartbeat(mode=ARDUPLANE_GUIDED)
+    r.fly(0.1)
+    assert r.core.commanding
+    # the pilot takes it: latched, never asked again
+    t = r.t
+    r.heartbeat(mode=ARDUPLANE_LOITER)
+    assert r.core.pilot_has_control
+    assert "pilot took over: not engaging again until handed back (LOITER)" in r.said(t)
+    r.fly(5.0)
+    assert r.mode_asks(t) == []
+
+
+def test_core_engage_refused_asks_again_after_the_back_off() -> None:
+    r = Rig(engage=True)
+    r.mode = ARDUPLANE_LOITER
+    r.start()
+    (first,) = [t for t, m in r.msgs if m.get_type() == "COMMAND_LONG"
+                and m.command == M.MAV_CMD_DO_SET_MODE]
+    r.feed(M.MAVLink_command_ack_message(M.MAV_CMD_DO_SET_MODE, M.MAV_RESULT_DENIED))
+    t_ref = r.t
+    assert "guided mode refused (DENIED); asking again" in r.said(t_ref - 1e-9)
+    r.fly(1.5)
+    again = [t for t, m in r.msgs if m.get_type() == "COMMAND_LONG"
+             and m.command == M.MAV_CMD_DO_SET_MODE and t > t_ref]
+    assert again and again[0] == pytest.approx(t_ref + 1.0, abs=0.011)
+    assert first < t_ref
+
+
+def test_core_never_engages_from_a_mode_not_allowed_or_with_another_controller() -> None:
+    r = Rig(engage=True)
+    r.mode = ARDUPLANE_RTL  # a failsafe mode: not in the allowed list
+    r.start()
+    r.fly(1.0)
+    assert r.mode_asks() == []
+    other = M.MAVLink(None, 200, 191)
+    r2 = Rig(engage=True)
+    r2.mode = ARDUPLANE_LOITER
+    r2.heartbeat()
+    r2.vfr()
+    r2.core.handle(r2.session.receive(M.MAVLink_set_attitude_target_message(
+        0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(other), 0.0), 0.0)
+    r2.fly(1.0)
+    assert r2.mode_asks() == []
+    assert r2.core.stop_reason != ""
+
+
+def test_core_px4_prestreams_then_asks_for_offboard() -> None:
+    r = Rig("px4", engage=True)
+    r.mode = PX4_POSCTL | 0
+    r.mode = (4 << 16) | (3 << 24)  # AUTO_LOITER: allowed
+    r.start()
+    first_sp = r.setpoint_times()[0]
+    r.fly(1.5)
+    ask = [t for t, m in r.msgs if m.get_type() == "COMMAND_LONG"
+           and m.command == M.MAV_CMD_DO_SET_MODE]
+    assert ask and ask[0] - first_sp == pytest.approx(1.0, abs=0.05)  # prestream_s
+    assert r.core.counters.prestream_setpoints >= 20
+    assert "streaming setpoints before asking for OFFBOARD" in r.said()
+    assert all(m.type_mask == PX4.type_mask for m in r.sent("SET_ATTITUDE_TARGET"))
+
+
+def test_core_reports_when_the_autopilot_is_silent_for_signing() -> None:
+    r = Rig()
+    r.tick()
+    assert r.said() == []
+    assert r.core.status_line(0.0).endswith("| idle: waiting for the autopilot")
