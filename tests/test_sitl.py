@@ -151,7 +151,11 @@ class Autopilot:
         pytest.fail("mission upload not acknowledged")
 
     def mode(self, name: str) -> None:
-        self.gcs.set_mode(self.gcs.mode_mapping()[name])
+        """A mode by pymavlink's name (PX4: its px4_map names, e.g. MISSION, LOITER = Hold)."""
+        if self.flavour == "px4":
+            self.gcs.set_mode(name)  # set_mode_px4 takes the name, not the mapping's tuple
+        else:
+            self.gcs.set_mode(self.gcs.mode_mapping()[name])
 
     def arm_and_take_off(self) -> None:
         self.mode("MISSION" if self.flavour == "px4" else "AUTO")
@@ -193,7 +197,7 @@ def _flight(tlog: Path, frame: LocalFrame, ap_sysid: int = 1) -> dict[str, np.nd
     return {"pos": np.array(pos), "hud": np.array(hud), "modes": np.array(modes)}
 
 
-@pytest.mark.parametrize("flavour", ["px4", "arduplane"])
+@pytest.mark.parametrize("flavour", ["arduplane"])  # PX4 gets its own flights (px4sitl)
 def test_sitl_engage_leg_orbit_takeover_and_freeze(tmp_path, flavour) -> None:
     frame = LocalFrame(*HOME)
     ap = Autopilot(flavour, tmp_path)
