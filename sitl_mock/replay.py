@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -15,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from companion.mavlink.tlogscan import pick_vehicle, scan_tlog
+from companion.shells.signals import stop_on_signals
 from companion.shells.transport import Endpoint, Link, make_link
 
 
@@ -31,28 +31,25 @@ async def serve_replay(path: str, endpoints: Sequence[Endpoint], speed: float = 
     t_rel = (scan.t_us[idx] - scan.t_us[idx[0]]) * 1e-6 / speed
     stop = stop or asyncio.Event()
     links: list[Link] = [make_link(ep, lambda data: None, fan_out=True) for ep in endpoints]
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            loop.add_signal_handler(sig, stop.set)
-    for ln in links:
-        await ln.start()
-    if not quiet:
-        print(f"sitl-mock: replaying {path} (sysid {sid}, {idx.size} messages, "
-              f"{t_rel[-1]:.0f} s at x{speed:g})", file=sys.stderr)
-    t0 = time.monotonic()
-    try:
-        for k, i in enumerate(idx.tolist()):
-            delay = t_rel[k] - (time.monotonic() - t0)
-            if delay > 0:
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(stop.wait(), delay)
-            if stop.is_set():
-                break
-            frame = scan.frame(i)
-            for ln in links:
-                ln.send(frame)
-    finally:
+    with stop_on_signals(stop):
         for ln in links:
-            await ln.close()
+            await ln.start()
+        if not quiet:
+            print(f"sitl-mock: replaying {path} (sysid {sid}, {idx.size} messages, "
+                  f"{t_rel[-1]:.0f} s at x{speed:g})", file=sys.stderr)
+        t0 = time.monotonic()
+        try:
+            for k, i in enumerate(idx.tolist()):
+                delay = t_rel[k] - (time.monotonic() - t0)
+                if delay > 0:
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(stop.wait(), delay)
+                if stop.is_set():
+                    break
+                frame = scan.frame(i)
+                for ln in links:
+                    ln.send(frame)
+        finally:
+            for ln in links:
+                await ln.close()
     return 0

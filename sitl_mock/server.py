@@ -4,12 +4,11 @@
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
-import signal
 from collections.abc import Sequence
 
 from companion.shells.clock import ScaledClock
+from companion.shells.signals import stop_on_signals
 from companion.shells.transport import Endpoint, Link, make_link
 from sitl_mock.vehicle import MockAutopilot
 
@@ -77,16 +76,14 @@ async def serve(mock: MockAutopilot, endpoints: Sequence[Endpoint], speedup: flo
     pump = _Pump(mock, ScaledClock(speedup), speedup, duration_s, stop)
     for ep in endpoints:
         pump.links.append(make_link(ep, pump.on_data, fan_out=True))
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            pump.loop.add_signal_handler(sig, stop.set)
-    try:
-        await _start_links(pump.links, bound)
-        if ready is not None:
-            ready.set()
-        pump.on_timer()
-        await stop.wait()
-    finally:
-        pump.cancel()
-        for ln in pump.links:
-            await ln.close()
+    with stop_on_signals(stop):
+        try:
+            await _start_links(pump.links, bound)
+            if ready is not None:
+                ready.set()
+            pump.on_timer()
+            await stop.wait()
+        finally:
+            pump.cancel()
+            for ln in pump.links:
+                await ln.close()

@@ -64,13 +64,8 @@ class MockAutopilot(ProtocolMixin):
         self.cfg = cfg
         self.flavour: Flavour = ARDUPLANE if cfg.flavour == "arduplane" else PX4
         self._outbox = wire.FrameSink()
-        self.mav = M.MAVLink(self._outbox, cfg.sysid, cfg.compid)
-        self.mav.robust_parsing = True
-        if cfg.signing_key is not None:
-            from companion.mavlink.signing import enable_signing
-
-            enable_signing(self.mav, cfg.signing_key, cfg.signing_unix_time_s,
-                           accept_unsigned=False)
+        self.mav = wire.codec(self._outbox, cfg.sysid, cfg.compid, cfg.signing_key,
+                              cfg.signing_unix_time_s)
         self.frame = LocalFrame(cfg.lat_deg, cfg.lon_deg, cfg.home_alt_m)
         self.state: VehicleState = start_state(cfg.start_north_m, cfg.start_east_m, cfg.alt_m,
                                                cfg.heading_rad, cfg.airframe)

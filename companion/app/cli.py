@@ -333,9 +333,9 @@ def _demo(args: argparse.Namespace) -> int:
 
 def _proxy(args: argparse.Namespace) -> int:
     import asyncio
-    import contextlib
 
     from companion.shells.faults import FaultSpec, run_proxy
+    from companion.shells.signals import stop_on_signals
 
     def hostport(text: str, opt: str) -> tuple[str, int]:
         host, _, port = text.rpartition(":")
@@ -351,16 +351,11 @@ def _proxy(args: argparse.Namespace) -> int:
 
     async def go() -> None:
         stop = asyncio.Event()
-        loop = asyncio.get_running_loop()
-        import signal
-
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError):
-                loop.add_signal_handler(sig, stop.set)
         if args.duration:
-            loop.call_later(args.duration, stop.set)
-        down, up = await run_proxy(hostport(args.listen, "--listen"), hostport(args.to, "--to"),
-                                   spec, stop)
+            asyncio.get_running_loop().call_later(args.duration, stop.set)
+        with stop_on_signals(stop):
+            down, up = await run_proxy(hostport(args.listen, "--listen"),
+                                       hostport(args.to, "--to"), spec, stop)
         if not args.quiet:
             print(f"proxy: to companion {vars(down)}; to autopilot {vars(up)}", file=sys.stderr)
 

@@ -366,19 +366,12 @@ class MavlinkSession:
     def __init__(self, config: SessionConfig | None = None) -> None:
         self.config = config or SessionConfig()
         self._outbox = wire.FrameSink()
-        self.mav = M.MAVLink(self._outbox, self.config.own_sysid, self.config.own_compid)
-        self.mav.robust_parsing = True
+        # with a key the codec refuses everything unsigned; _handle decides on unsigned frames
+        self.mav = wire.codec(self._outbox, self.config.own_sysid, self.config.own_compid,
+                              self.config.signing_key, self.config.signing_unix_time_s)
         self._plain: Any = None  # an unsigned parser for unsigned frames we may accept
-        if self.config.signing_key is not None:
-            from companion.mavlink.signing import enable_signing
-
-            # refuse everything unsigned in the codec; _handle decides on unsigned frames, so
-            # that a frame with a bad signature is never let through as "unsigned"
-            enable_signing(self.mav, self.config.signing_key, self.config.signing_unix_time_s,
-                           accept_unsigned=False)
-            if not self.config.require_signing:
-                self._plain = M.MAVLink(None)
-                self._plain.robust_parsing = True
+        if self.config.signing_key is not None and not self.config.require_signing:
+            self._plain = wire.codec(None)
         self.stats = LinkStats()
         self.target_sysid = self.config.target_sysid
         self.target_compid = self.config.target_compid
@@ -424,10 +417,7 @@ class MavlinkSession:
         """Forget any partial frame (a new datagram, a new TCP connection)."""
         for mav in (self.mav, self._plain):
             if mav is not None:
-                mav.buf = bytearray()
-                mav.buf_index = 0
-                mav.expected_length = M.HEADER_LEN_V1 + 2
-                mav.have_prefix_error = False
+                wire.reset_codec(mav)
 
     def _handle(self, msg: Any, now_s: float, events: list[Event]) -> None:
         if msg.get_type() == "BAD_DATA":

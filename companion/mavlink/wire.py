@@ -22,6 +22,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from pymavlink.generator.mavcrc import x25crc
 from pymavlink.quaternion import QuaternionBase
 
+from companion.mavlink.signing import enable_signing
+
 M = mavlink2  # the dialect, for callers that need its constants
 
 UINT16_MAX = 65535
@@ -251,14 +253,37 @@ class FrameSink:
         return frames
 
 
+def codec(sink: FrameSink | None, sysid: int = 0, compid: int = 0,
+          signing_key: bytes | None = None, signing_unix_time_s: float = 0.0) -> Any:
+    """pymavlink's ``MAVLink`` codec as the session and the mock use it: packed frames go to
+    ``sink``; robust parsing (bad bytes become BAD_DATA messages, not exceptions: see
+    :func:`parse`). With a signing key everything sent is signed and every frame received
+    must carry a good signature: unsigned frames are refused in the codec too (BAD_DATA; see
+    :func:`failed_signing`), so that one with a bad signature is never let through as
+    unsigned; whoever may accept unsigned frames decides on those BAD_DATA itself."""
+    mav = mavlink2.MAVLink(sink, sysid, compid)
+    mav.robust_parsing = True
+    if signing_key is not None:
+        enable_signing(mav, signing_key, signing_unix_time_s, accept_unsigned=False)
+    return mav
+
+
+def reset_codec(mav: Any) -> None:
+    """Forget any partial frame in ``mav``'s parser (a new datagram, a new connection, or
+    after pymavlink raised)."""
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
+
+
 def parse(mav: Any, data: bytes) -> list[Any] | None:
     """Feed bytes to a robust-parsing ``MAVLink``; the messages (BAD_DATA included), or None if
     pymavlink raised anyway, in which case its buffer is reset so the next bytes start clean."""
     try:
         return mav.parse_buffer(data) or []
     except Exception:  # pymavlink raises on some malformed input even when robust
-        mav.buf = bytearray()
-        mav.buf_index = 0
+        reset_codec(mav)
         return None
 
 

@@ -6,11 +6,9 @@ that decides anything lives in :mod:`companion.flight.controller` and
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import math
 import os
-import signal
 import sys
 import time
 from collections.abc import Callable
@@ -23,6 +21,7 @@ from companion.mavlink.session import Event, MavlinkSession
 from companion.mavlink.tlog import TlogWriter, default_tlog_dir, default_tlog_path
 from companion.shells.clock import ScaledClock
 from companion.shells.runconfig import RunConfig
+from companion.shells.signals import stop_on_signals
 from companion.shells.takeover import PilotLatch
 from companion.shells.transport import Link, make_link
 
@@ -125,20 +124,19 @@ async def run_companion(
     shell.latch = latch
     link = shell.link = _make_link(cfg, shell, speedup)
     interrupted: list[str] = []
-    _add_signal_handlers(loop, interrupted, stop)
     wall0 = time.monotonic()
-    try:
-        await link.start()
-        _started(cfg, link, bound, ready, status)
-        shell.on_timer()
-        await stop.wait()
-    finally:
-        shell.cancel()
-        status.end()
-        await link.close()
-        if tlog is not None:
-            tlog.close()
-        _remove_signal_handlers(loop)
+    with stop_on_signals(stop, interrupted):
+        try:
+            await link.start()
+            _started(cfg, link, bound, ready, status)
+            shell.on_timer()
+            await stop.wait()
+        finally:
+            shell.cancel()
+            status.end()
+            await link.close()
+            if tlog is not None:
+                tlog.close()
     shell.resources.append(resource_sample(clock.now()))
     return RunOutcome(core, session, str(tlog.path) if tlog else None, clock.now(),
                       time.monotonic() - wall0, shell.resources,
@@ -175,24 +173,6 @@ def _started(cfg: RunConfig, link: Link, bound: list[int] | None,
         shown = replace(shown, port=link.local_port)  # type: ignore[union-attr]
     status.say(f"companion: {shown} (law {cfg.companion.law.name}"
                f"{', engage' if cfg.companion.engage else ''})")
-
-
-def _add_signal_handlers(loop: asyncio.AbstractEventLoop, interrupted: list[str],
-                         stop: asyncio.Event) -> None:
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            loop.add_signal_handler(sig, _on_signal, sig, interrupted, stop)
-
-
-def _remove_signal_handlers(loop: asyncio.AbstractEventLoop) -> None:
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            loop.remove_signal_handler(sig)
-
-
-def _on_signal(sig: signal.Signals, interrupted: list[str], stop: asyncio.Event) -> None:
-    interrupted.append(sig.name)
-    stop.set()
 
 
 def _open_tlog(cfg: RunConfig, tlog_dir: str | None) -> TlogWriter | None:
