@@ -10,13 +10,28 @@ constants and the protocol, never from running the code under test."""
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import pytest
 from test_missions import F, wp
 
+from companion.config.settings import PathLimits
+from companion.core.errors import InputError
+from companion.core.geo import LocalFrame
+from companion.core.guidance import BankLimits, guidance_update
 from companion.core.hold import HoldGains, PiGains, PiState, Trims, altitude_airspeed_hold, pi_hold
-from companion.flight.config import CompanionConfig, CompanionCounters, FailsafeConfig
-from companion.flight.controller import CompanionCore
+from companion.core.laws import L1Law, LqrLaw
+from companion.core.loiter import LoiterExit, LoiterProgress, loiter_step
+from companion.core.path import Line as Leg
+from companion.core.path import Mission, Orbit
+from companion.flight.airborne import AirborneWatch, GroundReason, takeoff_seq
+from companion.flight.config import (
+    CompanionConfig,
+    CompanionCounters,
+    EngageConfig,
+    FailsafeConfig,
+)
+from companion.flight.controller import CompanionCore, rate_hz
 from companion.flight.engage import (
     ACCEPTED_WAIT_S,
     NOTHING,
@@ -26,7 +41,10 @@ from companion.flight.engage import (
     EngageStep,
 )
 from companion.flight.failsafes import Failsafes
+from companion.flight.feasibility import PathVerdict, check_item_list, check_items, path_from_items
+from companion.flight.missions import LocalMission
 from companion.flight.modes import ModeRequests
+from companion.flight.pathkeeper import PathKeeper
 from companion.flight.plausibility import (
     ACCEPTED,
     REANCHOR_AFTER,
@@ -37,15 +55,27 @@ from companion.flight.plausibility import (
 )
 from companion.flight.shaping import Setpoint, SetpointStream, Shaper, VehicleView, shape
 from companion.flight.states import EngageState, Rejection, StaleAction
+from companion.flight.tracking import WIND_TAU_S, PathTracker
 from companion.mavlink.autopilots import (
     ARDUPLANE,
     ARDUPLANE_GUIDED,
     ARDUPLANE_LOITER,
     ARDUPLANE_RTL,
     PX4,
+    PX4_RULES,
 )
-from companion.mavlink.session import MavlinkSession
-from companion.mavlink.wire import Attitude, GlobalPosition, M, VfrHud
+from companion.mavlink.session import MavlinkSession, SessionConfig
+from companion.mavlink.signing import key_from_passphrase
+from companion.mavlink.wire import (
+    Attitude,
+    GlobalPosition,
+    HomePosition,
+    M,
+    MissionAck,
+    MissionCurrent,
+    MissionItem,
+    VfrHud,
+)
 
 # -- the engage policy -------------------------------------------------------------------------
 
@@ -694,12 +724,17 @@ def test_px4_shaper_runs_the_pi_hold_with_the_time_step_and_default_trims() -> N
     held = Shaper(cruise, 150.0, trims=Trims(airspeed_max_m_s=22.0))
     held.on_engaged(v)
     assert held.hold_alt_m == 150.0 and held.trims == Trims(airspeed_max_m_s=22.0)
-    sh.state = PiState(0.1, 0.2, 1.0, 21.0)  # as a long saturation would leave it
+    # full thrust for over 3 s and still 5 m/s short: it learns what it can reach
+    slow = VehicleView(airspeed_m_s=15.0, rel_alt_m=80.0)
+    for k in range(10):
+        sh.shape(0.0, slow, PX4, 10.0 + 0.5 * k)
+    reach = sh.state.reachable_m_s
+    assert reach == max(15.0 - 0.3, 0.6 * cruise)
     sh.on_engaged(v)
-    assert sh.state == PiState(reachable_m_s=21.0)
-    first = pi_hold(75.0, -1.0, 17.0, 80.0, cruise, 0.3, trims, pg, PiState(reachable_m_s=21.0),
+    assert sh.state == PiState(reachable_m_s=reach)
+    first = pi_hold(75.0, -1.0, 17.0, 80.0, cruise, 0.3, trims, pg, PiState(reachable_m_s=reach),
                     0.0)
-    assert sh.shape(0.0, v, PX4, 9.0) == Setpoint(0.0, first.pitch_rad, 0.7, first.throttle)
+    assert sh.shape(0.0, v, PX4, 99.0) == Setpoint(0.0, first.pitch_rad, 0.7, first.throttle)
 
 
 def test_px4_shaper_says_when_the_airspeed_is_limited() -> None:
@@ -768,7 +803,8 @@ class Rig:
     """A CompanionCore on a real MavlinkSession, fed the frames an autopilot (sysid 1,
     compid 1) sends, packed by pymavlink; everything the companion sends is decoded back."""
 
-    def __init__(self, flavour: str = "arduplane", **cfg) -> None:
+    def __init__(self, flavour: str = "arduplane", session_cfg: SessionConfig | None = None,
+                 **cfg) -> None:
         cfg.setdefault("path_source", "items")
         cfg.setdefault("mission_items", LEG)
         cfg.setdefault("read_autopilot_params", False)
@@ -777,7 +813,7 @@ class Rig:
         self.autopilot = M.MAV_AUTOPILOT_PX4 if self.px4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA
         self.guided_mode = PX4_OFFBOARD if self.px4 else ARDUPLANE_GUIDED
         self.other_mode = PX4_POSCTL if self.px4 else ARDUPLANE_LOITER
-        self.session = MavlinkSession()
+        self.session = MavlinkSession(session_cfg)
         self.core = CompanionCore(CompanionConfig(**cfg), self.session)
         self.mav = M.MAVLink(None, 1, 1)
         self.t = 0.0
@@ -1125,3 +1161,697 @@ def test_core_reports_when_the_autopilot_is_silent_for_signing() -> None:
     r.tick()
     assert r.said() == []
     assert r.core.status_line(0.0).endswith("| idle: waiting for the autopilot")
+
+
+# -- path tracking -----------------------------------------------------------------------------
+
+def local(*segments, seqs=None, exits=()) -> LocalMission:
+    return LocalMission(Mission(tuple(segments)), tuple(seqs or range(1, len(segments) + 1)),
+                        F, exits)
+
+
+def test_tracker_wind_estimate_is_a_low_pass_of_ground_minus_air_velocity() -> None:
+    tr = PathTracker(LqrLaw(), BankLimits())
+    assert tr.wind_ne_m_s == (0.0, 0.0)
+    # nose north at 20 m/s, ground 22 north, 3 east: wind (2, 3); 1 s of the 5 s low-pass
+    tr.observe_wind((22.0, 3.0), 0.0, 20.0, 25.0, 1.0)
+    assert tr.wind_ne_m_s == pytest.approx((2.0 / WIND_TAU_S, 3.0 / WIND_TAU_S))
+    for _ in range(200):
+        tr.observe_wind((22.0, 3.0), 0.0, 20.0, 25.0, 1.0)
+    assert tr.wind_ne_m_s == pytest.approx((2.0, 3.0), abs=1e-9)
+    # nose east (yaw 90 deg): the air velocity is east
+    east = PathTracker(LqrLaw(), BankLimits())
+    east.observe_wind((1.0, 25.0), math.pi / 2, 20.0, 25.0, 10.0)  # dt beyond tau: a = 1
+    assert east.wind_ne_m_s == pytest.approx((1.0, 5.0))
+    # a negative dt does nothing
+    east.observe_wind((9.0, 9.0), 0.0, 20.0, 25.0, -1.0)
+    assert east.wind_ne_m_s == pytest.approx((1.0, 5.0))
+
+
+def test_tracker_wind_from_a_bad_airspeed_decays_and_is_held_within_1_5_airspeeds() -> None:
+    tr = PathTracker(LqrLaw(), BankLimits())
+    tr.observe_wind((22.0, 3.0), 0.0, 20.0, 25.0, 100.0)
+    assert tr.wind_ne_m_s == pytest.approx((2.0, 3.0))
+    tr.observe_wind((22.0, 3.0), 0.0, 14.9, 25.0, 100.0)  # below 60% of cruise: none
+    assert tr.wind_ne_m_s == (0.0, 0.0)
+    ok = PathTracker(LqrLaw(), BankLimits())
+    ok.observe_wind((17.0, 0.0), 0.0, 15.0, 25.0, 100.0)  # exactly 60%: believed
+    assert ok.wind_ne_m_s == pytest.approx((2.0, 0.0))
+    for bad in (math.nan, math.inf):
+        t2 = PathTracker(LqrLaw(), BankLimits())
+        t2.observe_wind((22.0, 3.0), 0.0, bad, 25.0, 100.0)
+        assert t2.wind_ne_m_s == (0.0, 0.0)
+        t3 = PathTracker(LqrLaw(), BankLimits())
+        t3.observe_wind((22.0, 3.0), bad, 20.0, 25.0, 100.0)
+        assert t3.wind_ne_m_s == (0.0, 0.0)
+    # ground 100 m/s north, nose south at 20: 120 m/s of "wind" held to 30 m/s, same direction
+    cap = PathTracker(LqrLaw(), BankLimits())
+    cap.observe_wind((100.0, 0.0), math.pi, 20.0, 25.0, 100.0)
+    assert cap.wind_ne_m_s == pytest.approx((30.0, 0.0))
+    cap.observe_wind((0.0, 29.0), math.pi / 2, 20.0, 25.0, 100.0)  # 9 m/s: not capped
+    assert cap.wind_ne_m_s == pytest.approx((0.0, 9.0))
+
+
+def test_tracker_update_is_the_guidance_step_on_the_leg_flown() -> None:
+    law, bank = LqrLaw(), BankLimits()
+    m = local(Leg(0.0, 0.0, 1000.0, 0.0), Leg(1000.0, 0.0, 1000.0, 1000.0))
+    tr = PathTracker(law, bank)
+    assert tr.leg == 0 and tr.memory == 0.0 and tr.result is None and tr.completed is None
+    # not commanding: the previous bank is the one flown
+    assert tr.update(m, 1, (100.0, 30.0), (20.0, 0.0), 0.04, 0.1, False) is False
+    ref = guidance_update(m.mission, 0, 100.0, 30.0, 20.0, 0.0, law, 0.0, 0.1, 0.04, bank)
+    assert tr.result == ref and tr.memory == ref.memory
+    # commanding: from the last command
+    tr.update(m, 1, (101.0, 30.0), (20.0, 0.0), 0.04, 0.3, True)
+    ref2 = guidance_update(m.mission, 0, 101.0, 30.0, 20.0, 0.0, law, ref.memory,
+                           ref.bank_cmd_rad, 0.04, bank)
+    assert tr.result == ref2
+    # past the leg's end: the next leg, reported once
+    assert tr.update(m, 1, (1001.0, 2.0), (20.0, 0.0), 0.04, 0.0, True) is True
+    assert tr.leg == 1
+    assert tr.update(m, 1, (1001.0, 3.0), (20.0, 0.0), 0.04, 0.0, True) is False
+    # a new path restarts at its first leg, with no memory
+    assert tr.update(m, 2, (1001.0, 4.0), (20.0, 0.0), 0.04, 0.0, False) is True
+    assert tr.leg == 0 or tr.leg == 1
+    fresh = PathTracker(law, bank)
+    fresh.update(m, 2, (1001.0, 4.0), (20.0, 0.0), 0.04, 0.0, False)
+    assert tr.result == fresh.result
+
+
+def test_tracker_wind_and_turn_radius_reach_the_guidance() -> None:
+    law, bank = L1Law(), BankLimits()
+    m = local(Leg(0.0, 0.0, 1000.0, 0.0), Leg(1000.0, 0.0, 1000.0, 1000.0))
+    tr = PathTracker(law, bank, turn_radius_m=50.0)
+    tr.observe_wind((22.0, 3.0), 0.0, 20.0, 25.0, 100.0)
+    tr.update(m, 1, (100.0, 30.0), (22.0, 3.0), 0.04, 0.0, False)
+    w = tr.wind_ne_m_s
+    assert tr.result == guidance_update(m.mission, 0, 100.0, 30.0, 22.0, 3.0, law, 0.0, 0.0,
+                                        0.04, bank, w[0], w[1], 50.0)
+
+
+def test_tracker_feasibility_is_checked_once_per_path_and_wind_step() -> None:
+    bank = BankLimits(limit_rad=math.radians(30.0))
+    m = local(Orbit(0.0, 0.0, 60.0))  # R_min at 25 m/s and 30 deg: 110 m
+    tr = PathTracker(LqrLaw(), bank)
+    found = tr.infeasible(m, 1, 25.0)
+    assert found and all(w.startswith("path[0]: ") for w in found)
+    assert tr.infeasible(m, 1, 25.0) == ()  # said once
+    assert tr.infeasible(m, 2, 25.0) == found  # a new path: again
+    # the wind, nose north at 20 m/s (dt beyond the low-pass: taken whole)
+    tr.observe_wind((21.9, 0.0), 0.0, 20.0, 25.0, 100.0)
+    assert tr.infeasible(m, 2, 25.0) == ()  # the same 2 m/s step
+    tr.observe_wind((20.0, 2.0), 0.0, 20.0, 25.0, 100.0)
+    assert tr.infeasible(m, 2, 25.0) != ()  # the next step
+    ok = local(Leg(0.0, 0.0, 1000.0, 0.0))
+    assert PathTracker(LqrLaw(), bank).infeasible(ok, 1, 25.0) == ()
+    calm = PathTracker(LqrLaw(), bank)
+    calm.observe_wind((50.0, 0.0), 0.0, 20.0, 25.0, 100.0)  # 30 m/s: above the airspeed
+    assert calm.infeasible(ok, 1, 25.0) and not calm.infeasible(ok, 2, 25.0)[0].startswith(
+        "path[")
+
+
+def test_tracker_loiter_exit_after_the_turns_then_the_next_leg() -> None:
+    rule = LoiterExit("turns", turns=1.0)
+    m = local(Orbit(0.0, 0.0, 100.0, clockwise=True), Leg(0.0, 100.0, 1000.0, 100.0),
+              seqs=(2, 3), exits=(rule, None))
+    tr = PathTracker(LqrLaw(), BankLimits())
+    tr.update(m, 1, (100.0, 0.0), (0.0, 20.0), 0.04, 0.0, True)
+    assert tr.leg == 0
+    done_at = None
+    prog = LoiterProgress()
+    for k in range(1, 400):  # round the circle clockwise, 1 deg a step
+        a = math.radians(k)
+        ne = (100.0 * math.cos(a), 100.0 * math.sin(a))
+        v = (-20.0 * math.sin(a), 20.0 * math.cos(a))
+        prog, ref_done = loiter_step(rule, prog, 0.0, 0.0, 100.0, True, ne[0], ne[1], v[0],
+                                     v[1], 100.0, 0.1 * k)
+        if tr.loiter_exit(m, ne, v, 100.0, 0.1 * k):
+            done_at = k
+            break
+        assert not ref_done
+    assert done_at is not None and ref_done
+    assert tr.leg == 1 and tr.completed == "1 turns" and tr.memory == 0.0
+    # no rule (a leg): never
+    assert tr.loiter_exit(m, (0.0, 100.0), (20.0, 0.0), 100.0, 99.0) is False
+    # the last segment never completes into nothing
+    last = local(Orbit(0.0, 0.0, 100.0), exits=(LoiterExit("time", time_s=0.0),))
+    t2 = PathTracker(LqrLaw(), BankLimits())
+    for k in range(5):
+        assert t2.loiter_exit(last, (100.0, 0.0), (0.0, 20.0), 100.0, float(k)) is False
+    assert t2.leg == 0
+
+
+@pytest.mark.parametrize("rule, text", [(LoiterExit("time", time_s=2.5), "2.5 s"),
+                                        (LoiterExit("alt", alt_m=120.4), "altitude 120 m")])
+def test_tracker_loiter_exit_says_what_completed(rule, text) -> None:
+    m = local(Orbit(0.0, 0.0, 100.0), Leg(0.0, 100.0, 1000.0, 100.0), exits=(rule, None))
+    tr = PathTracker(LqrLaw(), BankLimits())
+    for k in range(200):
+        if tr.loiter_exit(m, (100.0, 0.0), (0.0, 20.0), 121.0, 0.1 * k):
+            break
+    assert tr.leg == 1 and tr.completed == text
+
+
+def test_tracker_follows_the_autopilots_item() -> None:
+    m = local(Leg(0.0, 0.0, 1000.0, 0.0), Leg(1000.0, 0.0, 1000.0, 1000.0),
+              Leg(1000.0, 1000.0, 0.0, 1000.0), seqs=(2, 3, 5))
+    tr = PathTracker(LqrLaw(), BankLimits())
+    assert tr.follow_autopilot(m, 2) is False  # the leg flown already
+    assert tr.follow_autopilot(m, 4) is False  # not a leg's end
+    assert tr.follow_autopilot(m, 5) is True and tr.leg == 2 and tr.memory == 0.0
+    assert tr.follow_autopilot(m, 5) is False
+    assert tr.follow_autopilot(m, 3) is True and tr.leg == 1
+    assert tr.follow_autopilot(m, 2) is True and tr.leg == 0
+
+
+# -- the path keeper ---------------------------------------------------------------------------
+
+def keeper(source: str = "autopilot", **cfg) -> tuple[PathKeeper, MavlinkSession, Said]:
+    s, said = linked_session(), Said()
+    return PathKeeper(CompanionConfig(path_source=source, **cfg), s, said), s, said
+
+
+def requests_list(s: MavlinkSession) -> int:
+    return sum(m.get_type() == "MISSION_REQUEST_LIST" for m in sent(s))
+
+
+HOME_LL = F.to_geodetic(0.0, 0.0, 0.0)[:2]
+CORNER = (wp(0, 0, 0), wp(1, 1000, 0), wp(2, 1000, 1000))
+
+
+def test_keeper_reads_the_autopilot_mission_and_anchors_on_its_home_item() -> None:
+    k, s, said = keeper()
+    assert k.frame is None and k.mission is None and k.generation == 0 and k.mission_total is None
+    k.on_autopilot(1.0)
+    assert requests_list(s) == 1 and said.lines == []
+    k.on_downloaded(LEG)
+    lat, lon = HOME_LL
+    assert said.lines == [(f"home at {lat:.7f} {lon:.7f}: the local frame is anchored there",
+                           False), ("autopilot mission: 3 items, 1 segments", False)]
+    assert k.mission_total == 3 and k.generation == 1
+    assert k.frame is not None and k.frame.to_ned(lat, lon, 100.0) == pytest.approx(
+        (0.0, 0.0, 0.0), abs=1e-6)
+    seg = k.mission.mission.segments[0]
+    end = LocalFrame(lat, lon, 100.0).to_ned(LEG[2].lat_deg, LEG[2].lon_deg, 100.0)
+    assert (seg.n1_m, seg.e1_m, seg.n2_m, seg.e2_m) == pytest.approx(
+        (0.0, 0.0, end[0], end[1]), abs=1e-6)
+    k.on_downloaded(LEG)  # the same path again keeps the leg
+    assert k.generation == 1
+    # HOME_POSITION at the same place: nothing; moved 200 m east: re-anchored and rebuilt
+    assert k.on_home(HomePosition(lat, lon, 584.0)) is False
+    lat2, lon2, _ = F.to_geodetic(0.0, 200.0, 0.0)
+    assert k.on_home(HomePosition(lat2, lon2, 584.0)) is True
+    assert said.texts[-2] == (f"home moved to {lat2:.7f} {lon2:.7f}: the local frame is "
+                              "anchored there")
+    assert said.texts[-1] == "autopilot mission: 3 items, 1 segments"
+    seg = k.mission.mission.segments[0]
+    assert (seg.n1_m, seg.e1_m) == pytest.approx((0.0, -200.0), abs=0.05)
+    assert k.generation == 2
+    assert k.ne_of(gfix(lat=lat, lon=lon)) == pytest.approx((0.0, -200.0), abs=0.05)
+
+
+def test_keeper_waits_for_a_valid_home_before_building_the_path() -> None:
+    k, s, said = keeper()
+    k.set_rules(PX4_RULES)
+    k.on_autopilot(0.0)
+    k.on_downloaded(CORNER)  # PX4: no home item; no HOME_POSITION yet
+    assert k.mission is None and k.frame is None
+    assert said.lines == [("autopilot mission: 3 items; waiting for a valid home to anchor "
+                           "the path", False)]
+    assert k.on_home(HomePosition(0.0, 0.0, 0.0)) is False  # lat 0 / lon 0: no home
+    assert k.on_home(HomePosition(*HOME_LL, math.nan)) is False
+    assert k.on_home(HomePosition(*HOME_LL, 584.0)) is True
+    assert k.mission is not None and k.generation == 1
+    # PX4 flies seq 0: three points, two legs
+    assert len(k.mission.mission.segments) == 2
+    assert said.texts[-1] == "autopilot mission: 3 items, 2 segments"
+
+
+def test_keeper_home_item_of_zero_is_no_anchor() -> None:
+    k, s, said = keeper()
+    items = (MissionItem(0, 0, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, 0.0, 0.0, 0.0),
+             *LEG[1:])
+    k.on_downloaded(items)
+    assert k.frame is None and k.mission is None
+    assert said.texts == ["autopilot mission: 3 items; waiting for a valid home to anchor "
+                          "the path"]
+
+
+def test_keeper_mission_file_is_anchored_on_its_own_home() -> None:
+    k, s, said = keeper("items", mission_items=CORNER)
+    k.set_rules(PX4_RULES)  # a file is ArduPilot-numbered whatever the autopilot
+    k.on_autopilot(0.0)
+    assert requests_list(s) == 0
+    assert said.lines == [("mission file: 3 items, 1 segments", False)]  # home not flown
+    assert k.frame is not None and k.generation == 1
+    lat2, lon2, _ = F.to_geodetic(0.0, 500.0, 0.0)
+    assert k.on_home(HomePosition(lat2, lon2, 584.0)) is False
+    assert k.ne_of(gfix(lat=HOME_LL[0], lon=HOME_LL[1])) == pytest.approx((0.0, 0.0), abs=1e-6)
+    k.on_mission_ack(MissionAck(1, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION), 1.0)
+    assert requests_list(s) == 0  # a file is not read again from the autopilot
+
+
+def test_keeper_mission_file_without_a_home_waits_for_home_position() -> None:
+    items = (MissionItem(0, 0, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, 0.0, 0.0, 0.0),
+             *LEG[1:])
+    k, s, said = keeper("items", mission_items=items)
+    k.on_autopilot(0.0)
+    assert k.frame is None and k.mission is None
+    assert k.on_home(HomePosition(*HOME_LL, 584.0)) is True
+    assert k.mission is not None and said.texts[-1] == "mission file: 3 items, 1 segments"
+
+
+def test_keeper_config_path_in_its_origin_or_at_the_first_fix() -> None:
+    path = Mission((Leg(0.0, 0.0, 500.0, 0.0),))
+    lat, lon = HOME_LL
+    k, s, said = keeper("mission", local_mission=path, origin=(lat, lon, 584.0))
+    assert k.frame is not None
+    k.on_autopilot(0.0)
+    assert requests_list(s) == 0 and said.lines == [("path from the config", False)]
+    assert k.mission.mission == path and k.generation == 1
+    assert k.on_home(HomePosition(*F.to_geodetic(0.0, 300.0, 0.0)[:2], 584.0)) is False
+    k.on_first_fix(gfix(lat=0.001, lon=0.001))
+    assert k.ne_of(gfix(lat=lat, lon=lon)) == pytest.approx((0.0, 0.0), abs=1e-6)
+    # no origin: the first fix's home (its altitude minus its height above home)
+    k2, _, said2 = keeper("mission", local_mission=path)
+    k2.on_autopilot(0.0)
+    assert k2.mission is None and k2.frame is None and said2.lines == []
+    n, e = 100.0, 50.0
+    la, lo, _ = F.to_geodetic(n, e, 0.0)
+    k2.on_first_fix(gfix(lat=la, lon=lo, alt=700.0, rel=100.0))
+    assert k2.frame.to_ned(la, lo, 600.0) == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
+    assert k2.mission.mission == path and said2.texts == ["path from the config"]
+    k2.on_first_fix(gfix(lat=HOME_LL[0], lon=HOME_LL[1]))  # only the first
+    assert k2.ne_of(gfix(lat=la, lon=lo)) == pytest.approx((0.0, 0.0), abs=1e-6)
+    assert k2.generation == 1
+    # an autopilot path is never anchored at a fix
+    k3, _, _ = keeper()
+    k3.on_first_fix(gfix())
+    assert k3.frame is None
+
+
+def test_keeper_reads_again_when_the_mission_changes_or_the_download_fails() -> None:
+    k, s, said = keeper()
+    k.on_autopilot(0.0)
+    sent(s)
+    k.on_mission_ack(MissionAck(1, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION), 1.0)
+    assert requests_list(s) == 0  # a download is already running
+    k.on_downloaded(LEG)
+    # the session still runs the first download: one with nothing active is what counts
+    s2 = linked_session()
+    k2 = PathKeeper(CompanionConfig(), s2, Said())
+    k2.on_downloaded(LEG)
+    k2.on_mission_ack(MissionAck(255, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION), 2.0)
+    assert requests_list(s2) == 1
+    assert k2.notify.texts[-1] == ("the autopilot's mission changed (a mission upload to "
+                                   "system 255 was accepted): reading it again")
+    k3, s3, said3 = keeper()
+    k3.on_downloaded(LEG)
+    k3.on_mission_ack(MissionAck(1, M.MAV_MISSION_ERROR, M.MAV_MISSION_TYPE_MISSION), 1.0)
+    assert requests_list(s3) == 0
+    # MISSION_CURRENT implying another count (ArduPilot's total leaves home out)
+    k3.on_mission_current(MissionCurrent(1, 2, None), 1.0)
+    assert requests_list(s3) == 0  # 2 + home = the 3 held
+    k3.on_mission_current(MissionCurrent(1, 5, None), 2.0)
+    assert requests_list(s3) == 1
+    assert said3.texts[-1] == ("the autopilot's mission changed (MISSION_CURRENT implies 6 "
+                               "items, 3 held): reading it again")
+    k4, s4, said4 = keeper()
+    k4.on_download_failed("timed out", 3.0)
+    assert said4.lines == [("mission download failed: timed out; retrying", False)]
+    assert requests_list(s4) == 1
+
+
+def test_keeper_refuses_an_unflyable_or_empty_mission_with_the_reason() -> None:
+    k, s, said = keeper()
+    k.on_downloaded(())
+    assert said.lines == [("autopilot mission is empty: nothing to fly", False)]
+    assert k.mission_total == 0 and k.mission is None
+    k.on_downloaded(LEG)
+    bad = (LEG[0], LEG[1], wp(2, 0, 1))  # a 1 m leg
+    k.on_downloaded(bad)
+    assert k.mission is None and k.generation == 1
+    text, gcs = said.lines[-1]
+    assert gcs and text.startswith("refusing the path, not engaging: autopilot mission: ")
+
+
+def test_keeper_ne_of_needs_a_frame_and_a_finite_position() -> None:
+    k, s, said = keeper()
+    assert k.ne_of(gfix()) is None
+    k.on_downloaded(LEG)
+    la, lo, _ = F.to_geodetic(120.0, -40.0, 0.0)
+    # F is 484 m higher than home (item 0 at 100 m): its metres are 1.6 mm longer here
+    assert k.ne_of(gfix(lat=la, lon=lo)) == pytest.approx((120.0, -40.0), abs=3e-3)
+    for bad in ({"lat": math.nan}, {"lon": math.inf}, {"alt": math.nan}):
+        assert k.ne_of(gfix(**bad)) is None
+
+
+def test_more_edges_of_the_gate_the_stream_and_the_shaper() -> None:
+    # a fresh gate: the very first fix refused is the first of its run
+    g = FixGate(FS)
+    v = g.check(gfix(ve=99.0), None, 0.0)
+    assert v.first and g.rejected_in_a_row == 1
+    # the jump is measured in both axes from the last believed fix
+    g2 = FixGate(FS)
+    g2.check(gfix(), (0.0, 300.0), 0.0)
+    assert g2.check(gfix(), (0.0, 399.0), 0.0) == ACCEPTED  # 99 m east
+    assert g2.check(gfix(), (0.0, 500.0), 0.0).rejection is Rejection.JUMP  # 101 m east
+    # binary-exact periods: due at exactly one period (16 Hz: 0.0625 s)
+    s, counters = linked_session(), CompanionCounters()
+    st = SetpointStream(s, counters, 16.0)
+    assert st.send(Setpoint(0.0, 0.0, 0.0, 0.0), PX4, 1.0, guided=True,
+                   roll_limit_rad=0.5) is None
+    assert st.due(1.0625) and not st.due(1.0624)
+    assert st.due(1.03125, 0.5) and not st.due(1.03124, 0.5)
+    for k in range(2):
+        st.send(Setpoint(0.0, 0.0, 0.0, 0.0), PX4, 2.0 + k, guided=False, roll_limit_rad=0.5)
+        st.send(Setpoint(0.0, 0.0, 0.0, 0.0), PX4, 2.5 + k, guided=False, roll_limit_rad=0.5,
+                prestream=True)
+        st.send(Setpoint(0.9, 0.0, 0.0, 0.0), PX4, 2.7 + k, guided=True, roll_limit_rad=0.5)
+    assert (counters.setpoints_outside_guided, counters.prestream_setpoints,
+            counters.setpoints_refused, counters.setpoints_sent) == (2, 2, 2, 5)
+    # a PX4 hold never engaged holds the height it is at
+    sh = Shaper(20.0, None)
+    view = VehicleView(airspeed_m_s=20.0, rel_alt_m=60.0)
+    out = pi_hold(60.0, 0.0, 20.0, 60.0, 20.0, 0.0, sh.trims, PiGains(), PiState(), 0.0)
+    assert sh.shape(0.1, view, PX4, 1.0) == Setpoint(0.1, out.pitch_rad, 0.0, out.throttle)
+
+
+# -- feasibility -------------------------------------------------------------------------------
+
+def item(seq: int, lat: float, lon: float, alt: float = 100.0,
+         cmd: int = M.MAV_CMD_NAV_WAYPOINT, p2: float = 0.0, p3: float = 0.0) -> MissionItem:
+    return MissionItem(seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, cmd, 0, 1, 0.0, p2, p3, 0.0, lat,
+                       lon, alt)
+
+
+def refusal(items, home_item: bool = True, check_home: bool = True) -> str:
+    with pytest.raises(InputError) as exc:
+        check_item_list(items, "m.plan", home_item, check_home)
+    return str(exc.value)
+
+
+def test_item_checks_say_which_item_and_why() -> None:
+    home = item(0, 47.0, 8.0)
+    assert refusal(()) == "m.plan: no navigation items (waypoints or loiters): it is empty"
+    assert refusal((home,)) == "m.plan: no navigation items (waypoints or loiters): home only"
+    assert refusal((item(0, 47.0, 8.0, cmd=M.MAV_CMD_DO_JUMP),), home_item=False) == (
+        "m.plan: no navigation items (waypoints or loiters)")
+    assert refusal((home, item(2, 47.1, 8.0))) == (
+        "m.plan: item 1 has seq 2: sequence numbers must run 0, 1, 2, ... in order")
+    assert refusal((item(0, math.nan, 8.0), item(1, 47.1, 8.0))) == (
+        "m.plan: home (item 0): latitude, longitude or altitude is not a number "
+        "(nan, 8.0, 100.0)")
+    assert refusal((home, item(1, 47.1, 8.0, alt=math.inf))) == (
+        "m.plan: item 1: latitude, longitude or altitude is not a number (47.1, 8.0, inf)")
+    assert refusal((home, item(1, 47.1, math.nan))).startswith("m.plan: item 1: latitude")
+    assert refusal((home, item(1, 95.0, 8.0))) == (
+        "m.plan: item 1 at lat 95 lon 8: outside -90..90 / -180..180")
+    for lat, lon in ((-90.5, 8.0), (47.0, 180.5), (47.0, -180.5)):
+        assert "outside -90..90 / -180..180" in refusal((home, item(1, lat, lon)))
+    assert refusal((home, item(1, 0.0, 0.0))) == (
+        "m.plan: item 1 at lat 0 lon 0: no position (a null?)")
+    assert refusal((item(0, 0.0, 0.0), item(1, 47.1, 8.0))).startswith(
+        "m.plan: home (item 0) at lat 0 lon 0")
+
+
+def test_item_checks_accept_the_edges_and_skip_what_is_not_flown() -> None:
+    ok = (item(0, 47.0, 8.0), item(1, 90.0, 180.0), item(2, -90.0, -180.0),
+          item(3, 0.0, 0.0, cmd=M.MAV_CMD_NAV_TAKEOFF),  # ArduPlane ignores its position
+          item(4, 0.0, 0.0, cmd=M.MAV_CMD_DO_JUMP), item(5, 0.0, 1e-7), item(6, 1e-7, 0.0),
+          item(7, 47.0, 8.0, cmd=M.MAV_CMD_NAV_LOITER_UNLIM))
+    check_item_list(ok, "m.plan")
+    # home from elsewhere (HOME_POSITION): item 0 may read 0 / 0
+    check_item_list((item(0, 0.0, 0.0), item(1, 47.1, 8.0)), "m", check_home=False)
+    # PX4: no home item, seq 0 is flown and checked
+    assert refusal((item(0, 0.0, 0.0), item(1, 47.1, 8.0)), home_item=False).startswith(
+        "m.plan: home (item 0) at lat 0 lon 0")
+    check_item_list((item(0, 47.0, 8.0),), "m", home_item=False)
+    # a loiter is a navigation item: a mission of home and one loiter is flyable
+    check_item_list((item(0, 47.0, 8.0), item(1, 47.0, 8.0, cmd=M.MAV_CMD_NAV_LOITER_TURNS)),
+                    "m")
+    assert refusal((item(0, 47.0, 8.0), item(1, 0.0, 0.0, cmd=M.MAV_CMD_NAV_LOITER_TIME)))\
+        == "m.plan: item 1 at lat 0 lon 0: no position (a null?)"
+
+
+def test_check_items_builds_the_path_in_homes_frame_or_the_one_given() -> None:
+    lm = check_items(LEG, "m", speed_m_s=25.0, bank_limit_rad=math.radians(35.0),
+                     loiter_radius_m=80.0)
+    seg = lm.mission.segments[0]
+    home = LocalFrame(LEG[0].lat_deg, LEG[0].lon_deg, LEG[0].alt_m)
+    end = home.to_ned(LEG[2].lat_deg, LEG[2].lon_deg, 100.0)
+    assert (seg.n2_m, seg.e2_m) == pytest.approx((end[0], end[1]), abs=1e-6)
+    assert lm.item_seq == (2,)
+    shifted = LocalFrame(*F.to_geodetic(-100.0, 0.0, 0.0)[:2], 100.0)
+    lm2 = check_items(LEG, "m", speed_m_s=25.0, bank_limit_rad=math.radians(35.0),
+                      loiter_radius_m=80.0, frame=shifted)
+    assert lm2.mission.segments[0].n1_m == pytest.approx(100.0, abs=0.01)
+    # R_min = V^2 / (g tan 35 deg) = 91 m at 25 m/s; the default loiter radius stands for 0
+    orbit = (*LEG[:2], item(2, LEG[1].lat_deg, LEG[1].lon_deg, cmd=M.MAV_CMD_NAV_LOITER_UNLIM))
+    with pytest.raises(InputError, match="orbit radius 80 m is tighter than R_min = 91 m"):
+        check_items(orbit, "m", speed_m_s=25.0, bank_limit_rad=math.radians(35.0),
+                    loiter_radius_m=80.0)
+    assert isinstance(check_items(orbit, "m", speed_m_s=25.0, bank_limit_rad=math.radians(35.0),
+                                  loiter_radius_m=92.0).mission.segments[-1], Orbit)
+    with pytest.raises(InputError, match="longer than max_leg_m = 2000 m"):
+        check_items(LEG, "m", speed_m_s=25.0, bank_limit_rad=0.6, loiter_radius_m=80.0,
+                    limits=PathLimits(max_leg_m=2000.0))
+    # PX4's rules: seq 0 flown
+    assert len(check_items(CORNER, "m", speed_m_s=25.0, bank_limit_rad=0.6, loiter_radius_m=80,
+                           rules=PX4_RULES).mission.segments) == 2
+    assert len(check_items(CORNER, "m", speed_m_s=25.0, bank_limit_rad=0.6,
+                           loiter_radius_m=80).mission.segments) == 1
+
+
+def test_path_from_items_never_raises_and_says_why() -> None:
+    home = LocalFrame(LEG[0].lat_deg, LEG[0].lon_deg, LEG[0].alt_m)
+    assert path_from_items((), home, 80.0, 25.0, 0.6, "what") == PathVerdict(
+        None, "what is empty: nothing to fly")
+    assert path_from_items(LEG, None, 80.0, 25.0, 0.6, "what") == PathVerdict(
+        None, "what: 3 items; waiting for a valid home to anchor the path")
+    v = path_from_items(LEG, home, 80.0, 25.0, 0.6, "what")
+    assert v.notice == "what: 3 items, 1 segments" and v.gcs is False
+    assert v.mission == check_items(LEG, "what", speed_m_s=25.0, bank_limit_rad=0.6,
+                                    loiter_radius_m=80.0, frame=home)
+    bad = path_from_items(LEG, home, 80.0, 25.0, 0.6, "what", limits=PathLimits(max_leg_m=10))
+    assert bad.mission is None and bad.gcs is True
+    assert bad.notice.startswith("refusing the path, not engaging: what: path[0] is a 3.0 km "
+                                 "leg")
+    orbit = (*LEG[:2], item(2, LEG[1].lat_deg, LEG[1].lon_deg, cmd=M.MAV_CMD_NAV_LOITER_UNLIM))
+    # the loiter radius, speed, bank limit and rules reach the check
+    assert path_from_items(orbit, home, 80.0, 25.0, math.radians(35.0), "o").mission is None
+    assert path_from_items(orbit, home, 92.0, 25.0, math.radians(35.0), "o").mission
+    assert path_from_items(orbit, home, 80.0, 20.0, math.radians(35.0), "o").mission
+    assert path_from_items(orbit, home, 80.0, 25.0, math.radians(40.0), "o").mission
+    px4 = path_from_items(CORNER, home, 80.0, 25.0, 0.6, "p", PX4_RULES)
+    assert px4.notice == "p: 3 items, 2 segments"
+
+
+# -- airborne: never on the ground, only after the take-off --------------------------------------
+
+def watch(**cfg) -> AirborneWatch:
+    return AirborneWatch(EngageConfig(**cfg))
+
+
+FLYING = dict(height_m=100.0, airspeed_m_s=22.0, climb_m_s=0.0, cruise_airspeed_m_s=25.0,
+              mode_name="LOITER")
+
+
+def why(w: AirborneWatch, **kw) -> GroundReason | None:
+    return w.why_not(**{**FLYING, **kw})
+
+
+def test_airborne_landed_state_decides_first_and_undefined_is_ignored() -> None:
+    w = watch()
+    assert w.landed_state is None and not w.on_ground() and why(w) is None
+    for state, reason in ((M.MAV_LANDED_STATE_ON_GROUND, GroundReason.LANDED),
+                          (M.MAV_LANDED_STATE_TAKEOFF, GroundReason.TAKING_OFF),
+                          (M.MAV_LANDED_STATE_LANDING, GroundReason.LANDING)):
+        w.on_landed_state(state)
+        assert w.landed_state == state and why(w) is reason
+    assert not w.on_ground()  # LANDING: not on the ground yet
+    w.on_landed_state(M.MAV_LANDED_STATE_ON_GROUND)
+    assert w.on_ground()
+    w.on_landed_state(M.MAV_LANDED_STATE_UNDEFINED)  # ignored: still on the ground
+    assert w.on_ground() and why(w) is GroundReason.LANDED
+    w.on_landed_state(M.MAV_LANDED_STATE_IN_AIR)
+    assert not w.on_ground() and why(w) is None
+    assert why(w, height_m=0.0) is GroundReason.LOW  # in air says nothing of the height
+
+
+def test_airborne_height_and_airspeed_margins() -> None:
+    w = watch(min_height_m=30.0, min_airspeed_frac=0.75)
+    assert why(w, height_m=30.0) is None and why(w, height_m=29.99) is GroundReason.LOW
+    assert why(w, height_m=math.nan) is GroundReason.LOW
+    assert why(w, airspeed_m_s=18.75) is None  # 0.75 x 25
+    assert why(w, airspeed_m_s=18.74) is GroundReason.SLOW
+    assert why(w, airspeed_m_s=math.nan) is GroundReason.SLOW
+    assert why(w, height_m=0.0, airspeed_m_s=0.0) is GroundReason.LOW  # the first reason
+    assert why(watch(min_height_m=5.0), height_m=6.0) is None
+    assert why(watch(min_airspeed_frac=0.5), airspeed_m_s=13.0) is None
+
+
+def test_airborne_in_the_mission_mode_waits_for_the_take_off_item() -> None:
+    takeoff = (wp(0, 0, 0), wp(1, 0, 0, M.MAV_CMD_NAV_TAKEOFF), wp(2, 1000, 0))
+    w = watch()
+    w.on_items(takeoff)
+    assert w.takeoff_seq == 1
+    assert why(w, mode_name="AUTO") is GroundReason.TAKEOFF_ITEM  # no MISSION_CURRENT yet
+    assert why(w, mode_name="AUTO_MISSION") is GroundReason.TAKEOFF_ITEM
+    assert why(w, mode_name="LOITER") is None  # another mode: not the mission's take-off
+    w.current_seq = 1
+    assert why(w, mode_name="AUTO") is GroundReason.TAKEOFF_ITEM
+    w.current_seq = 2
+    assert why(w, mode_name="AUTO") is None
+    # PX4 flies seq 0: a take-off at seq 0
+    px4 = watch()
+    px4.on_items((wp(0, 0, 0, M.MAV_CMD_NAV_TAKEOFF), wp(1, 1000, 0)), home_item=False)
+    assert px4.takeoff_seq == 0
+    px4.current_seq = 0
+    assert why(px4, mode_name="AUTO_MISSION") is GroundReason.TAKEOFF_ITEM
+    # no take-off first: nothing to wait for
+    plain = watch()
+    plain.on_items(LEG)
+    assert plain.takeoff_seq is None and why(plain, mode_name="AUTO") is None
+    assert takeoff_seq((wp(0, 0, 0, M.MAV_CMD_NAV_TAKEOFF), wp(1, 1000, 0))) is None
+    assert takeoff_seq(()) is None
+
+
+def test_airborne_in_a_take_off_mode_waits_for_the_climb_out() -> None:
+    w = watch(climb_done_m_s=1.0)
+    for mode in ("TAKEOFF", "AUTO_TAKEOFF"):
+        assert why(w, mode_name=mode, climb_m_s=3.0) is GroundReason.CLIMBING
+        assert why(w, mode_name=mode, climb_m_s=1.0) is GroundReason.CLIMBING
+        assert why(w, mode_name=mode, climb_m_s=math.nan) is GroundReason.CLIMBING
+        assert why(w, mode_name=mode, climb_m_s=0.99) is None
+        assert why(w, mode_name=mode, climb_m_s=-2.0) is None
+    assert why(w, mode_name="LOITER", climb_m_s=5.0) is None
+    assert why(watch(climb_done_m_s=4.0), mode_name="TAKEOFF", climb_m_s=3.0) is None
+
+
+# -- the core: what the operator hears -----------------------------------------------------------
+
+T0_UNIX = 1.7e9  # the signing clock's start, the same on both sides
+
+
+def test_core_says_once_when_signing_keeps_the_autopilot_out() -> None:
+    key = key_from_passphrase("correct horse")
+    # the target named in the config: a notice meant for the GCS would go out
+    r = Rig(session_cfg=SessionConfig(signing_key=key, signing_unix_time_s=T0_UNIX,
+                                      target_sysid=1, target_compid=1))
+    r.tick()
+    assert r.said() == []  # nothing heard yet: no reason to blame signing
+    r.heartbeat()  # unsigned
+    r.tick()
+    assert r.said() == ["refusing unsigned frames (1 so far): the autopilot does not sign; "
+                        "not flying"]
+    r.heartbeat()
+    r.tick()
+    assert len(r.said()) == 1 and r.core.flavour is None
+    assert r.gcs_texts() == []  # the operator's business, not the pilot's
+    other = MavlinkSession(SessionConfig(own_sysid=1, own_compid=1,
+                                         signing_key=key_from_passphrase("battery staple"),
+                                         signing_unix_time_s=T0_UNIX))
+    r2 = Rig(session_cfg=SessionConfig(signing_key=key, signing_unix_time_s=T0_UNIX))
+    other.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                           0, 15, 4, 3))
+    for f in other.outgoing():
+        r2.core.handle(r2.session.receive(f, 0.0), 0.0)
+    r2.tick()
+    assert r2.said() == ["refusing frames signed with another key (1 so far): check "
+                         "[signing]; not flying"]
+    assert r2.gcs_texts() == []
+
+
+def test_core_a_setpoint_failing_its_check_stops_for_a_second_and_none_leaves() -> None:
+    # a NaN altitude target makes the PX4 hold's pitch NaN (test_boundary's case)
+    r = Rig("px4", cruise_alt_m=math.nan, stale_after_s=0.5)
+    r.start()
+    r.fly(3.5)
+    assert r.sent("SET_ATTITUDE_TARGET") == []
+    refused = [t for t, n in r.notices if n == "setpoint refused (pitch not finite): not sent"]
+    # one each second: commanding again after REFUSED_STOP_S, refused again at once
+    assert len(refused) == 4
+    assert [b - a for a, b in zip(refused, refused[1:], strict=False)] == pytest.approx(
+        [1.0, 1.0, 1.0], abs=0.011)
+    assert r.core.counters.setpoints_refused >= 4
+    assert r.core.counters.stale_events == 4  # each one the stale failsafe's business
+    assert "stopped commanding: setpoint refused" in r.said()
+    assert not r.core.commanding and r.core.stop_reason == "setpoint refused"
+
+
+def test_core_announces_each_leg_and_the_path_it_flies() -> None:
+    r = Rig(mission_items=(wp(0, 0, 0), *(wp(k + 1, *ne) for k, ne in enumerate(
+        ((0, 0), (1000, 0), (1000, 1000))))))  # north 1000 m, then east 1000 m
+    r.east_m, r.n_m = 0.0, 950.0
+    r.start()
+    assert r.said()[1] == "mission file: 4 items, 2 segments" and r.core.leg == 0
+    r.fly(3.0)  # past the corner
+    assert "leg 1" in r.said() and r.core.leg == 1
+    assert "companion: leg 1" not in r.gcs_texts()
+    assert r.core.status_line(r.t).startswith("GUIDED     leg 1  ")
+
+
+def test_rate_over_the_last_two_seconds() -> None:
+    assert rate_hz(deque(), 5.0) == 0.0
+    assert rate_hz(deque([4.0]), 5.0) == 0.0  # one event: no rate
+    assert rate_hz(deque([1.0, 2.0]), 2.0) == 1.0  # two: one interval
+    assert rate_hz(deque([0.0, 1.0, 1.5, 2.0]), 2.0) == 1.5  # 2 s old still counts
+    assert rate_hz(deque([-0.5, 0.0, 1.0, 2.0]), 2.0) == 1.0  # older: not
+    assert rate_hz(deque([1.5, 2.0]), 2.0) == 2.0
+    assert rate_hz(deque([2.0, 2.0]), 2.0) == pytest.approx(1e6)  # never a division by 0
+
+
+def test_core_status_line_before_anything_is_known() -> None:
+    r = Rig()
+    assert r.core.status_line(0.0) == ("?          leg 0  ys     -   bank   -   deg | fix  0.0 Hz"
+                                       " sp  0.0 Hz | idle: waiting for the autopilot")
+
+
+def test_core_px4_commands_pitch_and_thrust_from_the_hold() -> None:
+    r = Rig("px4")
+    r.start()
+    assert r.core.commanding
+    sps = r.sent("SET_ATTITUDE_TARGET")
+    # the first commanded setpoint: the hold's first step (dt 0) at the height engaged at
+    first = pi_hold(100.0, 0.0, 22.0, 100.0, 25.0, 0.0, Shaper(25.0, None).trims, PiGains(),
+                    PiState(), 0.0)
+    _, pitch, _ = roll_pitch_yaw(sps[0].q)
+    assert pitch == pytest.approx(first.pitch_rad, abs=1e-6)
+    assert sps[0].thrust == pytest.approx(first.throttle, abs=1e-6)
+    assert sps[0].type_mask == PX4.type_mask
+
+
+def test_core_says_once_when_the_airspeed_cannot_be_reached() -> None:
+    r = Rig("px4")
+    r.start()
+    r.airspeed_m_s = 19.0  # well below the 25 m/s cruise at full thrust: not reachable
+    r.vfr()
+    r.fly(8.0)
+    limited = [n for n in r.said() if n.startswith("airspeed target")]
+    assert limited == ["airspeed target 25.0 m/s not reached at full thrust: holding 18.7 m/s"]
+    assert r.core.commanding
+
+
+def test_tracker_follows_a_shorter_new_mission_from_a_leg_beyond_its_end() -> None:
+    long = local(*(Leg(0.0, 100.0 * k, 0.0, 100.0 * (k + 1)) for k in range(4)),
+                 seqs=(1, 2, 3, 4))
+    short = local(*(Leg(0.0, 100.0 * k, 0.0, 100.0 * (k + 1)) for k in range(3)),
+                  seqs=(1, 2, 3))
+    tr = PathTracker(LqrLaw(), BankLimits())
+    assert tr.follow_autopilot(long, 4) and tr.leg == 3
+    assert tr.follow_autopilot(short, 2) and tr.leg == 1
+
+
+def test_keeper_frame_model_and_reread_notices_stay_off_the_gcs() -> None:
+    k, _, _ = keeper(geodesy="spherical")
+    k.on_downloaded(LEG)
+    assert k.frame.model == "spherical"
+    lat2, lon2, _ = F.to_geodetic(0.0, 200.0, 0.0)
+    k.on_home(HomePosition(lat2, lon2, 584.0))
+    assert k.frame.model == "spherical"
+    k2, s2, said2 = keeper()
+    k2.on_downloaded(LEG)
+    sent(s2)
+    k2.on_mission_ack(MissionAck(255, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION), 2.0)
+    assert said2.lines[-1][1] is False
