@@ -49,10 +49,12 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
                   "tests/test_missions_gaps.py"]),
     "flight": ([f"companion/flight/{m}.py" for m in (
         "controller", "engage", "airborne", "failsafes", "plausibility", "shaping",
-        "pathkeeper", "tracking", "modes", "feasibility")],
+        "pathkeeper", "tracking", "modes", "feasibility", "adoption", "autopilot_params",
+        "mission_watch")],
         ["tests/test_loop.py", "tests/test_safety.py", "tests/test_flight_gaps.py",
          "tests/test_engage.py", "tests/test_ground.py", "tests/test_link_loop.py",
-         "tests/test_feasibility.py", "tests/test_flight_mut.py"]),
+         "tests/test_feasibility.py", "tests/test_autopilot_params.py",
+         "tests/test_flight_mut.py"]),
 }
 
 # Fast tests (milliseconds each) run first over every mutant of the group, in a scratch
@@ -60,7 +62,11 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
 # list (the closed loops against the mock take seconds per mutant). The quick list is part of
 # the group's list, so the verdict is the same as one run of the whole list.
 QUICK: dict[str, list[str]] = {
-    "flight": ["tests/test_flight_mut.py"],
+    "flight": ["tests/test_flight_mut.py"] + [
+        f"tests/test_autopilot_params.py::test_{t}" for t in (
+            "reconcile_adopts_unset_values_and_announces_each",
+            "adopted_values_stay_within_the_companions_own_ranges",
+            "reconcile_refuses_beyond_the_limits_with_both_values")],
 }
 
 # The eight hand-made mutants of issue 10 that the suite once let through: (file, original
@@ -174,17 +180,20 @@ def results(work: Path, env: dict[str, str]) -> dict[str, str]:
 
 
 def run_group(name: str, children: int, base: Path, sample: int = 0,
-              fresh: bool = False, quick_only: bool = False) -> dict[str, str]:
+              fresh: bool = False, quick_only: bool = False,
+              retest: bool = False) -> dict[str, str]:
     """mutmut's verdict on every mutant of the group, or, with ``sample``, on that many drawn
     at random (seed 10) from the mutants a previous run generated. mutmut keeps a verdict
     until the mutated function changes, even when the tests change: ``fresh`` starts over.
     With a QUICK list the fast tests go first and the whole list sees only their survivors
-    (``quick_only``: stop after the fast tests)."""
+    (``quick_only``: stop after the fast tests). ``retest``: the survivors mutmut has cached
+    meet the (new) tests again."""
     modules, tests = GROUPS[name]
     quick = QUICK.get(name)
     if quick is None:
-        return run_stage(base / name, modules, tests, children, sample, fresh)
-    first = run_stage(base / f"{name}-quick", modules, quick, children, sample, fresh)
+        return run_stage(base / name, modules, tests, children, sample, fresh, retest=retest)
+    first = run_stage(base / f"{name}-quick", modules, quick, children, sample, fresh,
+                      retest=retest)
     left = sorted(k for k, s in first.items() if s not in KILLED)
     if quick_only or not left:
         return first
@@ -193,10 +202,11 @@ def run_group(name: str, children: int, base: Path, sample: int = 0,
 
 
 def run_stage(work: Path, modules: list[str], tests: list[str], children: int,
-              sample: int = 0, fresh: bool = False,
-              names: list[str] | None = None) -> dict[str, str]:
+              sample: int = 0, fresh: bool = False, names: list[str] | None = None,
+              retest: bool = False) -> dict[str, str]:
     """One mutmut run in ``work``: every mutant (mutmut's cache keeps verdicts), ``sample``
-    of them, or exactly ``names`` (re-tested whatever the cache says)."""
+    of them, or exactly ``names`` (re-tested whatever the cache says); ``retest``: every
+    mutant not yet generated or tested, then the cached survivors again."""
     if fresh:
         shutil.rmtree(work / "mutants", ignore_errors=True)
     work.mkdir(parents=True, exist_ok=True)
@@ -212,6 +222,11 @@ def run_stage(work: Path, modules: list[str], tests: list[str], children: int,
         subprocess.run(["nice", "-n", "15", sys.executable, "-m", "mutmut", "run",
                         "--max-children", str(children), *names], cwd=work, env=env,
                        stdout=log, stderr=subprocess.STDOUT, check=False)
+        again = [k for k, v in results(work, env).items() if v not in KILLED]
+        if retest and not names and again:
+            subprocess.run(["nice", "-n", "15", sys.executable, "-m", "mutmut", "run",
+                            "--max-children", str(children), *again], cwd=work, env=env,
+                           stdout=log, stderr=subprocess.STDOUT, check=False)
     out = results(work, env)
     return {k: out[k] for k in names if k in out} if names else out  # renamed: gone
 
@@ -243,6 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", action="store_true")
     ap.add_argument("--fresh", action="store_true",
                     help="forget mutmut's cached verdicts (they survive changes to the tests)")
+    ap.add_argument("--retest", action="store_true",
+                    help="test mutmut's cached survivors again (after new tests)")
     ap.add_argument("--quick-only", action="store_true",
                     help="stop after the group's fast tests (QUICK): a first look")
     ap.add_argument("--named", action="store_true",
@@ -262,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for g in args.groups or list(GROUPS):
         s = summarise(g, run_group(g, args.children, base, args.sample, args.fresh,
-                                       args.quick_only), equiv)
+                                       args.quick_only, args.retest), equiv)
         results.append(s)
         print(f"{g:9s} {s['killed']}/{s['mutants']} killed ({100 * s['score']:.1f}%), "
               f"95% CI {s['ci95']}, {s['equivalent']} equivalent: "

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import replace
 
 import pytest
 from test_missions import F, wp
@@ -24,7 +25,9 @@ from companion.core.laws import L1Law, LqrLaw
 from companion.core.loiter import LoiterExit, LoiterProgress, loiter_step
 from companion.core.path import Line as Leg
 from companion.core.path import Mission, Orbit
+from companion.flight.adoption import ParamsAdoption, ParamsState, adopted_config
 from companion.flight.airborne import AirborneWatch, GroundReason, takeoff_seq
+from companion.flight.autopilot_params import Agreed, param_names
 from companion.flight.config import (
     CompanionConfig,
     CompanionCounters,
@@ -42,6 +45,7 @@ from companion.flight.engage import (
 )
 from companion.flight.failsafes import Failsafes
 from companion.flight.feasibility import PathVerdict, check_item_list, check_items, path_from_items
+from companion.flight.mission_watch import HOME_MOVED_M, MissionWatch, valid_position
 from companion.flight.missions import LocalMission
 from companion.flight.modes import ModeRequests
 from companion.flight.pathkeeper import PathKeeper
@@ -61,10 +65,11 @@ from companion.mavlink.autopilots import (
     ARDUPLANE_GUIDED,
     ARDUPLANE_LOITER,
     ARDUPLANE_RTL,
+    ARDUPLANE_RULES,
     PX4,
     PX4_RULES,
 )
-from companion.mavlink.session import MavlinkSession, SessionConfig
+from companion.mavlink.session import MavlinkSession, ParamsRead, SessionConfig
 from companion.mavlink.signing import key_from_passphrase
 from companion.mavlink.wire import (
     Attitude,
@@ -1855,3 +1860,146 @@ def test_keeper_frame_model_and_reread_notices_stay_off_the_gcs() -> None:
     sent(s2)
     k2.on_mission_ack(MissionAck(255, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION), 2.0)
     assert said2.lines[-1][1] is False
+
+
+# -- the mission watch: when the autopilot's mission or home changed ------------------------------
+
+def test_valid_position_refuses_the_null_island_and_beyond_the_globe() -> None:
+    assert valid_position(47.0, 8.0) and valid_position(90.0, 180.0)
+    assert valid_position(-90.0, -180.0) and valid_position(0.0, 1e-7)
+    assert valid_position(1e-7, 0.0)
+    for lat, lon in ((0.0, 0.0), (90.1, 0.0), (-90.1, 0.0), (0.0, 180.1), (0.0, -180.1),
+                     (math.nan, 8.0), (47.0, math.inf)):
+        assert not valid_position(lat, lon)
+
+
+def test_watch_asks_to_read_again_when_the_count_changes_once_per_signal() -> None:
+    w = MissionWatch(ARDUPLANE_RULES)
+    assert w.on_mission_current(MissionCurrent(1, 2, None)) is None  # nothing held yet
+    assert w.last_signal is None
+    w.on_items(LEG)
+    assert w.held_count == 3
+    assert w.on_mission_current(MissionCurrent(1, 2, None)) is None  # 2 + home: agrees
+    assert w.last_signal == (3, None) and w.disagreements == 0
+    assert w.on_mission_current(MissionCurrent(1, 4, None)) == (
+        "MISSION_CURRENT implies 5 items, 3 held")
+    assert w.disagreements == 1
+    assert w.on_mission_current(MissionCurrent(2, 4, None)) is None  # the same signal: once
+    assert w.disagreements == 1
+    assert w.on_mission_current(MissionCurrent(2, 5, None)) == (
+        "MISSION_CURRENT implies 6 items, 3 held")
+    assert w.disagreements == 2
+    w.on_items(LEG)
+    assert w.on_mission_current(MissionCurrent(2, 2, None)) is None
+
+
+def test_watch_px4_mission_id_changes_ask_to_read_again() -> None:
+    w = MissionWatch(PX4_RULES)
+    w.on_items(LEG)
+    assert w.on_mission_current(MissionCurrent(0, 3, 0xAB)) is None  # first sight, agrees
+    assert w.on_mission_current(MissionCurrent(0, 3, 0xAB)) is None
+    assert w.on_mission_current(MissionCurrent(0, 3, 0xCD)) == "mission id 0xab -> 0xcd"
+    assert w.disagreements == 0
+    assert w.on_mission_current(MissionCurrent(0, 3, None)) is None  # no id: nothing to tell
+    assert w.on_mission_current(MissionCurrent(0, 3, 0xEF)) is None  # from "no id": no change
+    assert w.on_mission_current(MissionCurrent(0, 0, 0x11)) == "mission id 0xef -> 0x11"
+    assert w.on_mission_current(MissionCurrent(0, 65535, 0x11)) == (
+        "MISSION_CURRENT implies 0 items, 3 held")
+
+
+def test_watch_mission_ack_and_home() -> None:
+    w = MissionWatch(ARDUPLANE_RULES)
+    assert w.on_mission_ack(MissionAck(42, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION)) \
+        == "a mission upload to system 42 was accepted"
+    assert w.on_mission_ack(MissionAck(42, M.MAV_MISSION_ERROR,
+                                       M.MAV_MISSION_TYPE_MISSION)) is None
+    assert w.on_mission_ack(MissionAck(42, M.MAV_MISSION_ACCEPTED,
+                                       M.MAV_MISSION_TYPE_FENCE)) is None
+    lat, lon = HOME_LL
+    assert w.home is None
+    assert not w.on_home(0.0, 0.0, 584.0) and not w.on_home(lat, lon, math.nan)
+    assert w.on_home(lat, lon, 584.0) and w.home == (lat, lon, 584.0)
+    assert not w.on_home(lat, lon, 600.0)  # only the altitude: nothing moves
+    la, lo, _ = F.to_geodetic(0.9, 0.0, 0.0)
+    assert not w.on_home(la, lo, 584.0)  # within HOME_MOVED_M
+    la, lo, _ = F.to_geodetic(0.0, 1.1, 0.0)
+    assert w.on_home(la, lo, 584.0) and w.home == (la, lo, 584.0)
+    assert HOME_MOVED_M == 1.0
+    # ArduPilot's item 0 is home; PX4 has none; a list not starting at 0 has none either
+    w2 = MissionWatch(ARDUPLANE_RULES)
+    assert w2.home_from_items(LEG) and w2.home == (LEG[0].lat_deg, LEG[0].lon_deg, 100.0)
+    assert not MissionWatch(PX4_RULES).home_from_items(LEG)
+    assert not MissionWatch(ARDUPLANE_RULES).home_from_items(())
+    assert not MissionWatch(ARDUPLANE_RULES).home_from_items(LEG[1:])
+
+
+# -- adopting the autopilot's parameters --------------------------------------------------------
+
+def test_adoption_reads_only_when_asked_and_once() -> None:
+    said = Said()
+    off = ParamsAdoption(CompanionConfig(read_autopilot_params=False), said)
+    s = linked_session()
+    assert off.state is ParamsState.OFF and off.refusal is None and off.values == {}
+    assert off.start(s, "arduplane", 0.0) is False and sent(s) == []
+    assert off.on_read(ParamsRead({"ROLL_LIMIT_DEG": 45.0}, ()), CompanionConfig(),
+                       "arduplane") is None
+    a = ParamsAdoption(CompanionConfig(), said)
+    assert a.state is ParamsState.WAITING
+    assert a.start(s, "arduplane", 0.0) is True and a.state is ParamsState.READING
+    asked = sorted(m.param_id for m in sent(s) if m.get_type() == "PARAM_REQUEST_READ")
+    assert asked == sorted(param_names("arduplane"))
+    assert a.start(s, "arduplane", 1.0) is False and sent(s) == []  # once
+
+
+def test_adoption_flies_the_autopilots_unset_values_and_refuses_beyond_its_limits() -> None:
+    said = Said()
+    cfg = CompanionConfig(unset=frozenset({"bank_limit", "cruise_airspeed"}))
+    a = ParamsAdoption(cfg, said)
+    a.start(linked_session(), "arduplane", 0.0)
+    values = {"ROLL_LIMIT_DEG": 40.0, "AIRSPEED_CRUISE": 21.0, "WP_LOITER_RAD": 80.0}
+    got = a.on_read(ParamsRead(values, ()), cfg, "arduplane")
+    assert a.state is ParamsState.DONE and a.values == values and a.refusal is None
+    assert got.bank.limit_rad == pytest.approx(math.radians(40.0))
+    assert got.cruise_airspeed_m_s == 21.0 and got.default_loiter_radius_m == 80.0
+    # the law's capture budget keeps its share of g tan(bank limit)
+    acc = cfg.law.capture_accel_m_s2
+    assert got.law.capture_accel_m_s2 == pytest.approx(
+        acc * math.tan(math.radians(40.0)) / math.tan(cfg.bank.limit_rad))
+    assert said.lines == [("bank limit 40 deg from the autopilot's ROLL_LIMIT_DEG", False),
+                          ("cruise airspeed 21 m/s from the autopilot's AIRSPEED_CRUISE",
+                           False)]
+    assert a.on_read(ParamsRead(values, ()), cfg, "arduplane") is None  # once
+    # a config beyond the autopilot's limit: refused, announced to the GCS as well
+    said2 = Said()
+    cfg2 = CompanionConfig(bank=BankLimits(limit_rad=math.radians(50.0)))
+    b = ParamsAdoption(cfg2, said2)
+    b.start(linked_session(), "arduplane", 0.0)
+    got2 = b.on_read(ParamsRead({"ROLL_LIMIT_DEG": 45.0, "AIRSPEED_CRUISE": 25.0,
+                                 "WP_LOITER_RAD": 80.0}, ()), cfg2, "arduplane")
+    assert got2.bank.limit_rad == pytest.approx(math.radians(50.0))
+    assert b.refusal == ("refusing to engage: config bank limit 50 deg exceeds the autopilot's "
+                         "ROLL_LIMIT_DEG 45 deg")
+    assert said2.lines[-1] == (b.refusal, True)
+    assert ("config bank limit 50 deg differs from the autopilot's ROLL_LIMIT_DEG 45 deg",
+            True) in said2.lines
+    # the same limit: the law is kept as it is
+    c = ParamsAdoption(cfg2, Said())
+    c.start(linked_session(), "arduplane", 0.0)
+    same = c.on_read(ParamsRead({"ROLL_LIMIT_DEG": 50.0}, ("AIRSPEED_CRUISE",)), cfg2,
+                     "arduplane")
+    assert same.law == cfg2.law
+    # what the autopilot did not report goes to the GCS too: the pilot should know
+    assert c.notify.lines == [
+        ("the autopilot did not report AIRSPEED_CRUISE: cruise airspeed 25 m/s from the "
+         "config", True),
+        ("the autopilot did not report WP_LOITER_RAD: loiter radius 80 m from the config",
+         True)]
+
+
+def test_adopted_config_with_a_law_without_a_capture_budget() -> None:
+    cfg = CompanionConfig(law=L1Law())
+    agreed = Agreed(math.radians(40.0), 20.0, 90.0, (), None)
+    got = adopted_config(cfg, agreed)
+    assert got.law == cfg.law and got.bank.limit_rad == pytest.approx(math.radians(40.0))
+    assert got.bank == replace(cfg.bank, limit_rad=math.radians(40.0))
+    assert (got.cruise_airspeed_m_s, got.default_loiter_radius_m) == (20.0, 90.0)
