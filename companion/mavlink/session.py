@@ -405,7 +405,22 @@ class MavlinkSession:
 
     def receive_datagram(self, data: bytes, now_s: float) -> list[Event]:
         """Feed one UDP datagram. A datagram holds whole frames: it is parsed on its own, and a
-        partial frame at its end is dropped (counted), never joined to the next datagram."""
+        partial frame at its end is dropped (counted), never joined to the next datagram.
+
+        On a link without signing, a datagram that is one whole plain frame with a good CRC
+        (most telemetry: :func:`wire.parse_frame`) is unpacked without pymavlink's parser, to
+        the same message and the same handling; everything else, and everything on a signed
+        link (signatures are checked by pymavlink before anything is believed), takes the
+        parser."""
+        if self.config.signing_key is None:
+            msg = wire.parse_frame(data)
+            if msg is not None:
+                if len(self.mav.buf) > self.mav.buf_index:
+                    self.reset_parser()  # a partial frame from receive(): dropped, as below
+                self.stats.rx_bytes += len(data)
+                events: list[Event] = []
+                self._handle(msg, now_s, events)
+                return events
         self.reset_parser()
         events = self.receive(data, now_s)
         if self.mav.buf_len() > 0:

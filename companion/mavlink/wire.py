@@ -786,19 +786,82 @@ def param_set(target_system: int, target_component: int, name: str, value: float
                                        value, param_type)
 
 
-# ---- fast payload decoding (log replay) ------------------------------------------------
+# ---- fast payload decoding (log replay, and whole frames on a datagram link) ------------
 
 class _Fields:
-    """Attribute access over a payload tuple, enough for the record decoders above."""
+    """Attribute access over a payload tuple: enough of pymavlink's message interface for the
+    record decoders above and, for a received frame (:func:`parse_frame`), for the session
+    (source ids, type name, the frame's bytes)."""
 
-    __slots__ = ("__dict__", "_msgid")
+    __slots__ = ("__dict__", "_msgid", "_name", "_src_sys", "_src_comp", "_buf")
 
-    def __init__(self, msgid: int, names: Any, values: Any) -> None:
+    def __init__(self, msgid: int, names: Any, values: Any, name: str = "",
+                 src: tuple[int, int] = (0, 0), buf: bytes = b"") -> None:
         self.__dict__.update(zip(names, values, strict=True))
-        self._msgid = msgid
+        self._msgid, self._name, self._buf = msgid, name, buf
+        self._src_sys, self._src_comp = src
 
-    def get_msgId(self) -> int:  # noqa: N802 - pymavlink's name
+    def get_msgId(self) -> int:  # noqa: N802 - pymavlink's names, from here on
         return self._msgid
+
+    def get_type(self) -> str:
+        return self._name
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        return self._src_sys
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._src_comp
+
+    def get_msgbuf(self) -> bytes:
+        return self._buf
+
+
+def _plain_layouts() -> dict[int, tuple[Any, int, bytes, Any, str]]:
+    """Messages whose payload is scalar numbers only (no arrays, no characters), for which
+    pymavlink's decode is the struct unpack and nothing else: id -> (unpacker, size,
+    crc_extra as a byte, field names in wire order, name)."""
+    out = {}
+    for mid, cls in M.mavlink_map.items():
+        fmt = cls.unpacker.format
+        if all(n == 0 for n in cls.array_lengths) and "s" not in fmt and "c" not in fmt:
+            out[mid] = (cls.unpacker, cls.unpacker.size, bytes((cls.crc_extra,)),
+                        cls.ordered_fieldnames, cls.msgname)
+    return out
+
+
+_PLAIN = _plain_layouts()
+_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)  # fastcrc's, where pymavlink found it
+
+
+def _crc16(buf: bytes) -> int:
+    """CRC-16/MCRF4XX (MAVLink's X.25) as pymavlink computes it."""
+    if _MCRF4XX is not None:
+        return int(_MCRF4XX(buf, 0xFFFF))
+    return int(x25crc(buf).crc)
+
+
+def parse_frame(data: bytes) -> _Fields | None:
+    """``data`` as one whole unsigned MAVLink 2 frame of a plain message (see
+    :func:`_plain_layouts`) with a correct CRC: the message pymavlink's ``decode`` would give
+    (the same fields, zero-padded where MAVLink 2 truncated the payload), without its parser.
+    None for anything else (MAVLink 1, signed, other incompat flags, unknown or array-holding
+    messages, more or less than one frame, a bad CRC): the caller hands those bytes to
+    pymavlink, which says what they are. Never for a link that checks signatures."""
+    n = len(data)
+    if n < 12 or data[0] != 0xFD or data[2] != 0 or n != data[1] + 12:
+        return None
+    msgid = data[7] | data[8] << 8 | data[9] << 16
+    layout = _PLAIN.get(msgid)
+    if layout is None:
+        return None
+    unpacker, size, crc_extra, names, name = layout
+    if _crc16(data[1:n - 2] + crc_extra) != data[n - 2] | data[n - 1] << 8:
+        return None
+    payload = data[10:n - 2]
+    if len(payload) < size:
+        payload += bytes(size - len(payload))
+    return _Fields(msgid, names, unpacker.unpack_from(payload), name, (data[5], data[6]), data)
 
 
 def _simple_layouts() -> dict[int, Any]:

@@ -90,6 +90,24 @@ def _bind_error(ep: Endpoint, exc: OSError) -> Exception:
     return ConnectionError(f"cannot open {ep}: {exc.strerror or exc}")
 
 
+def _udp_socket(ep: Endpoint) -> socket.socket:
+    """The link's socket, bound (udpin) or connected (udpout) here rather than by the event
+    loop, so that a failure is the OS's own error (errno: a busy port, an address not of this
+    machine) on asyncio's loop and on uvloop's alike."""
+    family, _, _, _, addr = socket.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM)[0]
+    sock = socket.socket(family, socket.SOCK_DGRAM)
+    try:
+        sock.setblocking(False)
+        if ep.kind == "udpin":
+            sock.bind(addr)
+        else:
+            sock.connect(addr)
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
 class UdpLink:
     """udpin: until the autopilot is found, replies go to whoever sent last. Once ``on_data``
     says a datagram carried the autopilot's frames (returns True), its address is pinned:
@@ -114,15 +132,12 @@ class UdpLink:
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
         try:
-            if self.ep.kind == "udpin":
-                t, _ = await loop.create_datagram_endpoint(
-                    lambda: _UdpProtocol(self), local_addr=(self.ep.host, self.ep.port))
-            else:
-                t, _ = await loop.create_datagram_endpoint(
-                    lambda: _UdpProtocol(self), remote_addr=(self.ep.host, self.ep.port))
-                self.peers = [(self.ep.host, self.ep.port)]
+            sock = _udp_socket(self.ep)
         except OSError as exc:
             raise _bind_error(self.ep, exc) from None
+        if self.ep.kind != "udpin":
+            self.peers = [(self.ep.host, self.ep.port)]
+        t, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(self), sock=sock)
         self.transport = t
 
     @property
