@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -67,14 +70,29 @@ def direction(sc: Scenario) -> str:
     return ""
 
 
-def run_all(scenarios: list[Scenario], progress: bool = True) -> list[SimResult]:
-    bar = Progress(len(scenarios) * len(LAW_NAMES), "reproduce-paper", enabled=progress)
-    results = []
-    for sc in scenarios:
-        for law in LAW_NAMES:
-            results.append(run_scenario(sc, sc.law(law)))
-            bar.update(1, f"{sc.name} {law}")
-    return results
+def _fly(job: tuple[Scenario, str]) -> SimResult:
+    sc, law = job
+    return run_scenario(sc, sc.law(law))
+
+
+def run_all(scenarios: list[Scenario], progress: bool = True,
+            jobs: int | None = None) -> list[SimResult]:
+    """Every scenario with every law, in that order; on ``jobs`` processes (default: every
+    core). Each run is independent and deterministic, so the results do not depend on it."""
+    work = [(sc, law) for sc in scenarios for law in LAW_NAMES]
+    bar = Progress(len(work), "reproduce-paper", enabled=progress)
+    jobs = min(jobs or os.cpu_count() or 1, len(work))
+    if jobs <= 1:
+        flown: Iterator[SimResult] = map(_fly, work)
+        return [_counted(bar, job, r) for job, r in zip(work, flown, strict=True)]
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        flown = pool.map(_fly, work)
+        return [_counted(bar, job, r) for job, r in zip(work, flown, strict=True)]
+
+
+def _counted(bar: Progress, job: tuple[Scenario, str], r: SimResult) -> SimResult:
+    bar.update(1, f"{job[0].name} {job[1]}")
+    return r
 
 
 def result_record(r: SimResult) -> dict[str, Any]:
