@@ -92,11 +92,11 @@ def test_feedforward_supplies_the_centripetal_acceleration() -> None:
 
 def test_intercept_is_bounded_far_from_the_path() -> None:
     law = LqrLaw()
-    # 500 m off, already closing at the far capture speed (70 deg, but no faster than 0.9
-    # V_a: here 0.9 x 25 m/s): no further turn toward the path; on a 45 deg course it still
-    # turns toward it (left, from the right of the path)
+    # 500 m off, already closing at the far capture speed (70 deg, but no faster than 0.99
+    # of the square closing speed V_a + w_toward: here 25 sin 70 m/s): no further turn
+    # toward the path; on a 45 deg course it still turns toward it (left, from the right)
     vg = 25.0
-    v_ys = -0.9 * vg
+    v_ys = -vg * math.sin(math.radians(70))
     far = law.step(_err(500.0, v_ys), 0.0, 0.02).accel_m_s2
     assert abs(far) < 1e-9
     v45 = -vg * math.sin(math.radians(45))

@@ -106,7 +106,7 @@ def _wrap(a: float, xp: Ops = SCALAR) -> float:
 def bounded_feedback(
     err: PathError, k_y: float, k_v: float, capture_angle_rad: float, capture_accel_m_s2: float,
     approach_m_s: float | None = None, air_turn: tuple[float, float] | None = None,
-    xp: Ops = SCALAR,
+    xp: Ops = SCALAR, turn_radius_m: float | None = None, drift_m: float = 0.0,
 ) -> tuple[float, float]:
     """(ys, V_ys) as fed to a PD-type law, bounded for large errors (notes, slip 4).
 
@@ -126,7 +126,8 @@ def bounded_feedback(
     toward the orbit, not away.
     With ``air_turn`` = (heading - path course, capture angle in the air) the short way is
     judged on the nose, not the ground course: in a strong wind the ground course lags the
-    nose and the air capture angle is steeper than the ground one.
+    nose and the air capture angle is steeper than the ground one. With ``turn_radius_m``
+    the way round is chosen by where the turn ends (:func:`_turn_round_right`).
     """
     vg = err.ground_speed_m_s
     ys = err.ys_m
@@ -150,12 +151,41 @@ def bounded_feedback(
         moving = vg > 0.0
         ratio = xp.minimum(vs / xp.where(moving, vg, 1.0), 1.0)
         gamma = xp.where(moving, xp.asin(xp.maximum(ratio, -1.0)), capture_angle_rad)
-    target = xp.where(err.ys_m >= 0.0, -gamma, gamma)
-    turn_right = _wrap(target - e, xp) > 0.0
+    turn_right = _turn_round_right(err.ys_m, e, gamma, turn_radius_m, drift_m, xp)
     # the full turn demand k_v V_g whatever ys_eff holds: V_ys offset by c |ys_eff|
     kv_pos = k_v > 0.0
     hold = vg + xp.where(kv_pos, k_y / xp.where(kv_pos, k_v, 1.0) * abs(ys), 0.0)
     return ys, xp.where(inside, err.v_ys_m_s, xp.where(turn_right, -hold, hold))
+
+
+def _turn_round_right(ys_m: float, e: float, gamma: float, turn_radius_m: float | None,
+                      drift_m: float, xp: Ops = SCALAR) -> bool:
+    """Which way :func:`bounded_feedback` turns round (True: right), heading error e beyond
+    90 deg, capture angle gamma. Without a turn radius: the short way to the capture course.
+
+    With ``turn_radius_m`` = r the direction is chosen by where the turn ends: the turn
+    toward the path (through the heading straight at it: right for ys > 0) is a circle
+    whose centre lies |ys| + r cos(e) from the path (cos e < 0 here), moved ``drift_m``
+    further from it by the wind over the turn; it joins without crossing the path only if
+    that is at least r. Otherwise, unless already closing on the path, the vehicle turns
+    away until it is (the centre of the toward-turn moves out as it does), then toward: the
+    least excursion that joins without an overshoot (a jog, not L1's full loop the other
+    way). With the centre 2 r or more from the path, the short way. Each choice holds along
+    its own turn (the centre stays put on the toward-turn and moves out on the away-turn),
+    so it does not chatter."""
+    target = xp.where(ys_m >= 0.0, -gamma, gamma)
+    short_right = _wrap(target - e, xp) > 0.0
+    if turn_radius_m is None:
+        return short_right
+    right = ys_m >= 0.0
+    centre = abs(ys_m) + turn_radius_m * xp.cos(e) + drift_m
+    # closing on the path (heading at least 3 deg toward it): turning away would only bring
+    # the toward-turn's centre nearer first
+    s_e = xp.sin(e)
+    closing = xp.where(right, s_e < -0.05, s_e > 0.05)
+    near = (centre >= turn_radius_m) & (centre < 2.0 * turn_radius_m)
+    return xp.where(closing | near, right,
+                    xp.where(centre >= turn_radius_m, short_right, ys_m < 0.0))
 
 
 def curvature_feedforward(err: PathError, frame: bool = False,
@@ -225,7 +255,7 @@ class LqrLaw:
 
     Beyond the paper (all off in ``lqr-paper``):
     - capture speed from the wind triangle: V_cap = V_a sin(capture) + min(w_toward, 0),
-      never below min(V_a sin(capture), 0.9 (V_a + w_toward)), so a cross wind blowing away
+      never below min(V_a sin(capture), 0.99 (V_a + w_toward)), so a cross wind blowing away
       from the path cannot stall the approach (the capture heading steepens toward 90 deg in
       the air), and one blowing toward it does not hurry the join into an overshoot;
     - the braking budget shrinks to what the bank limit leaves beside the feed-forward, so a
@@ -235,8 +265,14 @@ class LqrLaw:
       / cos(heading - path course), the wind's change of the V_ys gain off the path (each
       cosine floored at 0.3); both are 1 in still air;
     - far from the path the approach speed may rise to that of far_capture_angle_rad (70
-      deg), but never beyond 0.9 (V_a + w_toward); the braking curve brings it back to the
+      deg), but never beyond 0.99 (V_a + w_toward); the braking curve brings it back to the
       45-deg one before the join;
+    - steeper than the capture course the still-air gain cos(course - path course) of the
+      model is held at cos(capture angle): from square to the path the turn starts at once;
+    - turning round (nose more than 90 deg off the path course) the way that ends on the
+      path without crossing it, judged on the air turn radius V_a^2 / (0.8 g tan(phi_max))
+      and the wind's drift over the turn (:func:`_turn_round_right`): 100 m off a line
+      flying the opposite way at 26 m/s it jogs out and joins, rather than cross by 97 m;
     - excess wind (wind >= airspeed): the nose is held into the wind, drifting W - V_a.
     """
 
@@ -257,13 +293,14 @@ class LqrLaw:
     turns: str = "fillet"
 
     def step(self, err: PathError, memory: float, dt_s: float, xp: Ops = SCALAR) -> LawOutput:
-        q1 = adaptive_q1(err.ys_m, self.d_b_m, self.q1_max, xp)
         air = air_data(err, xp) if self.wind_aware else None
+        q1 = adaptive_q1(err.ys_m, self.d_b_m, self.q1_max, xp)
         k_y, k_v = lqr_gains(q1, self.q2, self.r0, xp)
         ff = curvature_feedforward(err, True, xp) if self.feedforward else 0.0
         brake, approach, air_turn = self._capture(err, air, ff, xp)
+        r_turn, drift = self._turn_round(err, air, air_turn, xp)
         ys, v_ys = bounded_feedback(err, k_y, k_v, self.capture_angle_rad, brake, approach,
-                                    air_turn, xp)
+                                    air_turn, xp, r_turn, drift)
         a = -(k_y * ys + k_v * v_ys) + ff + memory
         a = a + self._brake_feedforward(err, k_y / k_v, brake, approach, xp)
         lim = self.integral_limit_m_s2
@@ -280,7 +317,11 @@ class LqrLaw:
         # and 1 / cos(crab): never less drive than the crab alone asks for
         c_air = xp.cos(air_turn[0])
         c_gnd = xp.cos(err.course_error_rad)
-        ratio = xp.where(c_gnd > 0.3, c_gnd, 0.3) / xp.where(c_air > 0.3, c_air, 0.3)
+        # steeper than the capture course the still-air gain cos(e) falls toward 0 (turning
+        # from square to the path barely slows the approach at first): hold it at the
+        # capture course's, so the turn is as hard as the linear law means it to be
+        c_cap = math.cos(self.capture_angle_rad)
+        ratio = xp.where(c_gnd > c_cap, c_gnd, c_cap) / xp.where(c_air > 0.3, c_air, 0.3)
         c_crab = xp.cos(air.crab_rad)
         crab = 1.0 / xp.where(c_crab > 0.3, c_crab, 0.3)
         a = a * xp.where(ratio > crab, ratio, crab)
@@ -288,6 +329,23 @@ class LqrLaw:
         excess = (air.wind_m_s >= air.airspeed_m_s) & (air.airspeed_m_s > 0.0)
         into = into_wind_accel(air, err.wind_n_m_s, err.wind_e_m_s, xp=xp)
         return LawOutput(xp.where(excess, into, a), xp.where(excess, 0.0, trim), q1)
+
+    def _turn_round(self, err: PathError, air: AirData | None,
+                    air_turn: tuple[float, float] | None, xp: Ops = SCALAR
+                    ) -> tuple[float, float]:
+        """(r, drift) judging which way to turn round (:func:`bounded_feedback`): the air
+        turn radius V_a^2 / (0.8 g tan(phi_max)), and how far the wind carries the turn away
+        from the path while the nose swings the rest of the way onto the path course,
+        -w_toward x (turn angle) r / V_a."""
+        if air is None or air_turn is None:
+            vg = err.ground_speed_m_s
+            return vg * vg / (_TURN_SHARE * self.accel_limit_m_s2), 0.0
+        va = air.airspeed_m_s
+        r = va * va / (_TURN_SHARE * self.accel_limit_m_s2)
+        # the turn toward the path: right (e rising) for ys > 0, to e = 0 mod 2 pi
+        e = xp.where(err.ys_m >= 0.0, -air_turn[0], air_turn[0])
+        rest = _wrap(e - math.pi, xp) + math.pi
+        return r, -air.wind_toward_m_s * rest * r / xp.maximum(va, 1.0)
 
     def _brake_feedforward(self, err: PathError, c: float, brake: float,
                            approach: float | None, xp: Ops = SCALAR) -> float:
@@ -320,7 +378,7 @@ class LqrLaw:
             return brake, None, None
         va, w_to = air.airspeed_m_s, air.wind_toward_m_s
         base = va * xp.sin(self.capture_angle_rad)
-        floor = 0.9 * (va + w_to)
+        floor = _SQUARE_SHARE * (va + w_to)
         approach = xp.maximum(base + xp.minimum(w_to, 0.0), xp.minimum(base, floor))
         flying = va > 0.0
         va_s = xp.where(flying, va, 1.0)
@@ -346,6 +404,8 @@ class LqrLaw:
         return brake, approach, (_wrap(heading - err.path_course_rad, xp), gamma_air)
 
 
+_SQUARE_SHARE = 0.999  # of the closing speed square to the path (V_a + w_toward) a capture may use
+_TURN_SHARE = 0.8  # of g tan(bank limit): the turn that judges which way to turn round
 _BRAKE_SHARE = 0.65  # of g tan(bank limit): braking plus feed-forward stay within it
 _TRIM_VYS_M_S = 0.15  # the trim learns only in quasi-steady flight, not while converging
 
