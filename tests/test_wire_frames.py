@@ -152,3 +152,17 @@ def test_session_same_by_datagram_as_by_stream(corrupt: bool) -> None:
         assert by_datagram.stats.bad_frames > 0 and by_datagram.stats.dropped_total > 0
         assert by_datagram.stats.foreign_frames > 0
     assert by_datagram.rx_raw == by_stream.rx_raw
+
+
+def test_euler_to_quaternion_is_pymavlinks_to_the_bit() -> None:
+    """wire.euler_to_quaternion calls pymavlink's formula without building a QuaternionBase:
+    the same floats, bit for bit, as QuaternionBase([roll, pitch, yaw]).q."""
+    from pymavlink.quaternion import QuaternionBase
+
+    rng = random.Random(3)
+    for _ in range(2000):
+        a = [rng.uniform(-4.0, 4.0) for _ in range(3)]
+        got = wire.euler_to_quaternion(*a)
+        ref = [float(v) for v in QuaternionBase(a).q]
+        assert [struct.pack("<d", v) for v in got] == [struct.pack("<d", v) for v in ref]
+    assert all(math.isnan(v) for v in wire.euler_to_quaternion(0.0, math.inf, 0.0))

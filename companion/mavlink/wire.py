@@ -220,9 +220,15 @@ def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
     (pymavlink.quaternion, the same rotation ArduPilot's Quaternion::from_euler builds).
     Non-finite angles give non-finite components; :func:`check_attitude_setpoint` refuses
     those before anything is encoded."""
-    if not all(math.isfinite(v) for v in (roll, pitch, yaw)):
+    if not (math.isfinite(roll) and math.isfinite(pitch) and math.isfinite(yaw)):
         return [math.nan] * 4
-    return [float(v) for v in QuaternionBase([roll, pitch, yaw]).q]
+    return [float(v) for v in _EULER_TO_Q(None, (roll, pitch, yaw))]
+
+
+# pymavlink's own formula, called without building a QuaternionBase: the constructor's probe of
+# its argument's shape (a numpy array built and dropped) costs more than the formula itself,
+# once per setpoint; the result is the same to the bit
+_EULER_TO_Q = QuaternionBase._euler_to_q
 
 
 def quaternion_to_euler(q: Any) -> tuple[float, float, float]:
