@@ -160,7 +160,7 @@ def configure(dst: Path, modules: list[str], tests: list[str]) -> None:
     """pyproject.toml's [tool.mutmut], with this group's modules and tests."""
     text = (ROOT / "pyproject.toml").read_text()
     cfg = tomllib.loads(text)["tool"]["mutmut"]
-    present = [t for t in tests if (ROOT / t).exists()]
+    present = [t for t in tests if (ROOT / t.split("::")[0]).exists()]  # file or node id
     cfg["only_mutate"] = modules
     cfg["pytest_add_cli_args_test_selection"] = present
     head = text.split("[tool.mutmut]")[0]
@@ -207,9 +207,13 @@ def run_stage(work: Path, modules: list[str], tests: list[str], children: int,
     """One mutmut run in ``work``: every mutant (mutmut's cache keeps verdicts), ``sample``
     of them, or exactly ``names`` (re-tested whatever the cache says); ``retest``: every
     mutant not yet generated or tested, then the cached survivors again."""
-    if fresh:
+    # mutmut mutates a file only when its copy under mutants/ is stale: a module that joins
+    # the list would stay unmutated (copied plain before), so a new list starts over
+    listed = work / "mutated-modules.json"
+    if fresh or not listed.exists() or json.loads(listed.read_text()) != modules:
         shutil.rmtree(work / "mutants", ignore_errors=True)
     work.mkdir(parents=True, exist_ok=True)
+    listed.write_text(json.dumps(modules))
     sync_tree(work)
     configure(work, modules, tests)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}

@@ -27,7 +27,13 @@ from companion.core.path import Line as Leg
 from companion.core.path import Mission, Orbit
 from companion.flight.adoption import ParamsAdoption, ParamsState, adopted_config
 from companion.flight.airborne import AirborneWatch, GroundReason, takeoff_seq
-from companion.flight.autopilot_params import Agreed, param_names
+from companion.flight.autopilot_params import (
+    ADOPT_RANGES,
+    Agreed,
+    Wanted,
+    param_names,
+    reconcile,
+)
 from companion.flight.config import (
     CompanionConfig,
     CompanionCounters,
@@ -830,6 +836,8 @@ class Rig:
         self.rel_alt_m = 100.0
         self.airspeed_m_s = 22.0
         self.east_m = EAST_M
+        self.v_n = 20.0  # the ground velocity reported (north, down), m/s
+        self.v_d = 0.0
 
     def feed(self, msg) -> None:
         self.core.handle(self.session.receive(msg.pack(self.mav), self.t), self.t)
@@ -880,7 +888,7 @@ class Rig:
             if hb and k % 100 == 1:
                 self.heartbeat()
             if fixes and k % round(100 / fix_hz) == 0:
-                self.fix()
+                self.fix(v_n=self.v_n, v_d=self.v_d)
             self.tick()
 
     def start(self) -> None:
@@ -2003,3 +2011,215 @@ def test_adopted_config_with_a_law_without_a_capture_budget() -> None:
     assert got.law == cfg.law and got.bank.limit_rad == pytest.approx(math.radians(40.0))
     assert got.bank == replace(cfg.bank, limit_rad=math.radians(40.0))
     assert (got.cruise_airspeed_m_s, got.default_loiter_radius_m) == (20.0, 90.0)
+
+
+def test_core_estimates_the_wind_from_its_fixes_airspeed_and_heading() -> None:
+    r = Rig()
+    r.start()  # nose north (no ATTITUDE: yaw 0) at 22 m/s air, 20 m/s over the ground
+    n0 = r.core.counters.fixes
+    r.fly(2.0)
+    n = r.core.counters.fixes
+    # each fix after the first moves the low-pass by dt / 5 s towards (-2, 0) m/s
+    a = 0.04 / WIND_TAU_S
+    expect = -2.0 * (1.0 - (1.0 - a) ** (n - 1))
+    assert n - n0 == 50
+    assert r.core.tracker.wind_ne_m_s == pytest.approx((expect, 0.0), abs=2e-3)
+
+
+def test_core_climb_rate_and_height_reach_the_px4_hold() -> None:
+    r = Rig("px4")
+    r.v_d = -2.0  # climbing at 2 m/s
+    r.rel_alt_m = 120.0
+    r.start()
+    first = pi_hold(120.0, 2.0, 22.0, 120.0, 25.0, 0.0, Shaper(25.0, None).trims, PiGains(),
+                    PiState(), 0.0)
+    sp = r.sent("SET_ATTITUDE_TARGET")[0]
+    assert roll_pitch_yaw(sp.q)[1] == pytest.approx(first.pitch_rad, abs=1e-6)
+    assert sp.thrust == pytest.approx(first.throttle, abs=1e-6)
+
+
+def test_core_says_when_the_path_cannot_be_flown_in_the_wind() -> None:
+    """An orbit of 95 m at 25 m/s and 35 deg: flyable in calm air (33.9 deg), not with the
+    estimated wind (ground speed 25 north against 20 m/s air: 5 m/s of wind)."""
+    lat, lon = HOME_LL
+    r = Rig(path_source="mission", local_mission=Mission((Orbit(0.0, 0.0, 95.0),)),
+            origin=(lat, lon, 584.0))
+    r.airspeed_m_s = 20.0
+    r.v_n = 25.0
+    r.east_m = 95.0
+    r.start()
+    assert not any(n.startswith("not flyable as drawn") for n in r.said())
+    r.fly(4.0)
+    found = [n for n in r.said() if n.startswith("not flyable as drawn: ")]
+    assert found and found[0].startswith("not flyable as drawn: path[0]: ")
+    assert len(found) == 1  # once per 2 m/s step of the wind
+
+
+def test_core_loiter_turns_complete_then_the_next_leg_is_announced() -> None:
+    # home, a 1-turn loiter of 100 m round (0, 0) m, then a waypoint 1 km east
+    turns = MissionItem(1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_LOITER_TURNS, 0, 1,
+                        1.0, 0.0, 100.0, 0.0, LEG[1].lat_deg, LEG[1].lon_deg, 100.0)
+    r = Rig(mission_items=(LEG[0], turns, wp(2, 0, 1000)), default_loiter_radius_m=100.0,
+            cruise_airspeed_m_s=20.0)
+    r.east_m = 0.0
+    r.n_m = 100.0
+    r.start()
+    assert r.core.leg == 0
+    # round the circle clockwise at 20 m/s: 1 turn is 31.4 s
+    step, done_t = 0.04, None
+    k = 0
+    while r.t < 40.0 and done_t is None:
+        k += 1
+        r.t = round(r.t + step, 6)
+        ang = 20.0 * k * step / 100.0
+        if k % 25 == 0:
+            r.heartbeat()
+        r.fix(n_m=100.0 * math.cos(ang), east_m=100.0 * math.sin(ang),
+              v_n=-20.0 * math.sin(ang), v_e=20.0 * math.cos(ang))
+        r.tick()
+        if any(n.startswith("loiter item") for n in r.said()):
+            done_t = r.t
+    assert done_t is not None and done_t == pytest.approx(0.2 + 2 * math.pi * 100 / 20, abs=1.5)
+    assert [n for n in r.said() if n.startswith("loiter item")] == [
+        "loiter item 1 complete (1 turns): leg 1"]
+    assert r.core.leg == 1
+
+
+def param_value(name: str, value: float):
+    return M.MAVLink_param_value_message(name.encode(), value, M.MAV_PARAM_TYPE_REAL32, 3, 0)
+
+
+def test_core_reads_the_parameters_before_the_path_and_refuses_beyond_them() -> None:
+    r = Rig(read_autopilot_params=True, bank=BankLimits(limit_rad=math.radians(50.0)))
+    r.heartbeat()
+    asked = sorted(m.param_id for m in r.sent("PARAM_REQUEST_READ"))
+    assert asked == sorted(param_names("arduplane"))
+    r.vfr()
+    r.fly(0.2, hb=False)
+    assert r.core.stop_reason == "reading the autopilot's parameters"
+    assert r.core.mission is None  # the path waits for the limits it is checked against
+    for name, v in (("ROLL_LIMIT_DEG", 45.0), ("AIRSPEED_CRUISE", 25.0),
+                    ("WP_LOITER_RAD", 80.0)):
+        r.feed(param_value(name, v))
+    assert r.core.mission is not None
+    refusal = ("refusing to engage: config bank limit 50 deg exceeds the autopilot's "
+               "ROLL_LIMIT_DEG 45 deg")
+    assert refusal in r.said() and r.core.stop_reason == refusal
+    r.fly(1.0)
+    assert not r.core.commanding and r.sent("SET_ATTITUDE_TARGET") == []
+
+
+def test_core_flies_the_autopilots_bank_limit_when_its_own_is_unset() -> None:
+    r = Rig(read_autopilot_params=True, unset=frozenset({"bank_limit"}),
+            failsafe=FailsafeConfig(abort_xtrack_m=0.0))
+    r.heartbeat()
+    for name, v in (("ROLL_LIMIT_DEG", 20.0), ("AIRSPEED_CRUISE", 25.0),
+                    ("WP_LOITER_RAD", 80.0)):
+        r.feed(param_value(name, v))
+    assert "bank limit 20 deg from the autopilot's ROLL_LIMIT_DEG" in r.said()
+    r.east_m = 300.0  # far off the leg: the command saturates at the bank limit
+    r.vfr()
+    r.fly(2.0)
+    assert r.core.commanding and r.core.stop_reason == ""
+    rolls = [roll_pitch_yaw(m.q)[0] for m in r.sent("SET_ATTITUDE_TARGET")]
+    assert min(rolls) == pytest.approx(-math.radians(20.0), abs=1e-6)
+    assert r.core.cfg.bank.limit_rad == pytest.approx(math.radians(20.0))
+
+
+# -- the autopilot's parameters against the config ----------------------------------------------
+
+UNSET_ALL = frozenset({"bank_limit", "cruise_airspeed", "loiter_radius"})
+AP_OK = {"ROLL_LIMIT_DEG": 35.0, "AIRSPEED_CRUISE": 25.0, "WP_LOITER_RAD": 80.0}
+
+
+def test_reconcile_names_per_autopilot_and_none_for_others() -> None:
+    assert param_names("arduplane") == ("ROLL_LIMIT_DEG", "AIRSPEED_CRUISE", "WP_LOITER_RAD")
+    assert param_names("px4") == ("FW_R_LIM", "FW_AIRSPD_TRIM", "FW_AIRSPD_MAX",
+                                  "NAV_LOITER_RAD", "COM_OF_LOSS_T", "COM_OBL_RC_ACT")
+    assert param_names("arducopter") == ()
+    assert ADOPT_RANGES == {"bank_limit": (5.0, 60.0), "cruise_airspeed": (5.0, 100.0),
+                            "loiter_radius": (10.0, 10000.0)}
+    want = Wanted(0.5, 21.0, 70.0, 25.0, UNSET_ALL)
+    assert reconcile("arducopter", want, {"ROLL_LIMIT_DEG": 10.0}) == Agreed(
+        0.5, 21.0, 70.0, (), None)
+
+
+def test_reconcile_px4_loiter_radius_and_offboard_loss_notice() -> None:
+    want = Wanted(math.radians(35.0), 25.0, 80.0, 25.0, UNSET_ALL)
+    got = reconcile("px4", want, {"FW_R_LIM": 35.0, "FW_AIRSPD_TRIM": 25.0,
+                                  "NAV_LOITER_RAD": 120.0, "COM_OF_LOSS_T": 1.0,
+                                  "COM_OBL_RC_ACT": 3.0})
+    assert got.loiter_radius_m == 120.0 and got.refusal is None
+    assert got.notices[-1] == ("PX4 acts 1.0 s after the last setpoint (COM_OF_LOSS_T), then "
+                               "Return mode (COM_OBL_RC_ACT 3)")
+    default_act = reconcile("px4", want, {"COM_OF_LOSS_T": 0.5})
+    assert default_act.notices[-1] == ("PX4 acts 0.5 s after the last setpoint "
+                                       "(COM_OF_LOSS_T), then Position mode (COM_OBL_RC_ACT 0)")
+    odd = reconcile("px4", want, {"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 9.0})
+    assert odd.notices[-1].endswith("then 9 mode (COM_OBL_RC_ACT 9)")
+    # ArduPlane has no such notice, even with a parameter of that name
+    ap = reconcile("arduplane", want, {"COM_OF_LOSS_T": 1.0})
+    assert not any(n.startswith("PX4 acts") for n in ap.notices)
+    assert reconcile("px4", want, {}).notices[-1] == (
+        "the autopilot did not report NAV_LOITER_RAD: loiter radius 80 m from the defaults")
+
+
+def test_reconcile_loiter_radius_range_is_inclusive_and_the_sign_is_dropped() -> None:
+    want = Wanted(math.radians(35.0), 25.0, 80.0, 25.0, UNSET_ALL)
+    for r in (10.0, 10000.0, -10.0):
+        got = reconcile("arduplane", want, {"WP_LOITER_RAD": r})
+        assert got.loiter_radius_m == abs(r)
+    for r in (9.9, 10000.1):
+        assert reconcile("arduplane", want, {"WP_LOITER_RAD": r}).loiter_radius_m == 80.0
+
+
+def test_reconcile_disagreement_tolerance_and_number_format() -> None:
+    want = Wanted(math.radians(35.0), 25.0, 80.0, 25.0)  # all set by the config
+    assert reconcile("arduplane", want, {**AP_OK, "AIRSPEED_CRUISE": 25.025}).notices == ()
+    assert reconcile("arduplane", want, {**AP_OK, "AIRSPEED_CRUISE": 25.03}).notices == (
+        "config cruise airspeed 25 m/s differs from the autopilot's AIRSPEED_CRUISE 25 m/s",)
+    # small values: an absolute 1e-3
+    small = Wanted(math.radians(35.0), 0.5, 80.0, 25.0)
+    assert reconcile("arduplane", small, {**AP_OK, "AIRSPEED_CRUISE": 0.5009}).notices == ()
+    assert reconcile("arduplane", small, {**AP_OK, "AIRSPEED_CRUISE": 0.5015}).notices != ()
+    zero = Wanted(math.radians(35.0), 0.0, 80.0, 25.0)  # exactly 1e-3 off: not beyond it
+    assert reconcile("arduplane", zero, {**AP_OK, "AIRSPEED_CRUISE": 0.001}).notices == ()
+    # whole numbers without decimals, others with one; 0.05 off a whole number is not whole
+    assert reconcile("arduplane", want, {**AP_OK, "AIRSPEED_CRUISE": 22.5}).notices == (
+        "config cruise airspeed 25 m/s differs from the autopilot's AIRSPEED_CRUISE 22.5 m/s",)
+    assert reconcile("arduplane", want, {**AP_OK, "AIRSPEED_CRUISE": 22.04}).notices[0].endswith(
+        "AIRSPEED_CRUISE 22 m/s")
+    assert reconcile("arduplane", want, {**AP_OK, "AIRSPEED_CRUISE": 22.05}).notices[0].endswith(
+        "AIRSPEED_CRUISE 22.1 m/s")
+    assert reconcile("arduplane", want, {**AP_OK, "AIRSPEED_CRUISE": 21.95}).notices[0].endswith(
+        "AIRSPEED_CRUISE 21.9 m/s")
+
+
+def test_reconcile_refusal_edges() -> None:
+    set_all = Wanted(math.radians(45.0), 20.0, 80.0, 25.0)
+    assert reconcile("arduplane", set_all, {"ROLL_LIMIT_DEG": 45.0}).refusal is None
+    assert reconcile("px4", set_all, {"FW_AIRSPD_MAX": 20.0}).refusal is None
+    assert reconcile("px4", set_all, {"FW_AIRSPD_MAX": 19.9}).refusal == (
+        "refusing to engage: cruise airspeed 20 m/s exceeds the autopilot's FW_AIRSPD_MAX "
+        "19.9 m/s")
+    # ArduPlane has no FW_AIRSPD_MAX: a parameter of that name means nothing there
+    assert reconcile("arduplane", set_all, {"FW_AIRSPD_MAX": 10.0}).refusal is None
+    assert reconcile("arduplane", Wanted(0.5, 20.0, 80.0, 0.5),
+                     {"COM_OF_LOSS_T": 1.0}).refusal is None
+    # the setpoint period against PX4's offboard timeout: at it is refused, below is not
+    assert reconcile("px4", Wanted(0.5, 20.0, 80.0, 2.0), {"COM_OF_LOSS_T": 0.5}).refusal == (
+        "refusing to engage: setpoint period 0.50 s is not below the autopilot's "
+        "COM_OF_LOSS_T 0.50 s")
+    assert reconcile("px4", Wanted(0.5, 20.0, 80.0, 2.5), {"COM_OF_LOSS_T": 0.5}).refusal is None
+    assert reconcile("px4", Wanted(0.5, 20.0, 80.0, 2.0), {"COM_OF_LOSS_T": 0.0}).refusal is None
+    # an unset bank limit is never refused against the autopilot's (it is the autopilot's)
+    unset = Wanted(math.radians(35.0), 20.0, 80.0, 25.0, frozenset({"bank_limit"}))
+    assert reconcile("arduplane", unset, {"ROLL_LIMIT_DEG": 30.0}).refusal is None
+    # adopted values in range: at the minimum bank and the range ends of the airspeed
+    assert reconcile("px4", Wanted(0.5, 20.0, 80.0, 25.0, UNSET_ALL),
+                     {"FW_R_LIM": 5.0, "FW_AIRSPD_TRIM": 100.0}).refusal is None
+    assert reconcile("px4", Wanted(0.5, 20.0, 80.0, 25.0, UNSET_ALL),
+                     {"FW_R_LIM": 4.99}).refusal is not None
+    # an out-of-range airspeed the autopilot did not report is not refused
+    assert reconcile("px4", Wanted(0.5, 200.0, 80.0, 25.0, UNSET_ALL), {}).refusal is None
+    assert reconcile("px4", Wanted(0.01, 20.0, 80.0, 25.0, UNSET_ALL), {}).refusal is None
