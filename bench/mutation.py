@@ -4,13 +4,18 @@
     python3 bench/mutation.py core session    # some groups
     python3 bench/mutation.py --list          # the groups, their modules and tests
     python3 bench/mutation.py --named         # issue 10's eight hand-made mutants
+    python3 bench/mutation.py flight --quick-only --retest   # after new fast tests
 
 mutmut (configured in pyproject.toml, [tool.mutmut]) copies the tree to a scratch directory
 per group (``$MUTATION_DIR``, default /tmp/guidance-mutation/GROUP, kept between runs so
 mutmut's cache re-tests only what changed), sets ``only_mutate`` and the test selection for
 that group, and runs at ``nice -n 15`` with one worker (``--children`` to change): the
 machine is shared. mutmut runs, for each mutant, only the selected tests that reach the
-mutated function.
+mutated function. A group with a QUICK list (fast tests, milliseconds each) runs them first
+over every mutant, in GROUP-quick; only their survivors then meet the whole list (listed
+equivalents excepted unless ``--check-equivalents``). mutmut keeps a verdict until the mutated
+function changes: ``--retest`` tries the cached survivors again after new tests, ``--fresh``
+starts over.
 
 Score: killed (a test failed, or the mutant timed out) over all mutants, and over all but the
 survivors shown equivalent in bench/mutation-equivalent.md (one ``name`` a line in its table,
@@ -180,21 +185,23 @@ def results(work: Path, env: dict[str, str]) -> dict[str, str]:
 
 
 def run_group(name: str, children: int, base: Path, sample: int = 0,
-              fresh: bool = False, quick_only: bool = False,
-              retest: bool = False) -> dict[str, str]:
+              fresh: bool = False, quick_only: bool = False, retest: bool = False,
+              check_equivalents: bool = False) -> dict[str, str]:
     """mutmut's verdict on every mutant of the group, or, with ``sample``, on that many drawn
     at random (seed 10) from the mutants a previous run generated. mutmut keeps a verdict
     until the mutated function changes, even when the tests change: ``fresh`` starts over.
     With a QUICK list the fast tests go first and the whole list sees only their survivors
-    (``quick_only``: stop after the fast tests). ``retest``: the survivors mutmut has cached
-    meet the (new) tests again."""
+    (``quick_only``: stop after the fast tests), except those listed as equivalent (no test
+    can kill them; ``check_equivalents`` tries the whole list on them too). ``retest``: the
+    survivors mutmut has cached meet the (new) tests again."""
     modules, tests = GROUPS[name]
     quick = QUICK.get(name)
     if quick is None:
         return run_stage(base / name, modules, tests, children, sample, fresh, retest=retest)
     first = run_stage(base / f"{name}-quick", modules, quick, children, sample, fresh,
                       retest=retest)
-    left = sorted(k for k, s in first.items() if s not in KILLED)
+    skip = set() if check_equivalents else set(equivalents())
+    left = sorted(k for k, s in first.items() if s not in KILLED and k not in skip)
     if quick_only or not left:
         return first
     return {**first, **run_stage(base / name, modules, tests, children, fresh=fresh,
@@ -262,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", action="store_true")
     ap.add_argument("--fresh", action="store_true",
                     help="forget mutmut's cached verdicts (they survive changes to the tests)")
+    ap.add_argument("--check-equivalents", action="store_true",
+                    help="run the whole test list on the listed equivalents too")
     ap.add_argument("--retest", action="store_true",
                     help="test mutmut's cached survivors again (after new tests)")
     ap.add_argument("--quick-only", action="store_true",
@@ -283,7 +292,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for g in args.groups or list(GROUPS):
         s = summarise(g, run_group(g, args.children, base, args.sample, args.fresh,
-                                       args.quick_only, args.retest), equiv)
+                                       args.quick_only, args.retest,
+                                       args.check_equivalents), equiv)
         results.append(s)
         print(f"{g:9s} {s['killed']}/{s['mutants']} killed ({100 * s['score']:.1f}%), "
               f"95% CI {s['ci95']}, {s['equivalent']} equivalent: "
