@@ -9,7 +9,8 @@ Both use ArduPilot's numbering on the way in: item 0 is home (a .plan's plannedH
 
 Items -> path: the navigation items (WAYPOINT, TAKEOFF, LAND, SPLINE_WAYPOINT and the loiters)
 in execution order, DO_JUMP loops unrolled (an infinite repeat is unrolled
-``MAX_JUMP_UNROLL`` times), become straight legs between consecutive points; a loiter item
+``MAX_JUMP_UNROLL`` times; at most ``MAX_ORDER_STEPS`` items are visited, which bounds the path
+a huge finite repeat would make), become straight legs between consecutive points; a loiter item
 becomes an orbit around its point (radius param3, param2 for LOITER_TO_ALT; + clockwise,
 - counter-clockwise; 0 takes the configured default). LOITER_UNLIM holds the vehicle there;
 LOITER_TURNS, LOITER_TIME and LOITER_TO_ALT end by their exit condition
@@ -40,7 +41,10 @@ NAV_POINTS = {M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND,
 NAV_LOITERS = {M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_NAV_LOITER_TURNS,
                M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_LOITER_TO_ALT}
 MAX_JUMP_UNROLL = 3
+MAX_ORDER_STEPS = 100_000
 DEFAULT_LOITER_RADIUS_M: float = default(COMPANION_SCHEMA, "default_loiter_radius_m")
+# a written .plan's cruiseSpeed (QGroundControl's time estimates): the configured default
+PLAN_CRUISE_SPEED_M_S: float = default(COMPANION_SCHEMA, "cruise_airspeed_m_s")
 HOME_FRAME = M.MAV_FRAME_GLOBAL
 RELATIVE_FRAMES = {M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 
@@ -59,7 +63,7 @@ def execution_order(items: Sequence[MissionItem], skip_home: bool = True) -> lis
     out: list[MissionItem] = []
     i = start
     steps = 0
-    while i in by_seq and steps < 100000:
+    while i in by_seq and steps < MAX_ORDER_STEPS:
         steps += 1
         it = by_seq[i]
         if it.command == M.MAV_CMD_DO_JUMP:
@@ -212,7 +216,7 @@ def _read_wpl(text: str, origin: str) -> list[MissionItem]:
             seq, cur, frame, cmd = (int(x) for x in f[:4])
             p = [float(x) for x in f[4:11]]
             auto = int(float(f[11]))
-        except ValueError:
+        except (ValueError, OverflowError):  # OverflowError: int(float("inf"))
             raise InputError(f"{origin}: line {n}: a field is not a number") from None
         if not all(math.isfinite(v) for v in p):
             raise InputError(f"{origin}: line {n}: a field is not finite")
@@ -234,7 +238,7 @@ def _read_plan(text: str, origin: str) -> list[MissionItem]:
     # reads (0, 0, 0), which the feasibility check refuses by name before anything flies
     home = [0.0, 0.0, 0.0] if home is None and "plannedHomePosition" not in mission else home
     if (not isinstance(home, list) or len(home) != 3
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in home)):
+            or not all(_is_finite_number(v) for v in home)):
         raise InputError(f"{origin}: mission.plannedHomePosition must be [lat, lon, alt], "
                          f"found {home!r}")
     items = [MissionItem(0, HOME_FRAME, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
@@ -243,16 +247,36 @@ def _read_plan(text: str, origin: str) -> list[MissionItem]:
         if not isinstance(raw, dict) or raw.get("type") != "SimpleItem":
             raise InputError(f"{origin}: mission.items[{k}]: only SimpleItem is supported")
         try:
-            if len(raw["params"]) != 7:
-                raise ValueError("params must hold 7 values")
-            if int(raw["command"]) in NAV_POINTS | NAV_LOITERS and None in raw["params"][4:]:
-                raise ValueError("latitude, longitude or altitude is null")
-            params = [0.0 if v is None else float(v) for v in raw["params"]]
-            items.append(MissionItem(len(items), int(raw["frame"]), int(raw["command"]), 0,
-                                     1 if raw.get("autoContinue", True) else 0, *params))
-        except (KeyError, TypeError, ValueError) as exc:
+            items.append(_plan_item(raw, len(items)))
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise InputError(f"{origin}: mission.items[{k}]: {exc}") from None
     return items
+
+
+def _is_finite_number(v: object) -> bool:
+    """A JSON number (not a bool) that is finite: Python's json reads NaN, Infinity, 1e400
+    (inf) and 400-digit integers (too large for a float)."""
+    if not isinstance(v, (int, float)) or isinstance(v, bool):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
+def _plan_item(raw: dict[str, Any], seq: int) -> MissionItem:
+    """One SimpleItem; null params read 0 (QGroundControl writes NaN as null), except a
+    navigation item's position. Raises KeyError, TypeError, ValueError or OverflowError."""
+    if len(raw["params"]) != 7:
+        raise ValueError("params must hold 7 values")
+    command = int(raw["command"])
+    if command in NAV_POINTS | NAV_LOITERS and None in raw["params"][4:]:
+        raise ValueError("latitude, longitude or altitude is null")
+    params = [0.0 if v is None else float(v) for v in raw["params"]]
+    if not all(math.isfinite(v) for v in params):
+        raise ValueError(f"a parameter is not finite: {params}")
+    return MissionItem(seq, int(raw["frame"]), command, 0,
+                       1 if raw.get("autoContinue", True) else 0, *params)
 
 
 def write_mission_file(path: str | Path, items: Sequence[MissionItem]) -> None:
@@ -276,7 +300,7 @@ def _plan_doc(items: Sequence[MissionItem]) -> dict[str, Any]:
         "geoFence": {"circles": [], "polygons": [], "version": 2},
         "rallyPoints": {"points": [], "version": 2},
         "mission": {
-            "version": 2, "firmwareType": 3, "vehicleType": 1, "cruiseSpeed": 25,
+            "version": 2, "firmwareType": 3, "vehicleType": 1, "cruiseSpeed": PLAN_CRUISE_SPEED_M_S,
             "hoverSpeed": 5,
             "plannedHomePosition": [home.lat_deg, home.lon_deg, home.alt_m] if home else
             [rest[0].lat_deg, rest[0].lon_deg, 0.0],
