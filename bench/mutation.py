@@ -51,7 +51,7 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
                  "tests/test_link_loop.py", "tests/test_safety.py"]),
     "missions": (["companion/flight/missions.py"],
                  ["tests/test_missions.py", "tests/test_mission_files_mavwp.py",
-                  "tests/test_missions_gaps.py"]),
+                  "tests/test_missions_gaps.py", "tests/test_missions_mut.py"]),
     "flight": ([f"companion/flight/{m}.py" for m in (
         "controller", "engage", "airborne", "failsafes", "plausibility", "shaping",
         "pathkeeper", "tracking", "modes", "feasibility", "adoption", "autopilot_params",
@@ -83,8 +83,10 @@ NAMED: list[tuple[str, str, str, str]] = [
     ("companion/flight/missions.py",
      "MAX_JUMP_UNROLL if repeat < 0 else repeat", "repeat",
      "tests/test_missions_gaps.py"),  # an infinite DO_JUMP not unrolled
-    ("companion/flight/missions.py", "clockwise=r >= 0", "clockwise=r > 0",
-     "tests/test_missions_gaps.py"),  # radius-0 loiters made counter-clockwise
+    ("companion/flight/missions.py", "return r if r != 0 else default_m",
+     "return r if r != 0 else -default_m",
+     "tests/test_missions_gaps.py"),  # radius-0 loiters made counter-clockwise (the radius
+    # is defaulted before the sign is read, so the old `r >= 0` -> `r > 0` is equivalent)
     ("companion/core/laws.py", "* c if c > 0.0 else 0.0", "* c",
      "tests/test_laws_oracle.py"),  # the feed-forward's cos(e) gate removed
     ("companion/flight/plausibility.py",
