@@ -53,9 +53,9 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
                  ["tests/test_missions.py", "tests/test_mission_files_mavwp.py",
                   "tests/test_missions_gaps.py", "tests/test_missions_mut.py"]),
     "flight": ([f"companion/flight/{m}.py" for m in (
-        "controller", "engage", "airborne", "failsafes", "plausibility", "shaping",
-        "pathkeeper", "tracking", "modes", "feasibility", "adoption", "autopilot_params",
-        "mission_watch")],
+        "controller", "dispatch", "engage", "airborne", "failsafes", "plausibility",
+        "shaping", "pathkeeper", "tracking", "modes", "feasibility", "adoption",
+        "autopilot_params", "mission_watch")],
         ["tests/test_loop.py", "tests/test_safety.py", "tests/test_flight_gaps.py",
          "tests/test_engage.py", "tests/test_ground.py", "tests/test_link_loop.py",
          "tests/test_feasibility.py", "tests/test_autopilot_params.py",

@@ -35,12 +35,14 @@ from companion.flight.autopilot_params import (
     reconcile,
 )
 from companion.flight.config import (
+    DEFAULT_TELEMETRY_HZ,
     CompanionConfig,
     CompanionCounters,
     EngageConfig,
     FailsafeConfig,
 )
 from companion.flight.controller import CompanionCore, rate_hz
+from companion.flight.dispatch import link_event_text
 from companion.flight.engage import (
     ACCEPTED_WAIT_S,
     NOTHING,
@@ -68,6 +70,7 @@ from companion.flight.states import EngageState, Rejection, StaleAction
 from companion.flight.tracking import WIND_TAU_S, PathTracker
 from companion.mavlink.autopilots import (
     ARDUPLANE,
+    ARDUPLANE_AUTO,
     ARDUPLANE_GUIDED,
     ARDUPLANE_LOITER,
     ARDUPLANE_RTL,
@@ -75,7 +78,22 @@ from companion.mavlink.autopilots import (
     PX4,
     PX4_RULES,
 )
-from companion.mavlink.session import MavlinkSession, ParamsRead, SessionConfig
+from companion.mavlink.session import (
+    AutopilotRebooted,
+    CancelReason,
+    CommandCancelled,
+    CommandTimedOut,
+    LinkLost,
+    LinkRestored,
+    MavlinkSession,
+    MissionDownloaded,
+    MissionDownloadFailed,
+    OtherControllerGone,
+    OtherControllerSeen,
+    ParamsRead,
+    SessionConfig,
+    StatusText,
+)
 from companion.mavlink.signing import key_from_passphrase
 from companion.mavlink.wire import (
     Attitude,
@@ -2223,3 +2241,203 @@ def test_reconcile_refusal_edges() -> None:
     # an out-of-range airspeed the autopilot did not report is not refused
     assert reconcile("px4", Wanted(0.5, 200.0, 80.0, 25.0, UNSET_ALL), {}).refusal is None
     assert reconcile("px4", Wanted(0.01, 20.0, 80.0, 25.0, UNSET_ALL), {}).refusal is None
+
+
+def test_reconcile_limits_allow_exactly_the_documented_1e_6_margin() -> None:
+    # 45.000001 deg against ROLL_LIMIT_DEG 45: at the margin, not beyond it (exact in floats)
+    at = Wanted(math.radians(45.0 + 1e-6), 20.0 + 1e-6, 80.0, 25.0)
+    assert math.degrees(at.bank_limit_rad) == 45.0 + 1e-6
+    assert reconcile("arduplane", at, {"ROLL_LIMIT_DEG": 45.0}).refusal is None
+    assert reconcile("px4", at, {"FW_AIRSPD_MAX": 20.0}).refusal is None
+    over = Wanted(math.radians(45.5), 20.5, 80.0, 25.0)
+    assert reconcile("arduplane", over, {"ROLL_LIMIT_DEG": 45.0}).refusal is not None
+    assert reconcile("px4", over, {"FW_AIRSPD_MAX": 20.0}).refusal is not None
+
+
+def test_watch_home_moved_is_measured_horizontally_in_both_axes() -> None:
+    w = MissionWatch(ARDUPLANE_RULES)
+    w.on_home(*HOME_LL, 584.0)
+    la, lo, _ = F.to_geodetic(0.0, 0.8, 0.0)  # 0.8 m east: not moved
+    assert not w.on_home(la, lo, 584.0)
+    la, lo, _ = F.to_geodetic(1.1, 0.0, 0.0)  # 1.1 m north: moved
+    assert w.on_home(la, lo, 584.0)
+
+
+def test_adoption_px4_checks_the_setpoint_rate_against_the_offboard_timeout() -> None:
+    cfg = CompanionConfig(setpoint_rate_hz=25.0)
+    a = ParamsAdoption(cfg, Said())
+    a.start(linked_session(M.MAV_AUTOPILOT_PX4), "px4", 0.0)
+    a.on_read(ParamsRead({"COM_OF_LOSS_T": 1.0}, ()), cfg, "px4")
+    assert a.refusal is None
+    slow = CompanionConfig(setpoint_rate_hz=2.0)
+    b = ParamsAdoption(slow, Said())
+    b.start(linked_session(M.MAV_AUTOPILOT_PX4), "px4", 0.0)
+    b.on_read(ParamsRead({"COM_OF_LOSS_T": 0.5}, ()), slow, "px4")
+    assert b.refusal == ("refusing to engage: setpoint period 0.50 s is not below the "
+                         "autopilot's COM_OF_LOSS_T 0.50 s")
+
+
+# -- dispatch: how the core answers each session event ------------------------------------------
+
+def test_link_event_texts() -> None:
+    assert link_event_text(CommandTimedOut(M.MAV_CMD_DO_SET_MODE)) == (
+        "command DO_SET_MODE not acknowledged")
+    assert link_event_text(LinkLost(3.04)) == "link lost (3.0 s without a heartbeat)"
+    assert link_event_text(LinkRestored()) == "link restored"
+    assert link_event_text(StatusText(6, "Throttle armed")) == "autopilot says: Throttle armed"
+    assert link_event_text(AutopilotRebooted(1.25, 361.0)) == (
+        "the autopilot rebooted (time_boot 1.2 s, expected 361.0 s)")
+    assert link_event_text(OtherControllerSeen(200, 191, "SET_ATTITUDE_TARGET", False)) == (
+        "another controller, sysid 200 compid 191, is sending SET_ATTITUDE_TARGET to the "
+        "autopilot")
+    assert link_event_text(OtherControllerSeen(255, 191, "COMMAND_LONG", True)) == (
+        "another controller, sysid 255 compid 191 (our own sysid/compid!), is sending "
+        "COMMAND_LONG to the autopilot")
+    assert link_event_text(OtherControllerGone(200, 191)) == (
+        "the other controller sysid 200 compid 191 went quiet")
+    assert link_event_text(MissionDownloadFailed("x")) is None
+
+
+def test_core_asks_for_each_telemetry_rate_on_finding_the_autopilot() -> None:
+    r = Rig()
+    r.heartbeat()
+    asked: dict[int, float] = {}
+    for _ in range(60):  # one request at a time, the next after the last one's ack
+        new = [m for m in r.sent("COMMAND_LONG") if m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL]
+        r.msgs.clear()
+        asked.update((int(m.param1), m.param2) for m in new)
+        if new:
+            r.feed(M.MAVLink_command_ack_message(M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                                 M.MAV_RESULT_ACCEPTED))
+        r.t = round(r.t + 0.01, 6)
+        r.tick()
+    assert set(asked) == set(DEFAULT_TELEMETRY_HZ)
+    for mid, hz in DEFAULT_TELEMETRY_HZ.items():
+        assert asked[mid] == pytest.approx(1e6 / hz)  # the interval in microseconds
+
+
+def test_core_says_when_an_interval_is_refused() -> None:
+    r = Rig()
+    r.heartbeat()
+    (m,) = [m for m in r.sent("COMMAND_LONG") if m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL]
+    name = M.mavlink_map[int(m.param1)].msgname
+    r.feed(M.MAVLink_command_ack_message(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_RESULT_DENIED))
+    assert r.said()[-1] == (f"the autopilot refused the {name} interval (DENIED); using its own "
+                            "rate")
+    n = len(r.said())
+    r.fly(0.05, fixes=False, hb=False)
+    r.feed(M.MAVLink_command_ack_message(M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                         M.MAV_RESULT_ACCEPTED))
+    assert len(r.said()) == n  # an accepted one: nothing to say
+    assert not any("refused" in t for t in r.gcs_texts())
+
+
+def test_core_reboot_forgets_mode_and_arming_until_the_next_heartbeat() -> None:
+    r = Rig()
+    r.start()
+    r.fly(0.5)
+    assert r.core.commanding and r.core.guided and r.core.armed
+    r.core.handle([AutopilotRebooted(0.5, 2.0)], r.t)
+    assert not r.core.guided and not r.core.armed and not r.core.commanding
+    assert "the autopilot rebooted (time_boot 0.5 s, expected 2.0 s)" in r.said() + \
+        r.core.take_notices()
+    assert r.core.link_up  # a reboot is not a lost link
+    r.heartbeat()
+    assert r.core.guided and r.core.armed
+
+
+def test_core_link_events_announce_and_only_link_lost_drops_the_link() -> None:
+    r = Rig()
+    r.start()
+    for ev in (LinkRestored(), StatusText(6, "hi"), OtherControllerGone(9, 9),
+               CommandTimedOut(M.MAV_CMD_SET_MESSAGE_INTERVAL)):
+        r.core.handle([ev], r.t)
+        assert r.core.link_up
+    r.core.handle([LinkLost(3.0)], r.t)
+    assert not r.core.link_up and r.core.stop_reason == "link lost"
+    notes = r.core.take_notices()
+    assert "autopilot says: hi" in notes and "link lost (3.0 s without a heartbeat)" in notes
+    assert "companion: autopilot says: hi" not in [m.text for m in sent(r.session)
+                                                   if m.get_type() == "STATUSTEXT"]
+
+
+def test_core_a_lost_mode_request_is_asked_again_and_a_cancel_stops_asking() -> None:
+    r = Rig(engage=True)
+    r.mode = ARDUPLANE_LOITER
+    r.start()
+    assert r.core.engage.state is EngageState.ASKED
+    r.core.handle([CommandTimedOut(M.MAV_CMD_DO_SET_MODE)], r.t)
+    assert r.core.engage.state is EngageState.IDLE  # ask again
+    r.core.handle([CommandTimedOut(M.MAV_CMD_SET_MESSAGE_INTERVAL)], r.t)
+    r.fly(0.05)
+    assert r.core.engage.state is EngageState.ASKED
+    r.core.handle([CommandCancelled(M.MAV_CMD_DO_SET_MODE, CancelReason.MODE_REACHED)], r.t)
+    assert r.core.engage.state is EngageState.ASKED  # reached: not a reason to stop
+    r.core.handle([CommandCancelled(M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                    CancelReason.MODE_CHANGED)], r.t)
+    assert r.core.engage.state is EngageState.ASKED
+    r.core.handle([CommandCancelled(M.MAV_CMD_DO_SET_MODE, CancelReason.MODE_CHANGED)], r.t)
+    assert r.core.engage.state is EngageState.OFF
+    assert "the mode changed while asking for guided: not asking again" in \
+        r.core.take_notices()
+    r.core.handle([CommandCancelled(M.MAV_CMD_DO_SET_MODE, CancelReason.MODE_CHANGED)], r.t)
+    assert r.core.take_notices() == []  # nothing pending: nothing to say
+
+
+def test_core_a_failed_download_is_retried_and_follows_the_autopilot_in_auto() -> None:
+    r = Rig(path_source="autopilot")
+    r.heartbeat()
+    assert sum(m.get_type() == "MISSION_REQUEST_LIST" for _, m in r.msgs) == 1
+    r.core.handle([MissionDownloadFailed("timed out")], r.t)
+    assert "mission download failed: timed out; retrying" in r.core.take_notices()
+    assert sum(m.get_type() == "MISSION_REQUEST_LIST" for m in sent(r.session)) == 1
+    items = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 1000, 0), wp(3, 1000, 1000))
+    r.core.handle([MissionDownloaded(items)], r.t)
+    assert r.core.mission is not None and r.core.paths.mission_total == 4
+    # the autopilot flies its own mission (AUTO): the leg follows its item
+    r.heartbeat(mode=ARDUPLANE_AUTO)
+    r.core.take_notices()
+    r.feed(M.MAVLink_mission_current_message(3))
+    assert r.core.leg == 1 and "leg 1 (the autopilot's item 3)" in r.said()
+    r.feed(M.MAVLink_mission_current_message(3))
+    assert r.said().count("leg 1 (the autopilot's item 3)") == 1
+    # in another mode it does not
+    r.heartbeat(mode=ARDUPLANE_LOITER)
+    r.feed(M.MAVLink_mission_current_message(2))
+    assert r.core.leg == 1
+
+
+def test_core_a_take_off_item_first_holds_engaging_in_auto() -> None:
+    r = Rig(path_source="autopilot", engage=True)
+    r.mode = ARDUPLANE_AUTO
+    r.heartbeat()
+    items = (wp(0, 0, 0), wp(1, 0, 0, M.MAV_CMD_NAV_TAKEOFF), wp(2, 1000, 0), wp(3, 2000, 0))
+    r.core.handle([MissionDownloaded(items)], r.t)
+    r.vfr()
+    r.feed(M.MAVLink_mission_current_message(1))
+    r.fly(1.0)
+    assert r.mode_asks() == []
+    assert r.core.stop_reason == "not airborne: the take-off item is not done"
+    assert r.core.ground_reason is GroundReason.TAKEOFF_ITEM
+    r.feed(M.MAVLink_mission_current_message(2))
+    r.fly(0.1)
+    assert r.mode_asks() == [ARDUPLANE_GUIDED]
+
+
+def test_core_timer_is_the_next_instant_something_is_due() -> None:
+    r = Rig(stale_after_s=0.5)
+    assert r.core.get_timer() == 0.0
+    r.start()
+    r.fly(0.5)
+    t = r.core.get_timer()
+    last_sp = r.setpoint_times()[-1]
+    # commanding: never later than the gap-filling setpoint, 1.25 periods after the last one
+    assert r.t < t <= last_sp + 1.25 / 25.0 + 1e-6 + 1e-12
+    # idle on the ground, nothing pending: only staleness of the last fix
+    g = Rig(stale_after_s=0.5)
+    g.rel_alt_m = 5.0
+    g.start()
+    g.fly(0.3)
+    assert g.core.get_timer() == pytest.approx(g.core.fixes.last_fix_s + 0.5 + 1e-6)
+    g.fly(3.0, fixes=False)  # past every wait of the engage policy too
+    assert g.core.get_timer() is None  # stale and idle: only an event can change anything
