@@ -19,6 +19,8 @@ change). Each run then starts the companion from DIR and from this tree in turn 
 so drift in the machine's load hits both alike), with the same mock, mission and config, and
 prints the median and range of each figure for both and the ratio of the medians.
 ``--profile FILE``: run this tree's companion under cProfile (one run; FILE gets the stats).
+``--hide MODULE``: every companion started as if MODULE were not installed (what an optional
+package such as fastcrc buys: compare a run with and without it).
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ except SystemExit:
 finally:
     prof.dump_stats(out)
 """
+HIDE_PATH: list[str] = []  # --hide: a folder of modules that refuse to import, first on the path
 WARM_S = 5.0  # connect, read parameters, download the mission, engage: not measured
 
 
@@ -83,7 +86,7 @@ def _start_companion(tree: Path, position_hz: float, port: int,
     cfg.write_text(f"[telemetry]\nposition_hz = {position_hz}\n[companion]\nengage = true\n")
     args = ["run", "--config", str(cfg), "--connect", f"udpin:127.0.0.1:{port}", "--no-tlog",
             "--quiet"]
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([*HIDE_PATH, str(tree)]))
     if profile:  # CPU time, not wall time: time blocked in epoll or preempted is not cost
         return subprocess.Popen([sys.executable, "-c", PROFILE_RUN, profile, *args], cwd=tree,
                                 env=env)
@@ -200,7 +203,15 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=1, help="runs per rate (of each tree in A/B)")
     ap.add_argument("--baseline", type=Path, help="a checkout to compare with (A/B)")
     ap.add_argument("--profile", help="cProfile this tree's companion into this file")
+    ap.add_argument("--hide", action="append", default=[], metavar="MODULE",
+                    help="make MODULE unimportable in every companion (e.g. fastcrc: what an "
+                         "optional package buys)")
     args = ap.parse_args()
+    if args.hide:
+        shim = Path(tempfile.mkdtemp())
+        for name in args.hide:
+            (shim / f"{name}.py").write_text(f"raise ImportError('{name}: hidden by bench_link')\n")
+        HIDE_PATH.append(str(shim))
     if args.baseline is not None:
         for hz in args.hz or [25.0]:
             ab(args.baseline.resolve(), hz, args.seconds, args.runs)

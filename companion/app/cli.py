@@ -225,7 +225,8 @@ def _campaign(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from companion.shells import eventloop
+    import asyncio
+
     from companion.shells.runconfig import load_run_config
     from companion.shells.runner import run_companion
 
@@ -241,8 +242,8 @@ def _run(args: argparse.Namespace) -> int:
     if not args.speedup > 0:
         raise InputError("--speedup must be > 0")
     try:
-        out = eventloop.run(run_companion(cfg, speedup=args.speedup,
-                                          duration_s=args.duration, quiet=args.quiet))
+        out = asyncio.run(run_companion(cfg, speedup=args.speedup, duration_s=args.duration,
+                                        quiet=args.quiet))
     except ConnectionError as exc:
         print(f"companion: error: {exc}", file=sys.stderr)
         return 1

@@ -93,7 +93,7 @@ def _bind_error(ep: Endpoint, exc: OSError) -> Exception:
 def _udp_socket(ep: Endpoint) -> socket.socket:
     """The link's socket, bound (udpin) or connected (udpout) here rather than by the event
     loop, so that a failure is the OS's own error (errno: a busy port, an address not of this
-    machine) on asyncio's loop and on uvloop's alike."""
+    machine) whatever the loop (uvloop's bind error carries no errno)."""
     family, _, _, _, addr = socket.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM)[0]
     sock = socket.socket(family, socket.SOCK_DGRAM)
     try:
