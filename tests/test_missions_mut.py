@@ -365,7 +365,7 @@ def test_other_items_read_null_params_as_0(tmp_path) -> None:
     ('{"type": "SimpleItem", "command": 16, "frame": 3, "params": [0, 0, 0, 0, -35, 149, 1e400]}',
      "a parameter is not finite"),
     ('{"type": "SimpleItem", "command": 1e400, "frame": 3, "params": [0, 0, 0, 0, -35, 149, 5]}',
-     "infinity"),
+     "command must be a whole number 0-65535, found inf"),
 ])
 def test_non_finite_plan_values_are_refused(tmp_path, raw, fragment) -> None:
     """Python's json reads NaN, Infinity and 1e400 (inf): before, a NaN loiter radius reached
@@ -373,6 +373,38 @@ def test_non_finite_plan_values_are_refused(tmp_path, raw, fragment) -> None:
     text = '{"mission": {"plannedHomePosition": [-35, 149, 584], "items": [' + raw + "]}}"
     assert "mission.items[0]: " in (msg := _read_error(tmp_path / "f.plan", text))
     assert fragment in msg
+
+
+@pytest.mark.parametrize("key, value, hi", [
+    ("command", 16.7, 65535), ("command", "16", 65535), ("command", True, 65535),
+    ("command", -1, 65535), ("command", 65536, 65535), ("command", None, 65535),
+    ("frame", 3.5, 255), ("frame", 256, 255), ("frame", "3", 255), ("frame", False, 255),
+])
+def test_a_plan_command_or_frame_that_is_no_mavlink_integer_is_refused(tmp_path, key, value,
+                                                                        hi) -> None:
+    """command and frame are MAVLink's uint16 and uint8: anything else is bad input (a command
+    of 16.7 was read with int() and flown as a WAYPOINT, 16); a whole float is the integer
+    (QGroundControl's QJsonValue::toInt takes 16.0)."""
+    item = {**_simple(), key: value}
+    msg = _read_error(tmp_path / "c.plan", _plan([item], plannedHomePosition=[-35, 149, 584]))
+    assert f"mission.items[0]: {key} must be a whole number 0-{hi}, found {value!r}" in msg
+    p = tmp_path / "whole.plan"
+    p.write_text(_plan([{**_simple(), "command": 16.0, "frame": 3.0}],
+                       plannedHomePosition=[-35, 149, 584]))
+    it = read_mission_file(p)[1]
+    assert (it.command, it.frame) == (16, 3)
+    assert type(it.command) is int and type(it.frame) is int
+
+
+@pytest.mark.parametrize("row, fragment", [
+    (ROW.replace("\t3\t16\t", "\t3\t65536\t"), "command must be a whole number 0-65535"),
+    (ROW.replace("\t3\t16\t", "\t3\t-16\t"), "command must be a whole number 0-65535"),
+    (ROW.replace("\t3\t16\t", "\t256\t16\t"), "frame must be a whole number 0-255"),
+])
+def test_a_waypoint_file_command_or_frame_out_of_range_is_refused(tmp_path, row,
+                                                                  fragment) -> None:
+    msg = _read_error(tmp_path / "r.waypoints", "QGC WPL 110\n" + HOME + row + "\n")
+    assert f"line 3: {fragment}" in msg
 
 
 # ---- files: writing ------------------------------------------------------------------------

@@ -220,6 +220,10 @@ def _read_wpl(text: str, origin: str) -> list[MissionItem]:
             raise InputError(f"{origin}: line {n}: a field is not a number") from None
         if not all(math.isfinite(v) for v in p):
             raise InputError(f"{origin}: line {n}: a field is not finite")
+        try:
+            frame, cmd = _whole(frame, "frame", 255), _whole(cmd, "command", 65535)
+        except ValueError as exc:
+            raise InputError(f"{origin}: line {n}: {exc}") from None
         items.append(MissionItem(seq, frame, cmd, cur, auto, p[0], p[1], p[2], p[3], p[4], p[5],
                                  p[6]))
     return items
@@ -264,18 +268,28 @@ def _is_finite_number(v: object) -> bool:
         return False
 
 
+def _whole(v: object, name: str, hi: int) -> int:
+    """A command or frame number: an integer 0..hi (MAVLink's uint16 / uint8), or a float with
+    a whole value (QGroundControl's QJsonValue::toInt takes those); ValueError for anything
+    else, so that a command of 16.7 is refused rather than flown as 16."""
+    if not isinstance(v, (int, float)) or not _is_finite_number(v) or v != int(v) \
+            or not 0 <= v <= hi:
+        raise ValueError(f"{name} must be a whole number 0-{hi}, found {v!r}")
+    return int(v)
+
+
 def _plan_item(raw: dict[str, Any], seq: int) -> MissionItem:
     """One SimpleItem; null params read 0 (QGroundControl writes NaN as null), except a
     navigation item's position. Raises KeyError, TypeError, ValueError or OverflowError."""
     if len(raw["params"]) != 7:
         raise ValueError("params must hold 7 values")
-    command = int(raw["command"])
+    command = _whole(raw["command"], "command", 65535)
     if command in NAV_POINTS | NAV_LOITERS and None in raw["params"][4:]:
         raise ValueError("latitude, longitude or altitude is null")
     params = [0.0 if v is None else float(v) for v in raw["params"]]
     if not all(math.isfinite(v) for v in params):
         raise ValueError(f"a parameter is not finite: {params}")
-    return MissionItem(seq, int(raw["frame"]), command, 0,
+    return MissionItem(seq, _whole(raw["frame"], "frame", 255), command, 0,
                        1 if raw.get("autoContinue", True) else 0, *params)
 
 
