@@ -949,7 +949,8 @@ def test_core_commands_in_guided_with_the_guidance_bank_at_the_stream_rate() -> 
     # one per fix at 25 Hz (fixes at the setpoint rate: none from the timer)
     assert len(sps) == 50
     res = r.core.result
-    assert res is not None and res.error.ys_m == pytest.approx(EAST_M, abs=0.1)  # + right
+    # + right; the fix's 1e-7 deg puts it 1.6 mm off
+    assert res is not None and res.error.ys_m == pytest.approx(EAST_M, abs=0.01)
     assert r.core.leg == 0 and r.core.mission is r.core.paths.mission
     roll, _, _ = roll_pitch_yaw(sps[-1].q)
     assert roll == pytest.approx(res.bank_cmd_rad, abs=1e-6)
@@ -1396,9 +1397,10 @@ def test_keeper_reads_the_autopilot_mission_and_anchors_on_its_home_item() -> No
                               "anchored there")
     assert said.texts[-1] == "autopilot mission: 3 items, 1 segments"
     seg = k.mission.mission.segments[0]
-    assert (seg.n1_m, seg.e1_m) == pytest.approx((0.0, -200.0), abs=0.05)
+    # within 1e-7 deg of the fix and the home (measured 4.5 mm)
+    assert (seg.n1_m, seg.e1_m) == pytest.approx((0.0, -200.0), abs=0.01)
     assert k.generation == 2
-    assert k.ne_of(gfix(lat=lat, lon=lon)) == pytest.approx((0.0, -200.0), abs=0.05)
+    assert k.ne_of(gfix(lat=lat, lon=lon)) == pytest.approx((0.0, -200.0), abs=0.01)
 
 
 def test_keeper_waits_for_a_valid_home_before_building_the_path() -> None:
@@ -2041,7 +2043,7 @@ def test_core_estimates_the_wind_from_its_fixes_airspeed_and_heading() -> None:
     a = 0.04 / WIND_TAU_S
     expect = -2.0 * (1.0 - (1.0 - a) ** (n - 1))
     assert n - n0 == 50
-    assert r.core.tracker.wind_ne_m_s == pytest.approx((expect, 0.0), abs=2e-3)
+    assert r.core.tracker.wind_ne_m_s == pytest.approx((expect, 0.0), abs=1e-9)
 
 
 def test_core_climb_rate_and_height_reach_the_px4_hold() -> None:
@@ -2097,7 +2099,8 @@ def test_core_loiter_turns_complete_then_the_next_leg_is_announced() -> None:
         r.tick()
         if any(n.startswith("loiter item") for n in r.said()):
             done_t = r.t
-    assert done_t is not None and done_t == pytest.approx(0.2 + 2 * math.pi * 100 / 20, abs=1.5)
+    # measured 24 ms after the closed form (one 40 ms step of the fixes)
+    assert done_t is not None and done_t == pytest.approx(0.2 + 2 * math.pi * 100 / 20, abs=0.05)
     assert [n for n in r.said() if n.startswith("loiter item")] == [
         "loiter item 1 complete (1 turns): leg 1"]
     assert r.core.leg == 1
