@@ -79,3 +79,25 @@ def test_batch_equals_one_by_one(law):
             if isinstance(v, float):
                 assert b == pytest.approx(v, abs=1e-9), k
     assert worst <= 1e-9
+
+
+def test_fast_ops_agree_with_math():
+    """The batch's sin, cos (one vectorised tan: companion.sim.fastops) and hypot agree with
+    math's to a few units in the last place, on angles up to 1e4 rad and the exact points."""
+    import math
+
+    from companion.sim.fastops import FAST, sincos
+
+    rng = np.random.default_rng(7)
+    x = np.concatenate([rng.uniform(-math.pi, math.pi, 50_000), rng.uniform(-1e4, 1e4, 50_000),
+                        [0.0, math.pi, -math.pi, 0.5 * math.pi, -0.5 * math.pi, 1e-300]])
+    s, c = sincos(x)
+    want_s = np.array([math.sin(v) for v in x])
+    want_c = np.array([math.cos(v) for v in x])
+    assert np.max(np.abs(s - want_s)) <= 4.5e-16
+    assert np.max(np.abs(c - want_c)) <= 4.5e-16
+    assert np.array_equal(FAST.sin(x), s) and np.array_equal(FAST.cos(x), c)
+    assert FAST.sin(0.3) == math.sin(0.3) and FAST.cos(0.3) == math.cos(0.3)
+    a, b = rng.uniform(-800, 800, (2, 50_000))
+    want = np.array([math.hypot(p, q) for p, q in zip(a, b, strict=True)])
+    assert np.max(np.abs(FAST.hypot(a, b) / want - 1.0)) <= 4.5e-16

@@ -33,11 +33,12 @@ from companion.sim.disturbances import (
     DisturbanceSpec,
     discrete_gust_ne,
     dryden_coeffs,
-    dryden_gust,
-    dryden_step,
+    dryden_gust_horizontal,
+    dryden_step_horizontal,
     gauss_markov_coeffs,
     stream,
 )
+from companion.sim.fastops import FAST, sincos
 from companion.sim.scenario import Scenario
 
 BLOCK = 500  # integration steps of random draws fetched at a time, per run
@@ -56,6 +57,13 @@ class BState(NamedTuple):
     airspeed_m_s: np.ndarray
     gust_n_m_s: np.ndarray
     gust_e_m_s: np.ndarray
+    trig: tuple  # (cos, sin) of heading_rad, then of pitch_rad: computed once a step
+
+
+def _state(t_s: float, n, e, d, heading, bank, pitch, airspeed, gn, ge) -> BState:
+    sh, ch = sincos(heading)
+    sp, cp = sincos(pitch)
+    return BState(t_s, n, e, d, heading, bank, pitch, airspeed, gn, ge, (ch, sh, cp, sp))
 
 
 def _col(scs: Sequence[Scenario], f) -> np.ndarray:
@@ -104,16 +112,17 @@ class Plant:
 
 
 def ground_velocity(s: BState, p: Plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    horiz = s.airspeed_m_s * np.cos(s.pitch_rad)
-    return (horiz * np.cos(s.heading_rad) + p.wind_n + s.gust_n_m_s,
-            horiz * np.sin(s.heading_rad) + p.wind_e + s.gust_e_m_s,
-            -s.airspeed_m_s * np.sin(s.pitch_rad))
+    ch, sh, cp, sp = s.trig
+    horiz = s.airspeed_m_s * cp
+    return (horiz * ch + p.wind_n + s.gust_n_m_s, horiz * sh + p.wind_e + s.gust_e_m_s,
+            -s.airspeed_m_s * sp)
 
 
 def plant_step(s: BState, bank_c, pitch_c, thr, p: Plant, gust_white) -> BState:
-    """companion.sim.dynamics.step on arrays (same operations, same order). The commands are
-    finite by construction here (bank_command and the hold clamp theirs), so the scalar step's
-    non-finite guard is left out."""
+    """companion.sim.dynamics.step on arrays (same operations, same order; sin and cos from
+    companion.sim.fastops.sincos, the new state's once for the next step's users). The
+    commands are finite by construction here (bank_command and the hold clamp theirs), so the
+    scalar step's non-finite guard is left out."""
     dt = p.dt_s
     mn, mx = np.minimum, np.maximum  # (np.clip's wrapper costs more than the two ufuncs)
     bank_c = mn(mx(bank_c, -p.roll_lim), p.roll_lim) + p.bank_bias
@@ -129,7 +138,8 @@ def plant_step(s: BState, bank_c, pitch_c, thr, p: Plant, gust_white) -> BState:
     heading = s.heading_rad + dt * turn_rate
     heading = np.where(heading > math.pi, heading - 2.0 * math.pi,
                        np.where(heading <= -math.pi, heading + 2.0 * math.pi, heading))
-    dv = (p.thr_accel * (thr - p.thr_trim) - GRAVITY_M_S2 * np.sin(pitch)
+    sp, cp = sincos(pitch)
+    dv = (p.thr_accel * (thr - p.thr_trim) - GRAVITY_M_S2 * sp
           - (v0 - p.v_trim) / p.speed_tau)
     airspeed = v0 + dv * dt
     airspeed = np.where(airspeed < p.v_min, p.v_min, airspeed)
@@ -139,42 +149,50 @@ def plant_step(s: BState, bank_c, pitch_c, thr, p: Plant, gust_white) -> BState:
         gn = np.where(p.gust_on, gn0 * p.gust_a + p.gust_b * gust_white[0], gn0)
         ge = np.where(p.gust_on, ge0 * p.gust_a + p.gust_b * gust_white[1], ge0)
     v_mid = 0.5 * (v0 + airspeed)
-    pitch_mid = 0.5 * (pitch0 + pitch)
-    horiz = v_mid * np.cos(pitch_mid)
-    v_n = horiz * np.cos(heading_mid) + p.wind_n + 0.5 * (gn0 + gn)
-    v_e = horiz * np.sin(heading_mid) + p.wind_e + 0.5 * (ge0 + ge)
+    s_pm, c_pm = sincos(0.5 * (pitch0 + pitch))
+    s_hm, c_hm = sincos(heading_mid)
+    horiz = v_mid * c_pm
+    v_n = horiz * c_hm + p.wind_n + 0.5 * (gn0 + gn)
+    v_e = horiz * s_hm + p.wind_e + 0.5 * (ge0 + ge)
+    sh, ch = sincos(heading)
     return BState(s.t_s + dt, s.north_m + v_n * dt, s.east_m + v_e * dt,
-                  s.down_m - v_mid * np.sin(pitch_mid) * dt, heading, bank, pitch, airspeed,
-                  gn, ge)
+                  s.down_m - v_mid * s_pm * dt, heading, bank, pitch, airspeed, gn, ge,
+                  (ch, sh, cp, sp))
 
 
 def hold_batch(alt, climb, airspeed, target_alt, target_v, bank, g: HoldGains):
     """companion.core.hold.altitude_airspeed_hold on arrays."""
     pitch = g.k_alt_rad_m * (target_alt - alt) - g.k_climb_rad_m_s * climb
-    c = np.cos(bank)
+    c = FAST.cos(bank)
     pitch = pitch + 0.05 * (1.0 / np.where(c > 0.3, c, 0.3) - 1.0)
     pitch = np.minimum(np.maximum(pitch, -g.pitch_limit_rad), g.pitch_limit_rad)
     thr = g.throttle_trim + g.k_speed_1_m_s * (target_v - airspeed)
-    thr = thr + 0.5 * np.sin(pitch)
+    thr = thr + 0.5 * FAST.sin(pitch)
     return pitch, np.minimum(np.maximum(thr, 0.0), 1.0)
 
 
 class _Draws:
-    """Each run's random streams, fetched BLOCK steps at a time in the scalar run's order."""
+    """Each run's random streams, fetched BLOCK steps at a time in the scalar run's order: each
+    generator fills its own row of a (runs, BLOCK * dims) buffer (the scalar run's sequence),
+    then one transposing copy gives the (BLOCK, dims, runs) block the steps read rows of."""
 
     def __init__(self, gens: list[np.random.Generator | None], dims: int, every: int = 1):
         self.gens, self.dims, self.every = gens, dims, every
         self.block: np.ndarray | None = None
         self.k0 = -1
+        self.buf = np.zeros((len(gens), BLOCK * dims))
+        self.live = [(i, g) for i, g in enumerate(gens) if g is not None]
 
     def at(self, i: int) -> np.ndarray:
         """Draw i of every run, shape (dims, runs) (zeros for runs without the stream)."""
         j = i % BLOCK
         if self.block is None or i // BLOCK != self.k0:
             self.k0 = i // BLOCK
-            cols = [g.standard_normal((BLOCK, self.dims)) if g is not None
-                    else np.zeros((BLOCK, self.dims)) for g in self.gens]
-            self.block = np.stack(cols, axis=-1)
+            buf = self.buf
+            for r, g in self.live:
+                g.standard_normal(out=buf[r])
+            self.block = np.ascontiguousarray(
+                buf.reshape(len(self.gens), BLOCK, self.dims).transpose(1, 2, 0))
         return self.block[j]
 
 
@@ -259,7 +277,7 @@ class _Loop:
         self.guide = batchguide.BatchGuidance(scs, laws)
         af0 = [s.airframe for s in scs]
         self.hold = [HoldGains(throttle_trim=a.throttle_trim) for a in af0]
-        self.s = BState(0.0, _col(scs, lambda s: s.start_north_m),
+        self.s = _state(0.0, _col(scs, lambda s: s.start_north_m),
                         _col(scs, lambda s: s.start_east_m), -_col(scs, lambda s: s.start_alt_m),
                         _col(scs, lambda s: s.start_heading_rad), np.zeros(r), np.zeros(r),
                         self.p.v_trim.copy(), np.zeros(r), np.zeros(r))
@@ -296,7 +314,7 @@ class _Loop:
         meas = self.dist.seen(k, self.meas) if self.dist is not None else self.meas
         self.meas = meas
         bias = self.dist.airspeed_bias if self.dist is not None else 0.0
-        self.bank_cmd = self.guide.update(meas, self.bank_cmd, guid_dt, s.heading_rad,
+        self.bank_cmd = self.guide.update(meas, self.bank_cmd, guid_dt, s.trig[:2],
                                           s.airspeed_m_s + bias)
         vn, ve, vd = ground_velocity(s, p)
         true_ys = self.guide.true_ys(s.north_m, s.east_m, vn, ve)
@@ -346,7 +364,7 @@ class _Disturbed:
             self.turb_draws = _Draws([stream(s.seed, STREAM_TURBULENCE) if t else None
                                       for s, t in zip(scs, turb, strict=True)],
                                      HORIZONTAL_STATES)
-            self.turb = (*self.turb_draws.at(0), np.zeros(r), np.zeros(r))
+            self.turb = tuple(self.turb_draws.at(0))  # (u, v1, v2): no vertical gust
             self.turb_on = np.array(turb)
         self.gusty = np.array([t or d.gust_amplitude_m_s > 0.0 for t, d in zip(turb, ds,
                                                                                strict=True)])
@@ -376,10 +394,18 @@ class _Disturbed:
         sig = gb / np.sqrt(1.0 - ga * ga)
         self.gps = (sig * w0[0], sig * w0[1])
         self.latency = np.array([int(round(d.latency_s / dt)) for d in ds])
-        self.samples: list[tuple[int, list]] = []  # (step taken, sample), oldest first
-        self.cmds: list[tuple[int, np.ndarray]] = [(-1, np.zeros(r))]
         self.max_lat = int(self.latency.max())
         self.max_delay = int(self.roll_delay.max())
+        # the samples some run may still see, by sample number mod n_ring, flat (4, n_ring *
+        # runs); each run's pick is one np.take (the newest taken <= k - its latency)
+        self.n_ring = self.max_lat // tel_every + 2
+        self.ring = np.zeros((4, self.n_ring * r))
+        self.rows = np.arange(r)
+        # the bank command in force at each of the last steps (step mod its length, flat);
+        # zeros before the first: the scalar loop's initial command
+        self.n_cmd = self.max_delay + 2
+        self.cmd_ring = np.zeros(self.n_cmd * r)
+        self.latest = np.zeros(r)
 
     def push(self, k: int, m: list) -> None:
         i = k // self.tel_every
@@ -387,24 +413,26 @@ class _Disturbed:
             w = self.gps_draws.at(i)
             self.gps = (self.gps_a * self.gps[0] + self.gps_b * w[0],
                         self.gps_a * self.gps[1] + self.gps_b * w[1])
-        self.samples.append((k, [m[0] + self.gps[0], m[1] + self.gps[1], m[2], m[3]]))
-        # keep what some run may still see: the newest sample at least latency old
-        while len(self.samples) > 1 and self.samples[1][0] + self.max_lat <= k:
-            self.samples.pop(0)
+        r = self.rows.size
+        at = (i % self.n_ring) * r
+        ring = self.ring
+        ring[0, at:at + r] = m[0] + self.gps[0]
+        ring[1, at:at + r] = m[1] + self.gps[1]
+        ring[2, at:at + r] = m[2]
+        ring[3, at:at + r] = m[3]
 
     def seen(self, k: int, prev: tuple) -> tuple:
         """Each run's newest sample taken at or before k - its latency (else what it saw)."""
-        out = [np.array(x, copy=True) for x in prev]
-        for taken, m in self.samples:
-            ok = taken + self.latency <= k
-            for j in range(4):
-                out[j] = np.where(ok, m[j], out[j])
-        return tuple(out)
+        age = k - self.latency
+        flat = ((age // self.tel_every) % self.n_ring) * self.rows.size + self.rows
+        out = tuple(np.take(self.ring[j], flat) for j in range(4))
+        if k >= self.max_lat:
+            return out
+        ok = age >= 0
+        return tuple(np.where(ok, o, q) for o, q in zip(out, prev, strict=True))
 
     def command(self, k: int, bank_cmd: np.ndarray) -> None:
-        self.cmds.append((k, bank_cmd))
-        while len(self.cmds) > 1 and self.cmds[1][0] + self.max_delay <= k:
-            self.cmds.pop(0)
+        self.latest = bank_cmd
 
     def apply(self, k: int, s: BState, p: Plant) -> tuple[BState, np.ndarray]:
         """Step k's gust into the state and the delayed, noisy bank command. (Runs without a
@@ -412,11 +440,13 @@ class _Disturbed:
         if k > 0 and self.roll_any:
             self.roll_err = self.roll_a * self.roll_err + self.roll_b * self.roll_draws.at(k)[0]
         if self.max_delay == 0:
-            applied = self.cmds[-1][1]
+            applied = self.latest
         else:
-            applied = self.cmds[0][1]
-            for taken, c in self.cmds:
-                applied = np.where(taken + self.roll_delay <= k, c, applied)
+            r = self.rows.size
+            at = (k % self.n_cmd) * r
+            self.cmd_ring[at:at + r] = self.latest
+            applied = np.take(self.cmd_ring, ((k - self.roll_delay) % self.n_cmd) * r
+                              + self.rows)
         bank = applied + self.roll_err
         if not self.gusty_any:
             return s, bank
@@ -424,10 +454,10 @@ class _Disturbed:
         ge: Any = 0.0
         if self.turb is not None:
             if k > 0:
-                self.turb = dryden_step(self.coeffs, self.turb,
-                                        (*self.turb_draws.at(k), self.zero, self.zero))
-            u, v, _w = dryden_gust(self.coeffs, self.turb)
-            ch, sh = np.cos(s.heading_rad), np.sin(s.heading_rad)
+                self.turb = dryden_step_horizontal(self.coeffs, self.turb,
+                                                   self.turb_draws.at(k))
+            u, v = dryden_gust_horizontal(self.coeffs, self.turb)
+            ch, sh = s.trig[0], s.trig[1]
             gn, ge = u * ch - v * sh, u * sh + v * ch
         if self.gust_any:
             dn, de = discrete_gust_ne(self.gust_spec, k * self.dt, self.v_trim)

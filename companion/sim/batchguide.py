@@ -1,7 +1,8 @@
 """Guidance for a batch of runs (companion.sim.batch): the same laws, geometry and bank
 shaping as one run's :func:`companion.core.guidance.guidance_update`, evaluated on arrays.
 
-The maths is not copied: the laws (``law.step(..., xp=NUMPY)``), the segment errors
+The maths is not copied: the laws (``law.step(..., xp=FAST)``; FAST is numpy with cheaper
+sin, cos and hypot, companion.sim.fastops), the segment errors
 (:func:`companion.core.path.line_error_at`, :func:`~companion.core.path.orbit_error_at`), the
 corners (:func:`companion.core.path.corner`, per run at the start) and the bank command
 (:func:`companion.core.guidance.bank_command`) are the flying code's own functions. What is
@@ -29,7 +30,7 @@ from companion.core.path import (
     line_error_at,
     orbit_error_at,
 )
-from companion.core.xp import NUMPY
+from companion.sim.fastops import FAST
 from companion.sim.scenario import Scenario
 
 _SEG = ("kind", "n1", "e1", "n2", "e2", "length", "acc", "cn", "ce", "radius", "cw")
@@ -87,6 +88,8 @@ class _Missions:
         # one segment each: gathers are the first column (no fancy indexing on every tick)
         self._first = {id(t): {k: v[:, 0] for k, v in t.items()}
                        for t in (self.seg, self.fil, self.sharp)} if s == 1 else None
+        # one orbit each (a campaign's orbit family): the reference error's ys is the orbit's
+        self.one_orbit = s == 1 and bool(np.all(self.seg["kind"] == 1.0))
 
     def _segment(self, i: int, j: int, g: Any) -> None:
         t = self.seg
@@ -109,7 +112,7 @@ class _Missions:
 def _leg_done(m: _Missions, i, n, e, fillet_on: bool, switch_m) -> np.ndarray:
     """track_mission's leg-switch test for each run's leg i (companion.core.path._leg_done)."""
     g = m.at(m.seg, i, ("n1", "e1", "n2", "e2", "acc"))
-    to_end = np.hypot(n - g["n2"], e - g["e2"])
+    to_end = FAST.hypot(n - g["n2"], e - g["e2"])
     accept = (g["acc"] > 0.0) & (to_end <= g["acc"])
     plane = (n - g["n2"]) * (g["n2"] - g["n1"]) + (e - g["e2"]) * (g["e2"] - g["e1"]) >= 0.0
     done = accept | plane
@@ -134,7 +137,7 @@ def _select(cond: np.ndarray, a: Any, b: Any) -> Any:
 
 def _arc(c: dict[str, np.ndarray], n, e, vn, ve, i) -> Any:
     return orbit_error_at(c["cn"], c["ce"], np.where(c["valid"] > 0.0, c["radius"], 1.0),
-                          c["angle"] > 0.0, n, e, vn, ve, i, NUMPY)
+                          c["angle"] > 0.0, n, e, vn, ve, i, FAST)
 
 
 def track_batch(m: _Missions, active, n, e, vn, ve, fillet_on: bool, switch_m) -> Any:
@@ -145,13 +148,16 @@ def track_batch(m: _Missions, active, n, e, vn, ve, fillet_on: bool, switch_m) -
         line = m.at(m.seg, i, ("kind",))["kind"] == 0.0
         i = i + ((i < m.last) & line & _leg_done(m, i, n, e, fillet_on, switch_m))
     g = m.at(m.seg, i)
+    if m.one_orbit:
+        return orbit_error_at(g["cn"], g["ce"], g["radius"], g["cw"] > 0.0, n, e, vn, ve, i,
+                              FAST)
     orbit = g["kind"] == 1.0
     all_orbit = bool(np.all(orbit))
     if all_orbit or bool(np.all(g["kind"] == 0.0)):  # the common case: one kind per batch
         if all_orbit:
             return orbit_error_at(g["cn"], g["ce"], g["radius"], g["cw"] > 0.0, n, e, vn, ve,
-                                  i, NUMPY)
-    err: Any = line_error_at(g["n1"], g["e1"], g["n2"], g["e2"], n, e, vn, ve, i, NUMPY)
+                                  i, FAST)
+    err: Any = line_error_at(g["n1"], g["e1"], g["n2"], g["e2"], n, e, vn, ve, i, FAST)
     if fillet_on and m.any_fillet:
         lead = err.ground_speed_m_s * TURN_LEAD_S
         along = err.along_track_m
@@ -172,7 +178,7 @@ def track_batch(m: _Missions, active, n, e, vn, ve, fillet_on: bool, switch_m) -
                       _select(on_begin, a_begin, err))
     if not bool(np.any(orbit)):
         return err
-    o = orbit_error_at(g["cn"], g["ce"], g["radius"], g["cw"] > 0.0, n, e, vn, ve, i, NUMPY)
+    o = orbit_error_at(g["cn"], g["ce"], g["radius"], g["cw"] > 0.0, n, e, vn, ve, i, FAST)
     return _select(orbit, o, err)
 
 
@@ -194,15 +200,16 @@ class BatchGuidance:
                        for ix in groups.values()]
         self.n = len(scs)
 
-    def update(self, meas, prev_bank: np.ndarray, dt: float, heading_rad: np.ndarray,
+    def update(self, meas, prev_bank: np.ndarray, dt: float, heading_cs: tuple,
                airspeed_m_s: np.ndarray) -> np.ndarray:
-        """The bank command of every run (see _LawGroup.update)."""
+        """The bank command of every run (see _LawGroup.update; heading_cs: the cosine and
+        sine of each run's heading)."""
         if len(self.groups) == 1:
-            return self.groups[0][1].update(meas, prev_bank, dt, heading_rad, airspeed_m_s)
+            return self.groups[0][1].update(meas, prev_bank, dt, heading_cs, airspeed_m_s)
         out = np.empty(self.n)
         for ix, g in self.groups:
-            out[ix] = g.update(tuple(x[ix] for x in meas), prev_bank[ix], dt, heading_rad[ix],
-                               airspeed_m_s[ix])
+            out[ix] = g.update(tuple(x[ix] for x in meas), prev_bank[ix], dt,
+                               (heading_cs[0][ix], heading_cs[1][ix]), airspeed_m_s[ix])
         return out
 
     def true_ys(self, n, e, vn, ve) -> np.ndarray:
@@ -233,24 +240,29 @@ class _LawGroup:
         self.ref_leg: Any = np.zeros(r, int)
         self.memory: Any = np.zeros(r)
 
-    def update(self, meas, prev_bank: np.ndarray, dt: float, heading_rad: np.ndarray,
+    def update(self, meas, prev_bank: np.ndarray, dt: float, heading_cs: tuple,
                airspeed_m_s: np.ndarray) -> np.ndarray:
         """guidance_update on every run; the wind estimate is the measured ground velocity
         minus the air velocity along the heading, as companion.sim.simulate gives it."""
         n, e, vn, ve = meas
-        switch = self.law.switch_distance_m(np.hypot(vn, ve), NUMPY) if self.switch else None
+        switch = self.law.switch_distance_m(FAST.hypot(vn, ve), FAST) if self.switch else None
         err: Any = track_batch(self.missions, self.leg, n, e, vn, ve, self.fillet, switch)
-        err = err._replace(wind_n_m_s=vn - airspeed_m_s * np.cos(heading_rad),
-                           wind_e_m_s=ve - airspeed_m_s * np.sin(heading_rad))
+        err = err._replace(wind_n_m_s=vn - airspeed_m_s * heading_cs[0],
+                           wind_e_m_s=ve - airspeed_m_s * heading_cs[1])
         memory = np.where(err.leg_index != self.leg, 0.0, self.memory)
-        out = self.law.step(err, memory, dt, NUMPY)
+        out = self.law.step(err, memory, dt, FAST)
         prev: Any = prev_bank
-        bank: Any = bank_command(out.accel_m_s2, prev, dt, self.limits, NUMPY)
+        bank: Any = bank_command(out.accel_m_s2, prev, dt, self.limits, FAST)
         self.leg = err.leg_index
         self.memory = out.memory + np.zeros_like(memory)
         return bank
 
     def true_ys(self, n, e, vn, ve) -> np.ndarray:
+        m = self.missions
+        if m.one_orbit:  # the ys of orbit_error_at alone (its other fields are not used)
+            g = m.at(m.seg, self.ref_leg)
+            d = FAST.hypot(n - g["cn"], e - g["ce"])
+            return np.where(g["cw"] > 0.0, g["radius"] - d, d - g["radius"])
         return self.reference(n, e, vn, ve).ys_m
 
     def reference(self, n, e, vn, ve) -> Any:

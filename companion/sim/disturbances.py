@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -167,26 +168,38 @@ HORIZONTAL_STATES = 3  # (u, v1, v2): what the point-mass plant takes (it has no
 DrydenState = tuple  # five floats, or five arrays of runs
 
 
-def dryden_step(c: DrydenCoeffs, x: DrydenState, n: DrydenState) -> DrydenState:
-    """Next normalised state from ``x`` and five independent unit normals ``n`` (floats, or
-    arrays of runs: the same arithmetic either way). A stationary start is five unit normals
-    (the normalised filter's stationary covariance is the identity)."""
+def dryden_step_horizontal(c: DrydenCoeffs, x: Any, n: Any) -> tuple:
+    """The (u, v1, v2) part of :func:`dryden_step` (x and n: three states and normals, or
+    (3, runs) arrays)."""
     p11, p12, p21, p22, l11, l21, l22, _s = c.v
-    q11, q12, q21, q22, m11, m21, m22, _t = c.w
     return (
         c.a_u * x[0] + c.b_u * n[0],
         p11 * x[1] + p12 * x[2] + l11 * n[1],
         p21 * x[1] + p22 * x[2] + l21 * n[1] + l22 * n[2],
+    )
+
+
+def dryden_step(c: DrydenCoeffs, x: DrydenState, n: DrydenState) -> DrydenState:
+    """Next normalised state from ``x`` and five independent unit normals ``n`` (floats, or
+    arrays of runs: the same arithmetic either way). A stationary start is five unit normals
+    (the normalised filter's stationary covariance is the identity)."""
+    q11, q12, q21, q22, m11, m21, m22, _t = c.w
+    return (
+        *dryden_step_horizontal(c, x, n),
         q11 * x[3] + q12 * x[4] + m11 * n[3],
         q21 * x[3] + q22 * x[4] + m21 * n[3] + m22 * n[4],
     )
 
 
+def dryden_gust_horizontal(c: DrydenCoeffs, x: Any) -> tuple:
+    """(u, v) of :func:`dryden_gust` from the (u, v1, v2) states."""
+    return c.sigma_u * x[0], c.v[7] * 0.5 * (x[1] + _SQRT3 * x[2])
+
+
 def dryden_gust(c: DrydenCoeffs, x: DrydenState) -> tuple:
     """(u, v, w) gust velocities in the airspeed axes, m/s, from the normalised state."""
     return (
-        c.sigma_u * x[0],
-        c.v[7] * 0.5 * (x[1] + _SQRT3 * x[2]),
+        *dryden_gust_horizontal(c, x),
         c.w[7] * 0.5 * (x[3] + _SQRT3 * x[4]),
     )
 
