@@ -102,6 +102,60 @@ def test_what_pymavlink_must_judge_is_left_to_it() -> None:
     assert wire.parse_frame(bytes(unknown)) is None
 
 
+def _fields(msg: object) -> tuple:
+    cls = M.mavlink_map[msg.get_msgId()]
+    return (msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(),
+            tuple(struct.pack("<d", v) if isinstance(v, float) else v
+                  for v in (getattr(msg, n) for n in cls.fieldnames)))
+
+
+def test_parse_frame_agrees_with_pymavlink_on_every_edge() -> None:
+    """Seeded frames of every plain message at every edge pymavlink's parser judges: payload
+    lengths 0..255 (empty, truncated, exact, over-long: pymavlink zero-pads or cuts to the
+    message's size), incompat flags (signed, unknown: pymavlink refuses those), compat flags
+    (ignored by both), bad CRCs, a byte short or over, and a MAVLink 1 frame. Whatever
+    parse_frame accepts, pymavlink's parser gives as exactly one message with the same
+    fields to the bit; whatever pymavlink gives as one good unsigned MAVLink 2 frame with no
+    incompat flag, parse_frame takes too (so the fast path is not silently off)."""
+    rng = random.Random(23)
+    plain = sorted(mid for mid, cls in M.mavlink_map.items()
+                   if all(n == 0 for n in cls.array_lengths)
+                   and not set(cls.unpacker.format) & {"s", "c"})
+    from pymavlink.dialects.v10 import ardupilotmega as v10
+
+    taken = refused = 0
+    for i in range(6000):
+        mid = plain[i % len(plain)]
+        size = M.mavlink_map[mid].unpacker.size
+        n = min(255, rng.choice((0, 1, size - 1, size, size + rng.randrange(1, 40), 255,
+                                 rng.randrange(256))))
+        header = bytes((0xFD, n, rng.choice((0, 0, 0, 1, 2, 0x80)), rng.choice((0, 0, 1, 0xFF)),
+                        rng.randrange(256), rng.randrange(256), rng.randrange(256),
+                        mid & 0xFF, mid >> 8 & 0xFF, mid >> 16))
+        payload = bytes(rng.getrandbits(8) for _ in range(n))
+        crc = wire.x25crc(header[1:] + payload + bytes((M.mavlink_map[mid].crc_extra,))).crc
+        crc ^= rng.choice((0, 0, 0, 0, 1, 0x8000))
+        f = header + payload + struct.pack("<H", crc)
+        f = rng.choice((f, f, f, f, f[:-1], f + b"\0"))
+        ref = M.MAVLink(None)
+        ref.robust_parsing = True
+        theirs = ref.parse_buffer(f) or []
+        good = len(theirs) == 1 and theirs[0].get_type() != "BAD_DATA"
+        got = wire.parse_frame(f)
+        if got is None:
+            assert not (good and f[2] == 0), f.hex()
+            refused += 1
+            continue
+        taken += 1
+        assert good, f.hex()
+        assert _fields(got) == _fields(theirs[0]) and bytes(got.get_msgbuf()) == f
+    assert taken > 1000 and refused > 1000
+    one = v10.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(v10.MAVLink(
+        None, 1, 1))
+    assert one[0] == 0xFE and wire.parse_frame(one) is None  # pymavlink's parser takes it
+    assert [m.get_type() for m in M.MAVLink(None).parse_buffer(one)] == ["ATTITUDE"]
+
+
 def _mock_traffic(seconds: float) -> list[tuple[float, bytes]]:
     """The mock's datagrams, answered by a companion session so it flies its mission."""
     mock = MockAutopilot(MockConfig(mission=(wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0))))
