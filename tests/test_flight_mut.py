@@ -909,6 +909,31 @@ class Rig:
                 self.fix(v_n=self.v_n, v_d=self.v_d)
             self.tick()
 
+    def run_timed(self, seconds: float, fix_hz: float = 0.0) -> None:
+        """As the shell runs it: wake only for a frame (fixes at fix_hz, 0: none; a HEARTBEAT
+        each second) or at the instants the core and the session ask for (get_timer)."""
+        end = self.t + seconds
+        next_fix = self.t + 1.0 / fix_hz if fix_hz > 0 else math.inf
+        next_hb = self.t + 1.0
+        while True:
+            due = [next_fix, next_hb, self.session.get_timer(), self.core.get_timer()]
+            t = min(d for d in due if d is not None)
+            assert t >= self.t - 1e-9  # a timer never asks for the past
+            if t > end:
+                break
+            self.t = t
+            self.n_m = 20.0 * self.t
+            if t == next_fix:
+                self.fix(v_n=self.v_n, v_d=self.v_d)
+                next_fix += 1.0 / fix_hz
+            if t == next_hb:
+                self.heartbeat()
+                next_hb += 1.0
+            self.core.handle(self.session.handle_timer(self.t), self.t)
+            self.core.tick(self.t)
+            self.collect()
+        self.t = end
+
     def start(self) -> None:
         self.heartbeat()
         self.vfr()
@@ -1785,7 +1810,8 @@ def test_core_says_once_when_signing_keeps_the_autopilot_out() -> None:
     other = MavlinkSession(SessionConfig(own_sysid=1, own_compid=1,
                                          signing_key=key_from_passphrase("battery staple"),
                                          signing_unix_time_s=T0_UNIX))
-    r2 = Rig(session_cfg=SessionConfig(signing_key=key, signing_unix_time_s=T0_UNIX))
+    r2 = Rig(session_cfg=SessionConfig(signing_key=key, signing_unix_time_s=T0_UNIX,
+                                       target_sysid=1, target_compid=1))
     other.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                            0, 15, 4, 3))
     for f in other.outgoing():
@@ -1793,7 +1819,8 @@ def test_core_says_once_when_signing_keeps_the_autopilot_out() -> None:
     r2.tick()
     assert r2.said() == ["refusing frames signed with another key (1 so far): check "
                          "[signing]; not flying"]
-    assert r2.gcs_texts() == []
+    r2.tick()
+    assert r2.gcs_texts() == [] and len(r2.said()) == 1
 
 
 def test_core_a_setpoint_failing_its_check_stops_for_a_second_and_none_leaves() -> None:
@@ -2076,35 +2103,32 @@ def test_core_says_when_the_path_cannot_be_flown_in_the_wind() -> None:
 
 
 def test_core_loiter_turns_complete_then_the_next_leg_is_announced() -> None:
-    # home, a 1-turn loiter of 100 m round (0, 0) m, then a waypoint 1 km east
+    # home, a 1-turn loiter of 60 m round (0, 0) m, then a waypoint 1 km east
     turns = MissionItem(1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_LOITER_TURNS, 0, 1,
-                        1.0, 0.0, 100.0, 0.0, LEG[1].lat_deg, LEG[1].lon_deg, 100.0)
-    r = Rig(mission_items=(LEG[0], turns, wp(2, 0, 1000)), default_loiter_radius_m=100.0,
-            cruise_airspeed_m_s=20.0)
+                        1.0, 0.0, 60.0, 0.0, LEG[1].lat_deg, LEG[1].lon_deg, 100.0)
+    r = Rig(mission_items=(LEG[0], turns, wp(2, 0, 1000)), cruise_airspeed_m_s=20.0)
     r.east_m = 0.0
-    r.n_m = 100.0
+    r.n_m = 60.0
     r.start()
     assert r.core.leg == 0
-    # round the circle clockwise at 20 m/s: 1 turn is 31.4 s
-    step, done_t = 0.04, None
-    k = 0
-    while r.t < 40.0 and done_t is None:
+    # round the circle clockwise at 20 m/s, a fix each 0.1 s: 1 turn is 18.8 s
+    step, done_t, k = 0.1, None, 0
+    while r.t < 25.0 and done_t is None:
         k += 1
         r.t = round(r.t + step, 6)
-        ang = 20.0 * k * step / 100.0
-        if k % 25 == 0:
+        ang = 20.0 * k * step / 60.0
+        if k % 10 == 0:
             r.heartbeat()
-        r.fix(n_m=100.0 * math.cos(ang), east_m=100.0 * math.sin(ang),
+        r.fix(n_m=60.0 * math.cos(ang), east_m=60.0 * math.sin(ang),
               v_n=-20.0 * math.sin(ang), v_e=20.0 * math.cos(ang))
         r.tick()
         if any(n.startswith("loiter item") for n in r.said()):
             done_t = r.t
-    # measured 24 ms after the closed form (one 40 ms step of the fixes)
-    assert done_t is not None and done_t == pytest.approx(0.2 + 2 * math.pi * 100 / 20, abs=0.05)
+    # measured 50 ms after the closed form: within one 0.1 s step of the fixes
+    assert done_t is not None and done_t == pytest.approx(0.2 + 2 * math.pi * 60 / 20, abs=0.1)
     assert [n for n in r.said() if n.startswith("loiter item")] == [
         "loiter item 1 complete (1 turns): leg 1"]
     assert r.core.leg == 1
-
 
 def param_value(name: str, value: float):
     return M.MAVLink_param_value_message(name.encode(), value, M.MAV_PARAM_TYPE_REAL32, 3, 0)
@@ -2444,3 +2468,85 @@ def test_core_timer_is_the_next_instant_something_is_due() -> None:
     assert g.core.get_timer() == pytest.approx(g.core.fixes.last_fix_s + 0.5 + 1e-6)
     g.fly(3.0, fixes=False)  # past every wait of the engage policy too
     assert g.core.get_timer() is None  # stale and idle: only an event can change anything
+
+
+# -- the core's timer, as the shell uses it ------------------------------------------------------
+
+def test_timer_fills_gaps_between_slow_fixes_at_1_25_periods() -> None:
+    r = Rig(stale_after_s=1.0)
+    r.start()
+    t0 = r.t
+    r.run_timed(2.0, fix_hz=10.0)
+    times = r.setpoint_times(t0)
+    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
+    # a fix every 0.1 s sends at once; between them the timer, 1.25 periods (50 ms) on
+    assert max(gaps) == pytest.approx(1.25 / 25.0, abs=1e-5)
+    assert len(times) == pytest.approx(2.0 / 0.05, abs=2)
+
+
+def test_timer_wakes_for_wings_level_and_for_the_stale_instant() -> None:
+    r = Rig(stale_after_s=0.5, failsafe=FailsafeConfig(stale_action="wings_level",
+                                                       wings_level_s=1.0))
+    r.start()
+    r.run_timed(0.5, fix_hz=25.0)
+    last_fix = r.core.fixes.last_fix_s
+    r.run_timed(3.0)  # no more fixes: only the timers wake it
+    stop = [t for t, n in r.notices if n == "stopped commanding: telemetry stale"]
+    assert stop == [pytest.approx(last_fix + 0.5, abs=1e-5)]
+    wl = [t for t in r.setpoint_times(stop[0])]
+    assert wl[-1] <= stop[0] + 1.0 + 1e-5 and wl[-1] > stop[0] + 1.0 - 0.05
+    gaps = [b - a for a, b in zip(wl, wl[1:], strict=False)]
+    assert max(gaps) == pytest.approx(1.0 / 25.0, abs=1e-5)  # at the stream's rate
+    assert 24 <= r.core.counters.wings_level_setpoints <= 26
+
+
+def test_timer_runs_the_px4_prestream_and_the_ask_without_fixes() -> None:
+    r = Rig("px4", engage=True, stale_after_s=5.0)
+    r.mode = (4 << 16) | (3 << 24)  # AUTO_LOITER
+    r.heartbeat()
+    r.vfr()
+    r.fix()
+    r.tick()
+    t0 = r.setpoint_times()[0]
+    r.run_timed(1.5)
+    times = r.setpoint_times()
+    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
+    assert max(gaps) == pytest.approx(1.0 / 25.0, abs=1e-5)
+    ask = [t for t, m in r.msgs if m.get_type() == "COMMAND_LONG"
+           and m.command == M.MAV_CMD_DO_SET_MODE]
+    assert ask and ask[0] == pytest.approx(t0 + 1.0, abs=1e-5)  # prestream_s, to the tick
+
+
+def test_timer_wakes_for_the_refused_back_off_and_the_accepted_wait() -> None:
+    r = Rig(engage=True, stale_after_s=10.0)
+    r.mode = ARDUPLANE_LOITER
+    r.heartbeat()
+    r.vfr()
+    r.fix()
+    r.tick()
+    r.feed(M.MAVLink_command_ack_message(M.MAV_CMD_DO_SET_MODE, M.MAV_RESULT_DENIED))
+    t_ref = r.t
+    r.run_timed(1.5)
+    asks = [t for t, m in r.msgs if m.get_type() == "COMMAND_LONG"
+            and m.command == M.MAV_CMD_DO_SET_MODE and m.param2 == ARDUPLANE_GUIDED]
+    assert [t for t in asks if t > t_ref] == [pytest.approx(t_ref + 1.0, abs=1e-5)]
+    r.feed(M.MAVLink_command_ack_message(M.MAV_CMD_DO_SET_MODE, M.MAV_RESULT_ACCEPTED))
+    t_acc = r.t
+    r.run_timed(4.5)  # accepted, never shown: asked again after the 3 s wait
+    again = [t for t, m in r.msgs if m.get_type() == "COMMAND_LONG"
+             and m.command == M.MAV_CMD_DO_SET_MODE and t > t_acc + 0.5]
+    # the timer ends the wait at 3 s; the ask goes with the next step (here the next
+    # HEARTBEAT, 1 Hz in this rig; 10 Hz as the companion asks for it)
+    assert r.core.engage.state is EngageState.ASKED
+    assert again and t_acc + 3.0 < again[0] <= t_acc + 3.0 + 1.0
+
+
+def test_timer_while_commanding_sends_live_values_at_their_rate() -> None:
+    r = Rig(live_values_hz=5.0, stale_after_s=1.0)
+    r.start()
+    t0 = r.t
+    r.run_timed(2.0, fix_hz=2.0)
+    ys = [t for t, m in r.msgs if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "YS_M"
+          and t > t0]
+    gaps = [b - a for a, b in zip(ys, ys[1:], strict=False)]
+    assert len(ys) >= 9 and max(gaps) == pytest.approx(0.2, abs=1e-5)
