@@ -375,6 +375,14 @@ def test_non_finite_plan_values_are_refused(tmp_path, raw, fragment) -> None:
     assert fragment in msg
 
 
+@pytest.mark.parametrize("items", [5, None, {"type": "SimpleItem"}, "items"])
+def test_plan_items_that_are_no_list_are_refused(tmp_path, items) -> None:
+    """mission.items not a JSON array: iterating it raised TypeError (a traceback) for a
+    number or null, and a dict or string was read key by key or letter by letter."""
+    msg = _read_error(tmp_path / "i.plan", _plan(items, plannedHomePosition=[-35, 149, 584]))
+    assert f"mission.items must be a list, found {items!r}" in msg
+
+
 @pytest.mark.parametrize("key, value, hi", [
     ("command", 16.7, 65535), ("command", "16", 65535), ("command", True, 65535),
     ("command", -1, 65535), ("command", 65536, 65535), ("command", None, 65535),

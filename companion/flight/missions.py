@@ -238,6 +238,8 @@ def _read_plan(text: str, origin: str) -> list[MissionItem]:
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise InputError(f"{origin}: not a QGroundControl plan ({exc.__class__.__name__}: "
                          f"{str(exc).splitlines()[0]})") from None
+    if not isinstance(raw_items, list):
+        raise InputError(f"{origin}: mission.items must be a list, found {raw_items!r}"[:200])
     # a null position is an error, never 0 (a 3,671 km leg from Canberra); a missing home
     # reads (0, 0, 0), which the feasibility check refuses by name before anything flies
     home = [0.0, 0.0, 0.0] if home is None and "plannedHomePosition" not in mission else home
