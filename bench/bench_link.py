@@ -20,7 +20,8 @@ so drift in the machine's load hits both alike), with the same mock, mission and
 prints the median and range of each figure for both and the ratio of the medians.
 ``--profile FILE``: run this tree's companion under cProfile (one run; FILE gets the stats).
 ``--hide MODULE``: every companion started as if MODULE were not installed (what an optional
-package such as fastcrc buys: compare a run with and without it).
+package such as fastcrc buys: compare a run with and without it); ``--baseline-hide MODULE``:
+the baseline's only (a package the baseline did not declare, as a fresh install would run it).
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ finally:
     prof.dump_stats(out)
 """
 HIDE_PATH: list[str] = []  # --hide: a folder of modules that refuse to import, first on the path
+BASELINE_HIDE_PATH: list[str] = []  # --baseline-hide: the same for the baseline's companion
 WARM_S = 5.0  # connect, read parameters, download the mission, engage: not measured
 
 
@@ -86,7 +88,8 @@ def _start_companion(tree: Path, position_hz: float, port: int,
     cfg.write_text(f"[telemetry]\nposition_hz = {position_hz}\n[companion]\nengage = true\n")
     args = ["run", "--config", str(cfg), "--connect", f"udpin:127.0.0.1:{port}", "--no-tlog",
             "--quiet"]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([*HIDE_PATH, str(tree)]))
+    hide = HIDE_PATH + (BASELINE_HIDE_PATH if tree != ROOT else [])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([*hide, str(tree)]))
     if profile:  # CPU time, not wall time: time blocked in epoll or preempted is not cost
         return subprocess.Popen([sys.executable, "-c", PROFILE_RUN, profile, *args], cwd=tree,
                                 env=env)
@@ -195,6 +198,15 @@ def ab(baseline: Path, hz: float, seconds: float, runs: int) -> None:
           f"(medians; baseline {baseline}, new {ROOT})")
 
 
+def _shim(names: list[str]) -> str:
+    """A folder whose modules ``names`` raise ImportError: first on a companion's path, it
+    runs as if they were not installed."""
+    shim = Path(tempfile.mkdtemp())
+    for name in names:
+        (shim / f"{name}.py").write_text(f"raise ImportError('{name}: hidden by bench_link')\n")
+    return str(shim)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=20.0, help="measured seconds per run")
@@ -206,12 +218,13 @@ def main() -> None:
     ap.add_argument("--hide", action="append", default=[], metavar="MODULE",
                     help="make MODULE unimportable in every companion (e.g. fastcrc: what an "
                          "optional package buys)")
+    ap.add_argument("--baseline-hide", action="append", default=[], metavar="MODULE",
+                    help="the same for the baseline's companion only (e.g. a package the "
+                         "baseline did not declare: as a fresh install of it would run)")
     args = ap.parse_args()
-    if args.hide:
-        shim = Path(tempfile.mkdtemp())
-        for name in args.hide:
-            (shim / f"{name}.py").write_text(f"raise ImportError('{name}: hidden by bench_link')\n")
-        HIDE_PATH.append(str(shim))
+    for names, path in ((args.hide, HIDE_PATH), (args.baseline_hide, BASELINE_HIDE_PATH)):
+        if names:
+            path.append(_shim(names))
     if args.baseline is not None:
         for hz in args.hz or [25.0]:
             ab(args.baseline.resolve(), hz, args.seconds, args.runs)
