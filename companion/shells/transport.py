@@ -94,18 +94,21 @@ def _udp_socket(ep: Endpoint) -> socket.socket:
     """The link's socket, bound (udpin) or connected (udpout) here rather than by the event
     loop, so that a failure is the OS's own error (errno: a busy port, an address not of this
     machine) whatever the loop (uvloop's bind error carries no errno)."""
-    family, _, _, _, addr = socket.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM)[0]
-    sock = socket.socket(family, socket.SOCK_DGRAM)
-    try:
-        sock.setblocking(False)
-        if ep.kind == "udpin":
-            sock.bind(addr)
-        else:
-            sock.connect(addr)
-    except OSError:
-        sock.close()
-        raise
-    return sock
+    error: OSError | None = None
+    for family, _, _, _, addr in socket.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM):
+        sock = socket.socket(family, socket.SOCK_DGRAM)
+        try:
+            sock.setblocking(False)
+            if ep.kind == "udpin":
+                sock.bind(addr)
+            else:
+                sock.connect(addr)
+            return sock
+        except OSError as exc:  # the next address, as asyncio's own endpoint does
+            sock.close()
+            error = exc
+    assert error is not None  # getaddrinfo returns an address or raises
+    raise error
 
 
 class UdpLink:
