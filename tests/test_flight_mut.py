@@ -2550,3 +2550,50 @@ def test_timer_while_commanding_sends_live_values_at_their_rate() -> None:
           and t > t0]
     gaps = [b - a for a, b in zip(ys, ys[1:], strict=False)]
     assert len(ys) >= 9 and max(gaps) == pytest.approx(0.2, abs=1e-5)
+
+
+def test_core_trace_after_a_reboot_records_not_guided() -> None:
+    r = Rig()
+    r.start()
+    r.fly(0.2)
+    r.core.handle([AutopilotRebooted(0.5, 2.0)], r.t)
+    r.t += 0.04
+    r.fix()
+    cols = r.core.trace.columns()
+    assert cols["guided"][-1] == 0.0 and cols["commanding"][-1] == 0.0
+    assert cols["guided"][-2] == 1.0
+
+
+def test_core_in_a_take_off_mode_waits_for_the_climb_out() -> None:
+    r = Rig(engage=True)
+    r.mode = 13  # ArduPlane TAKEOFF
+    r.v_d = -3.0  # climbing at 3 m/s
+    r.start()
+    r.fly(1.0)
+    assert r.mode_asks() == []
+    assert r.core.stop_reason == "not airborne: still climbing out"
+    r.v_d = 0.0  # levelled off: the climb-out is over
+    r.fly(0.2)
+    assert r.mode_asks() == [ARDUPLANE_GUIDED]
+
+
+def test_core_px4_cruise_altitude_survives_the_parameter_read() -> None:
+    r = Rig("px4", read_autopilot_params=True, cruise_alt_m=150.0)
+    r.heartbeat()
+    r.vfr()
+    for name in param_names("px4"):
+        r.feed(param_value(name, {"FW_R_LIM": 35.0, "FW_AIRSPD_TRIM": 25.0,
+                                  "FW_AIRSPD_MAX": 30.0, "NAV_LOITER_RAD": 80.0,
+                                  "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0.0}[name]))
+    r.fly(0.2)
+    assert r.core.commanding
+    sp = r.sent("SET_ATTITUDE_TARGET")[0]
+    first = pi_hold(100.0, 0.0, 22.0, 150.0, 25.0, 0.0, Shaper(25.0, None).trims, PiGains(),
+                    PiState(), 0.0)
+    assert roll_pitch_yaw(sp.q)[1] == pytest.approx(first.pitch_rad, abs=1e-6)
+
+
+def test_reconcile_a_twentieth_off_a_whole_number_keeps_its_decimal() -> None:
+    want = Wanted(math.radians(35.0), 25.0, 80.0, 25.0)
+    assert reconcile("arduplane", want, {**AP_OK, "AIRSPEED_CRUISE": 0.05}).notices == (
+        "config cruise airspeed 25 m/s differs from the autopilot's AIRSPEED_CRUISE 0.1 m/s",)
