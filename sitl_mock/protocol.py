@@ -13,6 +13,10 @@ from companion.mavlink import wire
 from companion.mavlink.wire import M, MissionItem
 from sitl_mock.telemetry import DEFAULT_RATES_HZ, TelemetryMixin
 
+# PX4 has no stream for these: HEARTBEAT is sent by Mavlink's own loop, MISSION_CURRENT by
+# MavlinkMissionManager (mavlink_main.cpp, mavlink_mission.cpp)
+PX4_NOT_STREAMS = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_MISSION_CURRENT})
+
 
 class ProtocolMixin(TelemetryMixin):
 
@@ -70,19 +74,29 @@ class ProtocolMixin(TelemetryMixin):
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
             result = self._request_message(int(msg.param1), now_s)
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            mid, interval_us = int(msg.param1), msg.param2
-            if mid not in DEFAULT_RATES_HZ or mid in self.cfg.unstreamed:
-                result = M.MAV_RESULT_DENIED
-            else:
-                if interval_us < 0:
-                    self.rates_hz[mid] = 0.0
-                elif interval_us == 0:
-                    self.rates_hz[mid] = DEFAULT_RATES_HZ[mid]
-                else:
-                    self.rates_hz[mid] = 1e6 / interval_us
-                self._next_due[mid] = now_s
-                result = M.MAV_RESULT_ACCEPTED
+            result = self._set_interval(int(msg.param1), msg.param2, now_s)
         self._send(wire.command_ack(cmd, result, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _set_interval(self, mid: int, interval_us: float, now_s: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL. PX4 answers FAILED for HEARTBEAT and for any message
+        that is not one of its streams, MISSION_CURRENT among them (the mission manager sends
+        it): MavlinkReceiver::set_message_interval returns PX4_ERROR for
+        MAVLINK_MSG_ID_HEARTBEAT and when get_stream_name(msgId) is null, and the command is
+        acked VEHICLE_CMD_RESULT_FAILED (mavlink_receiver.cpp); seen on PX4 SIH b67c65b.
+        ArduPilot takes both."""
+        px4 = self.flavour.name == "px4"
+        if px4 and mid in PX4_NOT_STREAMS:
+            return M.MAV_RESULT_FAILED
+        if mid not in DEFAULT_RATES_HZ or mid in self.cfg.unstreamed:
+            return M.MAV_RESULT_FAILED if px4 else M.MAV_RESULT_DENIED
+        if interval_us < 0:
+            self.rates_hz[mid] = 0.0
+        elif interval_us == 0:
+            self.rates_hz[mid] = DEFAULT_RATES_HZ[mid]
+        else:
+            self.rates_hz[mid] = 1e6 / interval_us
+        self._next_due[mid] = now_s
+        return M.MAV_RESULT_ACCEPTED
 
     def _request_message(self, mid: int, now_s: float) -> int:
         """MAV_CMD_REQUEST_MESSAGE: one message now. Both autopilots answer it for their

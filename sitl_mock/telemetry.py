@@ -18,7 +18,7 @@ from companion.sim.dynamics import (
 from sitl_mock.pilot import PilotMixin
 
 DEFAULT_RATES_HZ = {
-    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,  # both autopilots take SET_MESSAGE_INTERVAL for it too
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,  # ArduPilot takes SET_MESSAGE_INTERVAL for it, PX4 not
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
     M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
     M.MAVLINK_MSG_ID_VFR_HUD: 4.0,

@@ -83,6 +83,31 @@ def test_px4_refuses_loiter_turns_at_upload() -> None:
     assert acks == [M.MAV_MISSION_UNSUPPORTED] and mock.items == []
 
 
+@pytest.mark.parametrize("flavour, expect", [
+    ("px4", {M.MAVLINK_MSG_ID_HEARTBEAT: M.MAV_RESULT_FAILED,
+             M.MAVLINK_MSG_ID_MISSION_CURRENT: M.MAV_RESULT_FAILED,
+             M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: M.MAV_RESULT_ACCEPTED}),
+    ("arduplane", {M.MAVLINK_MSG_ID_HEARTBEAT: M.MAV_RESULT_ACCEPTED,
+                   M.MAVLINK_MSG_ID_MISSION_CURRENT: M.MAV_RESULT_ACCEPTED,
+                   M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: M.MAV_RESULT_ACCEPTED})])
+def test_message_intervals_px4_refuses_heartbeat_and_mission_current(flavour, expect) -> None:
+    # mavlink_receiver.cpp MavlinkReceiver::set_message_interval: "if (msgId ==
+    # MAVLINK_MSG_ID_HEARTBEAT) { return PX4_ERROR; }" and "return (found_id ? PX4_OK :
+    # PX4_ERROR);" (MISSION_CURRENT has no stream: the mission manager sends it), acked
+    # VEHICLE_CMD_RESULT_FAILED. Real PX4 SIH b67c65b answered both FAILED (result 4).
+    mock = MockAutopilot(MockConfig(flavour=flavour))
+    acks = {}
+    for mid in expect:
+        mock.receive(M.MAVLink_command_long_message(
+            1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 100_000, 0, 0, 0, 0, 0).pack(
+            M.MAVLink(None, 255, 190)), 0.0)
+        for f in mock.outgoing():
+            for m in M.MAVLink(None).parse_buffer(f) or []:
+                if m.get_type() == "COMMAND_ACK":
+                    acks[mid] = m.result
+    assert acks == expect
+
+
 # ---- numbering -------------------------------------------------------------------------
 
 def test_px4_flies_item_zero_arduplane_does_not() -> None:

@@ -173,6 +173,6 @@ def test_px4_without_a_home_stream_asks_for_home_and_flies() -> None:
     assert "no home from the autopilot yet: asking for HOME_POSITION" in notes
     assert any("HOME_POSITION interval" in n for n in notes)  # the refusal, named
     assert len(requests) == 1 and HOME_REQUEST_S - 0.5 < requests[0] < HOME_REQUEST_S + 0.5
-    loop.run(20.0)
+    loop.run(25.0)  # PX4's HEARTBEAT stays 1 Hz (it refuses the interval): OFFBOARD seen later
     assert abs(loop.core.result.error.ys_m) < 0.2
     assert len(requests) == 1  # home came: never asked again
