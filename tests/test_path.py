@@ -111,3 +111,14 @@ def test_geo_known_distances() -> None:
     n, e, d = frame.to_ned(-35.363261, 149.165230 + 0.001, 584.0)
     assert e == pytest.approx(90.89, abs=0.05)
     assert frame.to_ned(-35.363261, 149.165230, 600.0)[2] == pytest.approx(-16.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("model", ["wgs84", "spherical"])
+def test_local_frame_from_numpy_scalars_is_the_same_frame(model) -> None:
+    # numpy 2's repr of a scalar is "np.float64(47.4)": put into the PROJ pipeline as it was,
+    # the frame was silently anchored at 0 N 0 E (found on a PX4 ULog's float64 fields)
+    np = pytest.importorskip("numpy")
+    a = LocalFrame(np.float64(47.39774323), np.float64(8.54559422), np.float32(489.4), model)
+    b = LocalFrame(47.39774323, 8.54559422, float(np.float32(489.4)), model)
+    assert a.to_geodetic(2100.0, 600.0) == pytest.approx(b.to_geodetic(2100.0, 600.0), abs=1e-9)
+    assert a.to_geodetic(2100.0, 600.0)[0] == pytest.approx(47.41663, abs=1e-4)

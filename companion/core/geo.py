@@ -49,6 +49,10 @@ class LocalFrame:
     _fwd: Transformer | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        # plain floats: a numpy scalar's repr under numpy 2 is "np.float64(47.4)", which PROJ
+        # reads as no +lat_0 at all (a frame silently anchored at 0 N 0 E)
+        for name in ("lat0_deg", "lon0_deg", "alt0_m"):
+            object.__setattr__(self, name, float(getattr(self, name)))
         if self.model not in GEODESY_MODELS:
             raise ValueError(f"geodesy model {self.model!r}: one of {', '.join(GEODESY_MODELS)}")
         fwd = None
