@@ -31,6 +31,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,7 @@ import pytest
 from conftest import ROOT
 
 from companion.core.geo import LocalFrame
-from companion.flight.missions import waypoint
+from companion.flight.missions import waypoint, write_mission_file
 from companion.mavlink.wire import M
 
 pytestmark = pytest.mark.sitl
@@ -129,9 +130,10 @@ class Autopilot:
         except subprocess.TimeoutExpired:
             self.proc.kill()
 
-    def upload(self, items: list) -> None:
-        """The mission protocol from the GCS link; PX4 gets no home item (seq 0 flown)."""
-        skip = 1 if self.flavour == "px4" else 0
+    def upload(self, items: list, skip: int | None = None) -> None:
+        """The mission protocol from the GCS link; PX4 gets no home item (seq 0 flown): an
+        ArduPilot-numbered list loses its item 0 unless ``skip`` = 0 (already PX4's)."""
+        skip = (1 if self.flavour == "px4" else 0) if skip is None else skip
         msgs = [self.gcs.mav.mission_item_int_encode(
             self.gcs.target_system, self.gcs.target_component, it.seq - skip, it.frame,
             it.command, 0, 1, it.param1, it.param2, it.param3, it.param4,
@@ -153,7 +155,15 @@ class Autopilot:
     def mode(self, name: str) -> None:
         """A mode by pymavlink's name (PX4: its px4_map names, e.g. MISSION, LOITER = Hold)."""
         if self.flavour == "px4":
-            self.gcs.set_mode(name)  # set_mode_px4 takes the name, not the mapping's tuple
+            # DO_SET_MODE from px4_map's (base, main, sub) ourselves: pymavlink's set_mode
+            # picks PX4 or ArduPilot encoding by the last HEARTBEAT heard, and PX4 forwards
+            # the companion's (autopilot INVALID) onto this link
+            from pymavlink import mavutil
+
+            base, main, sub = mavutil.px4_map[name]
+            self.gcs.mav.command_long_send(self.gcs.target_system, self.gcs.target_component,
+                                           M.MAV_CMD_DO_SET_MODE, 0, base, main, sub, 0, 0, 0,
+                                           0)
         else:
             self.gcs.set_mode(self.gcs.mode_mapping()[name])
 
@@ -478,3 +488,420 @@ def test_arduplane_line_parallel_start(tmp_path) -> None:
           f"{l1_steady:.2f} m, settled in {l1_settle:.1f} s")
     assert at_engage[2] <= -45.0  # a 50 m parallel start
     assert over <= 2.0
+
+
+# ---- PX4 SIH (airframe 10041) ----------------------------------------------------------------
+# PX4 flies its own mission first (its NPFG on the same orbit, the same sitting), then the
+# companion takes the orbit over in OFFBOARD. Figures come from PX4's own ULog: SIH's
+# vehicle_global_position_groundtruth (SIH integrates in ECEF, so its lat/lon are WGS-84;
+# distances by pyproj's geodesic, independently of the companion), vehicle_status.nav_state
+# and airspeed_validated; the windows are marked on PX4's boot clock (time_boot_ms on the GCS
+# link is hrt_absolute_time / 1000, the clock of the ULog's timestamps).
+
+# vehicle_status.nav_state (msg/VehicleStatus.msg)
+NAV_MISSION, NAV_LOITER, NAV_OFFBOARD = 3, 4, 14
+PX4_ORBIT_SEQ = 2  # the loiter's seq in PX4's numbering (no home item)
+SETTLE_S, WINDOW_S = 30.0, 150.0  # after entering the orbit / OFFBOARD; then measured
+PX4_TRIM_M_S = 13.0
+
+
+class Px4Sih(Autopilot):
+    """PX4 SIH in ``tmp`` (its rootfs: parameters, log/), a GCS link on UDP 14550 that sends
+    GCS heartbeats at 1 Hz and keeps PX4's latest state while the test waits on it."""
+
+    def __init__(self, tmp: Path) -> None:  # not super().__init__: the generic start
+        from pymavlink import mavutil
+
+        binary = _need("PX4_SITL_BIN")
+        etc = os.environ.get("PX4_SITL_ETC") or str(Path(binary).parents[1] / "etc")
+        env = _env() | {"PX4_SIMULATOR": "sihsim", "PX4_SYS_AUTOSTART": "10041",
+                        "LOOPBACK_SHIM_LOG": str(tmp / "loopback_shim.log")}
+        self.flavour, self.tmp = "px4", tmp
+        self._out = open(tmp / "px4.out", "w")  # noqa: SIM115 (closed in close())
+        self.proc = subprocess.Popen([binary, "-d", "-i", "0", etc], cwd=tmp, env=env,
+                                     stdin=subprocess.DEVNULL, stdout=self._out,
+                                     stderr=subprocess.STDOUT)
+        self.gcs = mavutil.mavlink_connection("udpin:127.0.0.1:14550", source_system=255,
+                                              source_component=190)
+        self.companion_connect = "udpin:127.0.0.1:14540"
+        self.last: dict[str, object] = {}
+        self.texts: list[str] = []
+        self.boot_s = 0.0
+        self._hb_at = -1.0
+        if not self.pump(60.0, lambda: "HEARTBEAT" in self.last):
+            self.close()
+            pytest.fail("PX4 SITL sent no heartbeat in 60 s")
+        self.gcs.target_system, self.gcs.target_component = 1, 1
+        # rc.fw_defaults sets MIS_TKO_LAND_REQ 2 (a mission needs a landing): these test
+        # missions end in a loiter or at a waypoint, as the issue's flights did
+        self.param_set("MIS_TKO_LAND_REQ", 0, int32=True)
+        # the SIH plane cannot fly its default FW_AIRSPD_TRIM (15 m/s) level: PX4's own TECS
+        # sits at full throttle at 13.6 m/s CAS (tecs_status.throttle_sp 1.0, measured), so
+        # both PX4 and the companion are given a trim it can fly
+        self.param_set("FW_AIRSPD_TRIM", PX4_TRIM_M_S)
+
+    def close(self) -> None:
+        super().close()
+        self._out.close()
+
+    def pump(self, timeout_s: float, until=lambda: False) -> bool:
+        """Read the link until ``until()`` or the timeout (False); GCS heartbeats meanwhile."""
+        deadline = time.monotonic() + timeout_s
+        while not until():
+            now = time.monotonic()
+            if now >= deadline:
+                return False
+            if now - self._hb_at >= 1.0:
+                self._hb_at = now
+                self.gcs.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            m = self.gcs.recv_match(blocking=True, timeout=min(0.2, deadline - now))
+            if m is not None and m.get_srcSystem() == 1 and m.get_type() != "BAD_DATA":
+                self._take(m)
+        return True
+
+    def _take(self, m) -> None:
+        kind = m.get_type()
+        if kind == "HEARTBEAT" and (m.get_srcComponent() != 1
+                                    or m.autopilot == M.MAV_AUTOPILOT_INVALID):
+            return
+        self.last[kind] = m
+        if hasattr(m, "time_boot_ms"):
+            self.boot_s = max(self.boot_s, m.time_boot_ms * 1e-3)
+        if kind == "STATUSTEXT":
+            self.texts.append(m.text)
+
+    @property
+    def custom_mode(self) -> int:
+        return self.last["HEARTBEAT"].custom_mode  # type: ignore[attr-defined]
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.last["HEARTBEAT"].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def seq(self) -> int:
+        mc = self.last.get("MISSION_CURRENT")
+        return -1 if mc is None else mc.seq  # type: ignore[attr-defined]
+
+    def home_frame(self) -> LocalFrame:
+        """The local frame at SIH's start position (where PX4 arms: its home)."""
+        assert self.pump(60.0, lambda: "GLOBAL_POSITION_INT" in self.last), "no position"
+        g = self.last["GLOBAL_POSITION_INT"]
+        return LocalFrame(g.lat * 1e-7, g.lon * 1e-7, g.alt * 1e-3)  # type: ignore[attr-defined]
+
+    def param(self, name: str) -> float:
+        self.last.pop("PARAM_VALUE", None)
+        for _ in range(5):
+            self.gcs.mav.param_request_read_send(1, 1, name.encode(), -1)
+            if self.pump(2.0, lambda: getattr(self.last.get("PARAM_VALUE"), "param_id", "")
+                         == name):
+                return float(self.last["PARAM_VALUE"].param_value)  # type: ignore[attr-defined]
+        pytest.fail(f"PX4 did not answer PARAM_REQUEST_READ {name}")
+
+    def param_set(self, name: str, value: float, int32: bool = False) -> None:
+        """PARAM_SET, confirmed by PARAM_VALUE; an INT32 is sent as PX4 reads one: the int's
+        bytes in param_value (mavlink_parameters.cpp copies MAV_PARAM_TYPE_INT32 bytewise)."""
+        import struct
+
+        wire_value = struct.unpack("<f", struct.pack("<i", int(value)))[0] if int32 else value
+        kind = M.MAV_PARAM_TYPE_INT32 if int32 else M.MAV_PARAM_TYPE_REAL32
+        for _ in range(5):
+            self.last.pop("PARAM_VALUE", None)
+            self.gcs.mav.param_set_send(1, 1, name.encode(), wire_value, kind)
+            if self.pump(2.0, lambda: getattr(self.last.get("PARAM_VALUE"), "param_id", "")
+                         == name):
+                return
+        pytest.fail(f"PX4 did not confirm PARAM_SET {name}")
+
+    def arm_in_mission(self) -> None:
+        """MISSION, then arm; retried while PX4's preflight checks (EKF) still refuse."""
+        for _ in range(36):
+            self.mode("MISSION")
+            self.gcs.arducopter_arm()
+            if self.pump(5.0, lambda: self.armed):
+                return
+        pytest.fail(f"PX4 would not arm in MISSION in 180 s: {self.texts[-5:]}")
+
+    def disarm_force(self) -> None:
+        """Ends the flight so the logger closes the ULog (MAV_CMD_COMPONENT_ARM_DISARM,
+        param2 21196 forces it in the air)."""
+        self.gcs.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196,
+                                       0, 0, 0, 0, 0)
+        self.pump(5.0, lambda: not self.armed)
+
+
+def _px4_companion(px: Px4Sih, tmp: Path, extra: list[str], name: str = "companion"):
+    """``companion run`` with configs/px4.toml (PX4's own mission, engage), its tlog and log
+    in tmp."""
+    cmd = [sys.executable, "-m", "companion", "run", "--config",
+           str(ROOT / "configs" / "px4.toml"), "--connect", px.companion_connect, "--engage",
+           "--tlog", str(tmp / f"{name}.tlog"), "--log-level", "info",
+           "--log-file", str(tmp / f"{name}.log"), "--quiet", *extra]
+    err = open(tmp / f"{name}.err", "w")  # noqa: SIM115 (the child holds it; a pipe could fill)
+    # each process its own state directory: a fresh process, no pilot latch from another
+    env = dict(os.environ) | {"XDG_STATE_HOME": str(tmp / f"state-{name}")}
+    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL, stdout=err,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def _stop(comp: subprocess.Popen) -> None:
+    comp.send_signal(signal.SIGINT)
+    try:
+        comp.wait(20)
+    except subprocess.TimeoutExpired:
+        comp.kill()
+
+
+def _px4_items(frame: LocalFrame, points: list[tuple[float, float, int, float]]) -> list:
+    """PX4-numbered items (seq 0 flown) from (north, east, command, param3) in ``frame``."""
+    out = []
+    for seq, (n, e, cmd, p3) in enumerate(points):
+        lat, lon, _ = frame.to_geodetic(n, e, 0.0)
+        out.append(waypoint(seq, lat, lon, 100.0, cmd, p3))
+    return out
+
+
+def _ulog(tmp: Path) -> dict[str, dict[str, np.ndarray]]:
+    """PX4's own ULog of the flight (pyulog), topic -> fields, timestamps in s since boot."""
+    pyulog = pytest.importorskip("pyulog", reason="pyulog reads PX4's ULog: pip install .[ulog]")
+    logs = sorted(tmp.glob("log/**/*.ulg"), key=lambda p: p.stat().st_mtime)
+    assert logs, "PX4 wrote no ULog"
+    u = pyulog.ULog(str(logs[-1]), ["vehicle_global_position_groundtruth", "vehicle_status",
+                                    "airspeed_validated"])
+    out = {}
+    for x in u.data_list:
+        if x.multi_id == 0:
+            out[x.name] = dict(x.data) | {"t": x.data["timestamp"] * 1e-6}
+    return out
+
+
+def _truth(ulg, a_s: float, b_s: float) -> dict[str, np.ndarray]:
+    g = ulg["vehicle_global_position_groundtruth"]
+    k = (g["t"] >= a_s) & (g["t"] <= b_s)
+    return {"t": g["t"][k], "lat": g["lat"][k], "lon": g["lon"][k], "alt": g["alt"][k]}
+
+
+def _orbit_error(tr, centre: tuple[float, float], radius_m: float) -> np.ndarray:
+    """|d - R| on the WGS-84 ellipsoid (pyproj's geodesic), SIH's world."""
+    from pyproj import Geod
+
+    n = len(tr["lat"])
+    _, _, d = Geod(ellps="WGS84").inv(np.full(n, centre[1]), np.full(n, centre[0]),
+                                      tr["lon"], tr["lat"])
+    return np.abs(d - radius_m)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def _nav_changes(ulg, after_s: float) -> list[tuple[float, int]]:
+    """(t, nav_state) at each change of PX4's navigation state after ``after_s``."""
+    st = ulg["vehicle_status"]
+    out, prev = [], None
+    for t, s in zip(st["t"], st["nav_state"], strict=True):
+        if s != prev:
+            if t > after_s:
+                out.append((float(t), int(s)))
+            prev = s
+    return out
+
+
+def _fly_orbit_flight(px: Px4Sih, tmp: Path, frame: LocalFrame) -> dict[str, float]:
+    """PX4's mission: take-off, a leg north, the 600 m orbit entered on its tangent. PX4 flies
+    it (NPFG) for SETTLE_S + WINDOW_S; then the companion takes it over in OFFBOARD for as
+    long, is frozen 3 s (SIGSTOP), and the pilot takes over (Hold). Marks on PX4's clock."""
+    items = _px4_items(frame, [(300.0, 0.0, M.MAV_CMD_NAV_TAKEOFF, 0.0),
+                               (2100.0, 0.0, M.MAV_CMD_NAV_WAYPOINT, 0.0),
+                               (2100.0, ORBIT_R_M, M.MAV_CMD_NAV_LOITER_UNLIM, ORBIT_R_M)])
+    px.upload(items, skip=0)
+    px.arm_in_mission()
+    t: dict[str, float] = {}
+    assert px.pump(400.0, lambda: px.seq == PX4_ORBIT_SEQ), "PX4 never reached its loiter"
+    t["npfg"] = px.boot_s
+    px.pump(SETTLE_S + WINDOW_S)
+    comp = _px4_companion(px, tmp, [])
+    try:
+        assert px.pump(60.0, lambda: px.custom_mode == 393216), "the companion never engaged"
+        t["companion"] = px.boot_s
+        px.pump(SETTLE_S + WINDOW_S)
+        comp.send_signal(signal.SIGSTOP)  # the stream freezes 3 s
+        t["freeze"] = px.boot_s
+        px.pump(3.0)
+        comp.send_signal(signal.SIGCONT)
+        t["resume"] = px.boot_s
+        px.pump(40.0)
+        px.mode("LOITER")  # the pilot takes over: Hold
+        t["takeover"] = px.boot_s
+        px.pump(25.0)
+        t["end"] = px.boot_s
+    finally:
+        _stop(comp)
+    px.disarm_force()
+    return t
+
+
+def test_px4_orbit_against_npfg_freeze_and_takeover(tmp_path) -> None:
+    px = Px4Sih(tmp_path)
+    try:
+        frame = px.home_frame()
+        trim_m_s = px.param("FW_AIRSPD_TRIM")
+        t = _fly_orbit_flight(px, tmp_path, frame)
+    finally:
+        px.close()
+    ulg = _ulog(tmp_path)
+    clat, clon, _ = frame.to_geodetic(2100.0, ORBIT_R_M, 0.0)
+    npfg = _truth(ulg, t["npfg"] + SETTLE_S, t["npfg"] + SETTLE_S + WINDOW_S)
+    ours = _truth(ulg, t["companion"] + SETTLE_S, t["freeze"])
+    e_npfg = _orbit_error(npfg, (clat, clon), ORBIT_R_M)
+    e_ours = _orbit_error(ours, (clat, clon), ORBIT_R_M)
+    hold_alt = _truth(ulg, t["companion"] - 0.3, t["companion"] + 0.3)["alt"].mean()
+    asp = ulg["airspeed_validated"]
+    k = (asp["t"] >= t["companion"] + SETTLE_S) & (asp["t"] <= t["freeze"])
+    cas = asp["calibrated_airspeed_m_s"][k]
+    nav = _nav_changes(ulg, t["freeze"])
+    left = next(tt for tt, s in nav if s != NAV_OFFBOARD)
+    back = next(tt for tt, s in nav if s == NAV_OFFBOARD and tt > left)
+    after = _truth(ulg, t["freeze"], t["resume"] + 30.0)
+    alt_at_freeze = _truth(ulg, t["freeze"] - 1.0, t["freeze"])["alt"].mean()
+    lost_m = alt_at_freeze - after["alt"].min()
+    st = ulg["vehicle_status"]
+    late = set(st["nav_state"][st["t"] > t["takeover"] + 2.0].tolist())
+    print(f"\nPX4 NPFG orbit: RMS {_rms(e_npfg):.2f} m, max {e_npfg.max():.2f} m "
+          f"({len(e_npfg)} truth samples); companion: RMS {_rms(e_ours):.2f} m, max "
+          f"{e_ours.max():.2f} m ({len(e_ours)})")
+    print(f"airspeed (CAS) mean {cas.mean():.2f} m/s, max |err| {np.abs(cas - trim_m_s).max():.2f}"
+          f" vs FW_AIRSPD_TRIM {trim_m_s:.1f}; altitude max |err| "
+          f"{np.abs(ours['alt'] - hold_alt).max():.2f} m vs {hold_alt - frame.alt0_m:.1f} m")
+    print(f"freeze: failsafe {left - t['freeze']:.2f} s after the stop, OFFBOARD again "
+          f"{back - t['resume']:.2f} s after the resume; height lost {lost_m:.2f} m (from "
+          f"{alt_at_freeze - frame.alt0_m:.1f} m), lowest {hold_alt - after['alt'].min():.2f} m "
+          f"below the hold; after the takeover: {late}")
+    # bounds: the issue's, or within 2x of what was measured (docs/sitl.md: 3 flights)
+    assert _rms(e_ours) <= _rms(e_npfg)  # no worse than PX4's own NPFG, same orbit, same sitting
+    assert _rms(e_ours) <= 2.5 and e_ours.max() <= 6.0  # measured 1.26 m RMS, 2.90 m max
+    assert np.abs(cas - trim_m_s).max() <= 1.0  # measured 0.72 m/s (airspeed_validated, 5 Hz)
+    assert np.abs(ours["alt"] - hold_alt).max() <= 2.4  # measured 1.17-1.46 m
+    assert 0.9 <= left - t["freeze"] <= 2.0  # COM_OF_LOSS_T 1 s: measured 1.00-1.05 s
+    assert back - t["resume"] <= 2.0  # PX4 returns to OFFBOARD by itself: 0.04-0.93 s
+    assert hold_alt - after["alt"].min() <= 2.4  # no height lost beyond the steady band
+    assert late == {NAV_LOITER}  # the pilot's Hold, never taken back
+
+
+def _ahead(px: Px4Sih, frame: LocalFrame) -> tuple[float, float, float]:
+    """(north, east, course rad) of the aircraft now, in ``frame``."""
+    g = px.last["GLOBAL_POSITION_INT"]
+    n, e, _ = frame.to_ned(g.lat * 1e-7, g.lon * 1e-7, frame.alt0_m)  # type: ignore[attr-defined]
+    return n, e, float(np.arctan2(g.vy, g.vx))  # type: ignore[attr-defined]
+
+
+def _pt(n: float, e: float, course: float, dist: float, turn: float = 0.0) -> tuple[float, float]:
+    return n + dist * np.cos(course + turn), e + dist * np.sin(course + turn)
+
+
+def _until_near(px: Px4Sih, frame: LocalFrame, ne: tuple[float, float], within_m: float,
+                timeout_s: float) -> bool:
+    def near() -> bool:
+        n, e, _ = _ahead(px, frame)
+        return bool(np.hypot(n - ne[0], e - ne[1]) < within_m)
+    return px.pump(timeout_s, near)
+
+
+def _companion_flies(px: Px4Sih, tmp: Path, name: str, extra: list[str], goal, within_m: float,
+                     timeout_s: float, frame: LocalFrame) -> tuple[float, float]:
+    """A companion process (its own state directory) engages from PX4's MISSION and flies until
+    the aircraft is within ``within_m`` of ``goal``; (t engaged, t at the goal) on PX4's
+    clock. The process is stopped after it."""
+    px.mode("MISSION")
+    comp = _px4_companion(px, tmp, extra, name)
+    try:
+        assert px.pump(60.0, lambda: px.custom_mode == 393216), f"{name}: never engaged"
+        t0 = px.boot_s
+        assert _until_near(px, frame, goal, within_m, timeout_s), f"{name}: never reached"
+        return t0, px.boot_s
+    finally:
+        _stop(comp)
+
+
+def _xtrack(frame: LocalFrame, tr, a: tuple[float, float], b: tuple[float, float]):
+    """(along-track, cross-track) of truth samples on the line a -> b, in ``frame``."""
+    ne = np.array([frame.to_ned(la, lo, frame.alt0_m)[:2] for la, lo in zip(tr["lat"],
+                                                                           tr["lon"], strict=True)])
+    u = np.subtract(b, a) / np.hypot(*np.subtract(b, a))
+    rel = ne - np.asarray(a)
+    return rel @ u, rel @ np.array([-u[1], u[0]])
+
+
+def _fly_missions(px: Px4Sih, tmp: Path, frame: LocalFrame) -> dict:
+    """Take-off into a loiter by PX4; then, each uploaded ahead of the aircraft and flown by a
+    fresh companion process: PX4's 2-waypoint mission, PX4's 3-item mission, and a mission
+    file with LOITER_TURNS 2 (PX4 refuses that item, so the companion flies it by PX4's rules)."""
+    px.upload(_px4_items(frame, [(300.0, 0.0, M.MAV_CMD_NAV_TAKEOFF, 0.0),
+                                 (800.0, 0.0, M.MAV_CMD_NAV_LOITER_UNLIM, 150.0)]), skip=0)
+    px.arm_in_mission()
+    assert px.pump(300.0, lambda: px.seq == 1), "PX4 never reached its loiter"
+    out: dict = {}
+    n, e, c = _ahead(px, frame)
+    two = [_pt(n, e, c, 250.0), _pt(*_pt(n, e, c, 250.0), c, 900.0, np.pi / 4)]
+    px.upload(_px4_items(frame, [(*p, M.MAV_CMD_NAV_WAYPOINT, 0.0) for p in two]), skip=0)
+    out["two"] = (two, *_companion_flies(px, tmp, "two", [], two[1], 60.0, 200.0, frame))
+    n, e, c = _ahead(px, frame)
+    three = [_pt(n, e, c, 250.0), _pt(n, e, c, 850.0)]
+    three.append(_pt(*three[1], c, 700.0, np.pi / 2))
+    px.upload(_px4_items(frame, [(*p, M.MAV_CMD_NAV_WAYPOINT, 0.0) for p in three]), skip=0)
+    out["three"] = (three, *_companion_flies(px, tmp, "three", [], three[2], 60.0, 250.0,
+                                             frame))
+    n, e, c = _ahead(px, frame)
+    a, centre = _pt(n, e, c, 250.0), _pt(n, e, c, 650.0)
+    d = _pt(*centre, c, 900.0, np.pi / 2)
+    def at(ne: tuple[float, float]) -> tuple[float, float]:
+        return frame.to_geodetic(ne[0], ne[1], 0.0)[:2]
+    items = [waypoint(0, frame.lat0_deg, frame.lon0_deg, 0.0), waypoint(1, *at(a), 100.0),
+             replace(waypoint(2, *at(centre), 100.0, M.MAV_CMD_NAV_LOITER_TURNS, 150.0),
+                     param1=2.0),
+             waypoint(3, *at(d), 100.0)]
+    mission_file = tmp / "turns.waypoints"
+    write_mission_file(mission_file, items)
+    out["turns"] = ((a, centre, d), *_companion_flies(
+        px, tmp, "turns", ["--mission", str(mission_file)], d, 100.0, 400.0, frame))
+    px.disarm_force()
+    return out
+
+
+def _ring_turns(frame: LocalFrame, tr, centre: tuple[float, float], radius_m: float) -> float:
+    """Turns swept about ``centre`` by the truth samples within 10 m of the circle (PX4's
+    NAV_ACC_RAD), unwrapped, clockwise positive."""
+    ne = np.array([frame.to_ned(la, lo, frame.alt0_m)[:2] for la, lo in zip(tr["lat"],
+                                                                           tr["lon"], strict=True)])
+    rel = ne - np.asarray(centre)
+    ring = np.abs(np.hypot(rel[:, 0], rel[:, 1]) - radius_m) <= 10.0
+    ang = np.unwrap(np.arctan2(rel[ring, 1], rel[ring, 0]))
+    return float((ang[-1] - ang[0]) / (2.0 * np.pi)) if len(ang) > 1 else 0.0
+
+
+def test_px4_missions_two_three_items_and_loiter_turns(tmp_path) -> None:
+    px = Px4Sih(tmp_path)
+    try:
+        frame = px.home_frame()
+        out = _fly_missions(px, tmp_path, frame)
+    finally:
+        px.close()
+    ulg = _ulog(tmp_path)
+    (a, b), t0, t1 = out["two"]
+    along, ys = _xtrack(frame, _truth(ulg, t0, t1), a, b)
+    two = np.abs(ys[(along > 300.0) & (along < 850.0)])
+    (a3, b3, c3), t0, t1 = out["three"]
+    along0, ys0 = _xtrack(frame, _truth(ulg, t0, t1), a3, b3)
+    along1, ys1 = _xtrack(frame, _truth(ulg, t0, t1), b3, c3)
+    leg0 = np.abs(ys0[(along0 > 150.0) & (along0 < 550.0)])
+    leg1 = np.abs(ys1[(along1 > 300.0) & (along1 < 650.0)])
+    (_, centre, _), t0, t1 = out["turns"]
+    turns = _ring_turns(frame, _truth(ulg, t0, t1), centre, 150.0)
+    logs = {k: (tmp_path / f"{k}.log").read_text() for k in ("two", "three")}
+    print(f"\n2-waypoint mission: |xtrack| max {two.max():.2f} m RMS {_rms(two):.2f} m "
+          f"({len(two)}); 3-item: leg 0 max {leg0.max():.2f} m, leg 1 max {leg1.max():.2f} m; "
+          f"LOITER_TURNS 2 left after {turns:.3f} turns")
+    print("\n".join(ln for v in logs.values() for ln in v.splitlines() if "segment" in ln))
+    assert len(two) > 100 and two.max() <= 5.0  # the leg from item 0 to item 1, flown
+    assert len(leg0) > 100 and leg0.max() <= 5.0 and len(leg1) > 100 and leg1.max() <= 5.0
+    assert 2.0 <= turns <= 2.2
