@@ -59,19 +59,21 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
         ["tests/test_loop.py", "tests/test_safety.py", "tests/test_flight_gaps.py",
          "tests/test_engage.py", "tests/test_ground.py", "tests/test_link_loop.py",
          "tests/test_feasibility.py", "tests/test_autopilot_params.py",
-         "tests/test_flight_mut.py"]),
+         "tests/test_flight_mut.py", "tests/test_flight_mut_core.py"]),
 }
 
-# Fast tests (milliseconds each) run first over every mutant of the group, in a scratch
-# directory of their own (GROUP-quick); only their survivors then meet the group's whole test
-# list (the closed loops against the mock take seconds per mutant). The quick list is part of
-# the group's list, so the verdict is the same as one run of the whole list.
-QUICK: dict[str, list[str]] = {
-    "flight": ["tests/test_flight_mut.py"] + [
+# Fast stages (milliseconds a test) run before the group's whole list, each over the mutants
+# the stage before left alive, in a scratch directory of its own (GROUP-quick, GROUP-quick2):
+# first the parts' own tests, then the core driven by frames; only the survivors of both meet
+# the closed loops against the mock (seconds a mutant). Every stage's tests are in the group's
+# list, so the verdict is the same as one run of the whole list.
+QUICK: dict[str, list[list[str]]] = {
+    "flight": [["tests/test_flight_mut.py"] + [
         f"tests/test_autopilot_params.py::test_{t}" for t in (
             "reconcile_adopts_unset_values_and_announces_each",
             "adopted_values_stay_within_the_companions_own_ranges",
             "reconcile_refuses_beyond_the_limits_with_both_values")],
+        ["tests/test_flight_mut_core.py"]],
 }
 
 # The eight hand-made mutants of issue 10 that the suite once let through: (file, original
@@ -192,22 +194,29 @@ def run_group(name: str, children: int, base: Path, sample: int = 0,
     """mutmut's verdict on every mutant of the group, or, with ``sample``, on that many drawn
     at random (seed 10) from the mutants a previous run generated. mutmut keeps a verdict
     until the mutated function changes, even when the tests change: ``fresh`` starts over.
-    With a QUICK list the fast tests go first and the whole list sees only their survivors
-    (``quick_only``: stop after the fast tests), except those listed as equivalent (no test
-    can kill them; ``check_equivalents`` tries the whole list on them too). ``retest``: the
-    survivors mutmut has cached meet the (new) tests again."""
+    With QUICK stages the fast tests go first and each next stage (the whole list last) sees
+    only the survivors of the one before (``quick_only``: stop before the whole list), except
+    those listed as equivalent for the whole list (no test can kill them;
+    ``check_equivalents`` tries it on them too). ``retest``: the survivors mutmut has cached
+    meet the (new) tests again."""
     modules, tests = GROUPS[name]
-    quick = QUICK.get(name)
-    if quick is None:
+    stages = QUICK.get(name, [])
+    if not stages:
         return run_stage(base / name, modules, tests, children, sample, fresh, retest=retest)
-    first = run_stage(base / f"{name}-quick", modules, quick, children, sample, fresh,
-                      retest=retest)
+    verdict = run_stage(base / f"{name}-quick", modules, stages[0], children, sample, fresh,
+                        retest=retest)
     skip = set() if check_equivalents else set(equivalents())
-    left = sorted(k for k, s in first.items() if s not in KILLED and k not in skip)
-    if quick_only or not left:
-        return first
-    return {**first, **run_stage(base / name, modules, tests, children, fresh=fresh,
-                                 names=left)}
+    later = [(base / f"{name}-quick{k + 2}", t) for k, t in enumerate(stages[1:])]
+    if not quick_only:
+        later.append((base / name, tests))
+    for k, (work, stage_tests) in enumerate(later):
+        left = sorted(m for m, v in verdict.items() if v not in KILLED
+                      and not (k == len(later) - 1 and not quick_only and m in skip))
+        if not left:
+            break
+        verdict.update(run_stage(work, modules, stage_tests, children, fresh=fresh,
+                                 names=left, retest=retest))
+    return verdict
 
 
 def run_stage(work: Path, modules: list[str], tests: list[str], children: int,
@@ -227,7 +236,12 @@ def run_stage(work: Path, modules: list[str], tests: list[str], children: int,
     configure(work, modules, tests)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["HYPOTHESIS_PROFILE"] = "mutation"  # 40 derandomised examples (tests/conftest.py)
-    names = list(names or [])
+    requested = names = list(names or [])
+    if names and (work / "mutants").exists() and not retest:  # this stage's kills stand
+        cached = results(work, env)
+        names = [m for m in names if cached.get(m) not in KILLED]
+        if not names:
+            return {m: cached[m] for m in requested if m in cached}
     if sample:
         everything = sorted(results(work, env))
         names = random.Random(10).sample(everything, min(sample, len(everything)))
@@ -241,6 +255,7 @@ def run_stage(work: Path, modules: list[str], tests: list[str], children: int,
                             "--max-children", str(children), *again], cwd=work, env=env,
                            stdout=log, stderr=subprocess.STDOUT, check=False)
     out = results(work, env)
+    names = requested or names
     return {k: out[k] for k in names if k in out} if names else out  # renamed: gone
 
 
