@@ -145,6 +145,9 @@ def _fly_local(spec: Any, work: list, jobs: int, arrived: Callable) -> None:
         for i, rs in work:
             arrived(i, fly_task(spec, rs))
         return
+    # the largest tasks first, so the last ones to finish are short (the table is put together
+    # in task order whatever the order they fly in)
+    work = sorted(work, key=lambda w: -len(w[1]))
     with ProcessPoolExecutor(max_workers=min(jobs, len(work))) as pool:
         pending = {pool.submit(fly_task, spec, rs): i for i, rs in work}
         while pending:

@@ -161,6 +161,12 @@ def time_series(
 def replay_figures(out: Path, rows: dict[str, np.ndarray], mission: Mission | None) -> None:
     """``companion replay``: the ground track coloured by flight mode, on the mission; our ys
     beside the autopilot's over time."""
+    replay_track(out, rows, mission)
+    replay_ys(out, rows)
+
+
+def replay_track(out: Path, rows: dict[str, np.ndarray], mission: Mission | None) -> None:
+    """track.png of :func:`replay_figures`."""
     modes = rows["mode"]
     tracks = []
     for name in sorted(set(modes.tolist())):
@@ -169,6 +175,10 @@ def replay_figures(out: Path, rows: dict[str, np.ndarray], mission: Mission | No
                        np.where(sel, rows["east_m"], np.nan)))
     ground_track(out / "track.png", mission or Mission((Line(0.0, 0.0, 0.0, 0.0),)), tracks,
                  "replay: ground track by flight mode")
+
+
+def replay_ys(out: Path, rows: dict[str, np.ndarray]) -> None:
+    """ys.png of :func:`replay_figures` (none when the log gives no path)."""
     if not np.isfinite(rows["ys_m"]).any():
         return  # no path in this log (no mission, no targets): an ys plot would be empty
     time_series(out / "ys.png", [("ours", rows["t_s"], rows["ys_m"]),

@@ -624,16 +624,22 @@ def write_outputs(out: Path, res: ReplayResult, log_path: str, plots: bool = Tru
     out.mkdir(parents=True, exist_ok=True)
     if worker is not None:
         # by name: importing companion.app.plots here would load matplotlib in this process
-        worker.submit("companion.app.plots:replay_figures", *_plot_args(out, res))
+        out_, rows, mission = _plot_args(out, res)
+        jobs: list[tuple[str, tuple]] = [("companion.app.plots:replay_track",
+                                          (out_, rows, mission))]
+        if np.isfinite(rows["ys_m"]).any():
+            jobs.append(("companion.app.plots:replay_ys", (out_, rows)))
+        worker.submit_all(jobs)
     res.metrics["log"] = str(log_path)
     (out / "metrics.json").write_text(json.dumps(res.metrics, indent=2) + "\n")
     cols = list(res.rows)
     with (out / "replay.csv").open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(cols)
-        arrays = [res.rows[c] for c in cols]
-        for i in range(len(arrays[0])):
-            w.writerow([a[i] if isinstance(a[i], str) else f"{a[i]:.7g}" for a in arrays])
+        # a column at a time (Python scalars, formatted as they would be as numpy ones)
+        text = [[v if isinstance(v, str) else f"{v:.7g}" for v in np.asarray(res.rows[c]).tolist()]
+                for c in cols]
+        w.writerows(zip(*text, strict=True))
     if worker is not None:
         worker.finish()
     elif plots:
