@@ -216,8 +216,9 @@ AP_PARAMS = AP_WIND | {
     "NAVL1_LIM_BANK": 30.0,  # L1 flies a 600 m loiter at its radius (0: 641 m; real-sitl.md)
     "WP_RADIUS": 50.0,
     # SIMSTATE (the SITL's true position; STREAM_EXTRA1 in libraries/GCS_MAVLink/
-    # GCS_MAVLink_Parameters.cpp) at 10 Hz on every link, so it is in the companion's tlog
-    "SR0_EXTRA1": 10.0, "SR1_EXTRA1": 10.0, "SR2_EXTRA1": 10.0,
+    # GCS_MAVLink_Parameters.cpp) at 25 Hz on every link, so it is in the companion's tlog
+    # (MAVn_: the n-th MAVLink channel, libraries/GCS_MAVLink/GCS.cpp; SRn_ before 4.7)
+    "MAV1_EXTRA1": 25.0, "MAV2_EXTRA1": 25.0, "MAV3_EXTRA1": 25.0,
 }
 # ArduPilot SITL's world is ArduPilot's spherical flat-earth (libraries/AP_Common/
 # Location.cpp, R = 6378100 m): the tasks are laid out and measured in it
@@ -251,6 +252,28 @@ class ArduPlane(Autopilot):
         if self.gcs.wait_heartbeat(timeout=60) is None:
             self.close()
             pytest.fail("ArduPlane SITL sent no heartbeat in 60 s")
+
+    def ready(self, timeout_s: float = 120.0) -> None:
+        """Until the EKF uses GPS (STATUSTEXT "EKFn IMUm is using GPS"): before that, a
+        mission upload is refused (MISSION_ACK NO_SPACE) and arming fails."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            m = self.gcs.recv_match(type="STATUSTEXT", blocking=True, timeout=1.0)
+            if m is not None and "is using GPS" in m.text:
+                return
+        pytest.fail(f"ArduPlane SITL in {self.tmp}: EKF not using GPS in {timeout_s:.0f} s")
+
+    def arm_in_auto(self, timeout_s: float = 60.0) -> None:
+        """AUTO and arm, asked again every 2 s until the HEARTBEAT says armed."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.mode("AUTO")
+            self.gcs.arducopter_arm()
+            m = self.gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0)
+            if (m is not None and m.get_srcComponent() == 1
+                    and m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED):
+                return
+        pytest.fail(f"ArduPlane SITL in {self.tmp} did not arm in AUTO in {timeout_s:.0f} s")
 
     def position(self, timeout_s: float = 1.0) -> tuple[float, float, float] | None:
         """The next GLOBAL_POSITION_INT on the GCS link: (north, east, height) in SPHERE."""
@@ -374,9 +397,9 @@ def test_arduplane_own_mission_orbit_freeze_and_takeover(tmp_path) -> None:
     l1 = ArduPlane(tmp_path / "l1", 1, AP_PARAMS)
     try:
         for ap in (ours, l1):
+            ap.ready()
             ap.upload(items)
-            ap.mode("AUTO")
-            ap.gcs.arducopter_arm()
+            ap.arm_in_auto()
         assert _fly([ours, l1], 180.0, lambda n, e, h: h > 80.0), "no take-off to 80 m"
         comp = _ap_companion(ours, tmp_path, {"source": "autopilot"})
         assert _fly([ours, l1], 240.0, lambda n, e, h: n >= ORBIT_CENTRE[0] - 5.0), \
@@ -457,15 +480,18 @@ def test_arduplane_line_parallel_start(tmp_path) -> None:
     l1 = ArduPlane(tmp_path / "l1", 3, AP_PARAMS)
     try:
         for ap in (ours, l1):
+            ap.ready()
             ap.upload(items)
-            ap.mode("AUTO")
-            ap.gcs.arducopter_arm()
-        # engage (3 s parameter read, 1 s of setpoints, the mode change) near north 1450 m
-        assert _fly([ours, l1], 300.0, lambda n, e, h: n >= 1330.0), "north 1330 m not reached"
+            ap.arm_in_auto()
+        # the companion flies the same geometry as the mission: the leg on east -50 m, then
+        # the line (switching at the plane through the first leg's end), so its wind
+        # estimate (5 s low-pass) has settled before the line starts
+        assert _fly([ours, l1], 180.0, lambda n, e, h: h > 80.0), "no take-off to 80 m"
         comp = _ap_companion(ours, tmp_path, {
             "source": "config", "origin_lat_deg": HOME[0], "origin_lon_deg": HOME[1],
             "origin_alt_m": HOME[2]}, [
-            {"type": "line", "from_m": [1000.0, 0.0], "to_m": [4500.0, 0.0]},
+            {"type": "line", "from_m": [600.0, -50.0], "to_m": [1450.0, -50.0]},
+            {"type": "line", "from_m": [1450.0, 0.0], "to_m": [4500.0, 0.0]},
             {"type": "orbit", "centre_m": [4500.0, ORBIT_R_M], "radius_m": ORBIT_R_M,
              "direction": "cw"}])
         assert _fly([ours, l1], 240.0, lambda n, e, h: n >= 4350.0), "north 4350 m not reached"
@@ -476,17 +502,17 @@ def test_arduplane_line_parallel_start(tmp_path) -> None:
         ours.close()
         l1.close()
     f = _truth_tlog(tmp_path / "flight.tlog")
-    engaged = f["modes"][f["modes"][:, 1] == AP_GUIDED, 0]
-    assert len(engaged)
     sim = f["sim"]
-    at_engage = sim[np.argmin(np.abs(sim[:, 0] - engaged[0]))]
+    guided = f["modes"][f["modes"][:, 1] == AP_GUIDED, 0]
+    assert len(guided) and guided[0] < sim[np.argmax(sim[:, 1] >= 1300.0), 0]
+    at_start = sim[np.argmax(sim[:, 1] >= 1450.0)]
     over, steady, settle = _line_figures(sim)
     l1_over, l1_steady, l1_settle = _line_figures(_truth_dataflash(l1.dataflash()))
-    print(f"\narduplane line (SIMSTATE): engaged at north {at_engage[1]:.0f} m east "
-          f"{at_engage[2]:.1f} m; overshoot {over:.2f} m, steady max {steady:.2f} m, settled "
+    print(f"\narduplane line (SIMSTATE): at north {at_start[1]:.0f} m east "
+          f"{at_start[2]:.1f} m; overshoot {over:.2f} m, steady max {steady:.2f} m, settled "
           f"in {settle:.1f} s; ArduPlane L1 beside it: overshoot {l1_over:.2f} m, steady max "
           f"{l1_steady:.2f} m, settled in {l1_settle:.1f} s")
-    assert at_engage[2] <= -45.0  # a 50 m parallel start
+    assert at_start[2] <= -45.0  # a 50 m parallel start
     assert over <= 2.0
 
 
