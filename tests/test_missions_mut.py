@@ -404,6 +404,24 @@ def test_a_plan_command_or_frame_that_is_no_mavlink_integer_is_refused(tmp_path,
     assert type(it.command) is int and type(it.frame) is int
 
 
+@pytest.mark.parametrize("change, fragment", [
+    ({"params": [0, "5", 0, 0, -35.1, 149.1, 50]}, "a parameter is not a number: '5'"),
+    ({"params": [True, 0, 0, 0, -35.1, 149.1, 50]}, "a parameter is not a number: True"),
+    ({"params": [0, 0, [1], 0, -35.1, 149.1, 50]}, "a parameter is not a number: [1]"),
+    ({"autoContinue": "false"}, "autoContinue must be true or false, found 'false'"),
+    ({"autoContinue": 0}, "autoContinue must be true or false, found 0"),
+])
+def test_a_plan_field_of_the_wrong_json_type_is_refused(tmp_path, change, fragment) -> None:
+    """QGroundControl writes params as numbers (null for NaN) and autoContinue as a bool:
+    float() took "5" and true as numbers, and a string "false" read as autocontinue on."""
+    text = _plan([{**_simple(), **change}], plannedHomePosition=[-35, 149, 584])
+    assert f"mission.items[0]: {fragment}" in _read_error(tmp_path / "t.plan", text)
+    p = tmp_path / "ok.plan"
+    p.write_text(_plan([{**_simple(), "autoContinue": False}], plannedHomePosition=[-35, 149,
+                                                                                  584]))
+    assert read_mission_file(p)[1].autocontinue == 0
+
+
 @pytest.mark.parametrize("row, fragment", [
     (ROW.replace("\t3\t16\t", "\t3\t65536\t"), "command must be a whole number 0-65535"),
     (ROW.replace("\t3\t16\t", "\t3\t-16\t"), "command must be a whole number 0-65535"),

@@ -288,11 +288,17 @@ def _plan_item(raw: dict[str, Any], seq: int) -> MissionItem:
     command = _whole(raw["command"], "command", 65535)
     if command in NAV_POINTS | NAV_LOITERS and None in raw["params"][4:]:
         raise ValueError("latitude, longitude or altitude is null")
+    for v in raw["params"]:  # a string or a bool is no JSON number: float() would take it
+        if v is not None and (not isinstance(v, (int, float)) or isinstance(v, bool)):
+            raise ValueError(f"a parameter is not a number: {v!r}")
     params = [0.0 if v is None else float(v) for v in raw["params"]]
     if not all(math.isfinite(v) for v in params):
         raise ValueError(f"a parameter is not finite: {params}")
-    return MissionItem(seq, _whole(raw["frame"], "frame", 255), command, 0,
-                       1 if raw.get("autoContinue", True) else 0, *params)
+    auto = raw.get("autoContinue", True)
+    if not isinstance(auto, bool):  # "false" would read as true
+        raise ValueError(f"autoContinue must be true or false, found {auto!r}")
+    return MissionItem(seq, _whole(raw["frame"], "frame", 255), command, 0, int(auto),
+                       *params)
 
 
 def write_mission_file(path: str | Path, items: Sequence[MissionItem]) -> None:
