@@ -69,6 +69,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
 # the closed loops against the mock (seconds a mutant). Every stage's tests are in the group's
 # list, so the verdict is the same as one run of the whole list.
 QUICK: dict[str, list[list[str]]] = {
+    "session": [["tests/test_session_mut.py", "tests/test_session_gaps.py",
+                 "tests/test_link.py"]],
     "flight": [["tests/test_flight_mut.py"] + [
         f"tests/test_autopilot_params.py::test_{t}" for t in (
             "reconcile_adopts_unset_values_and_announces_each",

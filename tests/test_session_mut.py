@@ -412,6 +412,33 @@ def test_partial_datagrams_are_each_counted_and_events_carry_the_datagram_time()
     assert ev.record.roll_rad == pytest.approx(0.1)
 
 
+def test_a_datagram_of_two_frames_gives_both_at_the_datagram_time() -> None:
+    s, ap = MavlinkSession(), autopilot()
+    s.receive_datagram(hb(ap), 0.0)
+    two = frame(ap, wire.attitude(1.0, 0.1, 0.0, 0.0)) + frame(ap, wire.attitude(1.25, 0.2, 0,
+                                                                                  0))
+    events = s.receive_datagram(two, 0.5)
+    assert [(type(e), e.t_s, e.record.roll_rad) for e in events] == [
+        (TelemetryUpdated, 0.5, pytest.approx(0.1)), (TelemetryUpdated, 0.5, pytest.approx(0.2))]
+    assert s.stats.partial_datagrams == 0
+    one = frame(ap, wire.attitude(1.5, 0.3, 0.0, 0.0))
+    s.receive_datagram(one, 0.75)
+    assert s.stats.rx_bytes == len(hb(ap)) + len(two) + len(one)
+
+
+def test_an_unsigned_datagram_on_a_signed_link_is_refused_unless_allowed() -> None:
+    strict = MavlinkSession(SessionConfig(signing_key=KEY, signing_unix_time_s=UNIX_S))
+    lax = MavlinkSession(SessionConfig(signing_key=KEY, signing_unix_time_s=UNIX_S,
+                                       require_signing=False))
+    ap = autopilot()
+    for k in range(2):
+        f = frame(ap, wire.attitude(1.0 + k, 0.1, 0.0, 0.0))  # one whole plain frame
+        assert strict.receive_datagram(f, 0.25 * k) == []
+        lax.receive_datagram(f, 0.25 * k)
+    assert (strict.stats.unsigned_refused, strict.stats.rx_packets) == (2, 0)
+    assert lax.stats.unsigned_accepted == 2
+
+
 def test_statustext_becomes_an_event_with_its_severity_and_text() -> None:
     s, ap = session()
     ev = s.receive(frame(ap, wire.statustext(M.MAV_SEVERITY_WARNING, "PreArm: GPS")), 0.5)
