@@ -430,8 +430,10 @@ def test_arduplane_own_mission_orbit_freeze_and_takeover(tmp_path) -> None:
     assert len(f["downloads"]) == 1  # read once: no re-download loop (issue 15: 185 in 189 s)
     steady = modes[(modes[:, 0] >= t0) & (modes[:, 0] <= t_freeze)]
     assert len(steady) and (steady[:, 1] == AP_GUIDED).all()  # the orbit flown in GUIDED
-    assert peak <= 1.0 and peak < l1_peak
-    assert rms <= l1_rms
+    # measured (docs/sitl.md): 0.18 m steady max, 0.09 m RMS (both from SIMSTATE and from the
+    # DataFlash SIM); L1 beside it 2.90 m, 1.92 m. The issue asks at most 1.0 m, below L1
+    assert peak <= 0.36 and peak < l1_peak and abs(df_peak - peak) <= 0.05
+    assert rms <= 0.18 and rms < l1_rms
     around = modes[(modes[:, 0] > t_freeze) & (modes[:, 0] < t_freeze + 20.0)]
     assert len(around) and (around[:, 1] == AP_GUIDED).all()  # ArduPlane held GUIDED
     before = pos[(pos[:, 0] > t_freeze - 30.0) & (pos[:, 0] < t_freeze)]
@@ -513,7 +515,10 @@ def test_arduplane_line_parallel_start(tmp_path) -> None:
           f"in {settle:.1f} s; ArduPlane L1 beside it: overshoot {l1_over:.2f} m, steady max "
           f"{l1_steady:.2f} m, settled in {l1_settle:.1f} s")
     assert at_start[2] <= -45.0  # a 50 m parallel start
-    assert over <= 2.0
+    # measured (docs/sitl.md): overshoot 0.11 m, steady 0.05 m, settled in 9.0 s (q2 = 4 in
+    # configs/arduplane.toml; 2.2-3.0 m with q2 = 2); L1 4.64 m, 0.16 m, 18.0 s
+    assert over <= 0.22 and over < l1_over  # the issue asks at most 2.0 m
+    assert steady <= 0.10 and settle <= 18.0 and settle < l1_settle
 
 
 # ---- PX4 SIH (airframe 10041) ----------------------------------------------------------------
