@@ -201,7 +201,8 @@ def run_group(name: str, children: int, base: Path, sample: int = 0,
     only the survivors of the one before (``quick_only``: stop before the whole list), except
     those listed as equivalent for the whole list (no test can kill them;
     ``check_equivalents`` tries it on them too). ``retest``: the survivors mutmut has cached
-    meet the (new) tests again."""
+    meet the (new) tests again (the first stage's; a later stage keeps the kills it cached
+    and tests the rest)."""
     modules, tests = GROUPS[name]
     stages = QUICK.get(name, [])
     if not stages:
@@ -218,7 +219,7 @@ def run_group(name: str, children: int, base: Path, sample: int = 0,
         if not left:
             break
         verdict.update(run_stage(work, modules, stage_tests, children, fresh=fresh,
-                                 names=left, retest=retest))
+                                 names=left))
     return verdict
 
 

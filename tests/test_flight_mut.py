@@ -1727,3 +1727,137 @@ def test_reconcile_a_twentieth_off_a_whole_number_keeps_its_decimal() -> None:
     want = Wanted(math.radians(35.0), 25.0, 80.0, 25.0)
     assert reconcile("arduplane", want, {**AP_OK, "AIRSPEED_CRUISE": 0.05}).notices == (
         "config cruise airspeed 25 m/s differs from the autopilot's AIRSPEED_CRUISE 0.1 m/s",)
+
+
+# -- what the first stage left alive ---------------------------------------------------------------
+
+def request_messages(s: MavlinkSession) -> list[float]:
+    return [m.param1 for m in sent(s) if m.get_type() == "COMMAND_LONG"
+            and m.command == M.MAV_CMD_REQUEST_MESSAGE]
+
+
+def test_keeper_asks_for_home_every_3_s_until_one_comes() -> None:
+    k, s, said = keeper()
+    assert k.home_requests == 0 and k.next_home_request_s == math.inf
+    k.request_home(100.0)  # the autopilot not known yet: nothing
+    assert request_messages(s) == [] and said.lines == []
+    k.on_autopilot(10.0)
+    sent(s)
+    assert k.next_home_request_s == 13.0
+    k.request_home(12.99)
+    assert request_messages(s) == []
+    k.request_home(13.0)
+    assert request_messages(s) == [float(M.MAVLINK_MSG_ID_HOME_POSITION)]
+    assert said.lines == [("no home from the autopilot yet: asking for HOME_POSITION", False)]
+    assert k.home_requests == 1 and k.next_home_request_s == 16.0
+    k.on_autopilot(14.0)  # a second AutopilotFound does not postpone the next request
+    assert k.next_home_request_s == 16.0
+    s.handle_timer(15.0)
+    sent(s)
+    k.request_home(16.0)
+    assert request_messages(s) == [float(M.MAVLINK_MSG_ID_HOME_POSITION)]
+    assert len(said.lines) == 1 and k.home_requests == 2  # announced once
+    k.on_home(HomePosition(*HOME_LL, 584.0))
+    k.request_home(30.0)
+    assert request_messages(s) == [] and k.home_requests == 2  # a home: no more requests
+    # a path from the config or a file never waits for the autopilot's home
+    f, fs, _ = keeper("items", mission_items=LEG)
+    f.on_autopilot(0.0)
+    sent(fs)
+    f.request_home(10.0)
+    assert request_messages(fs) == []
+
+
+def test_keeper_home_before_any_download_anchors_without_a_path() -> None:
+    k, s, said = keeper()
+    assert k.on_home(HomePosition(*HOME_LL, 584.0)) is True
+    assert k.mission is None and len(said.lines) == 1 and said.texts[0].startswith("home at")
+
+
+def test_keeper_frames_use_the_configured_geodesy_and_the_files_home() -> None:
+    lat, lon = HOME_LL
+    k, _, _ = keeper("mission", local_mission=Mission((Leg(0.0, 0.0, 500.0, 0.0),)),
+                     origin=(lat, lon, 584.0), geodesy="spherical")
+    assert k.frame.model == "spherical"
+    k.on_autopilot(0.0)
+    assert k.mission.frame is k.frame and k.mission.item_seq == ()
+    k.load_configured()
+    assert k.generation == 2  # each load is a new path
+    k2, _, _ = keeper("mission", local_mission=Mission((Leg(0.0, 0.0, 500.0, 0.0),)),
+                      geodesy="spherical")
+    k2.on_first_fix(gfix(lat=lat, lon=lon, alt=684.0))
+    assert k2.frame.model == "spherical"
+    # a file's frame: its item 0, with its altitude (a 2nd item elsewhere changes nothing)
+    items = (wp(0, 0, 0), wp(1, 500, 300), wp(2, 1000, 300))
+    k3, _, _ = keeper("items", mission_items=items, geodesy="spherical")
+    k3.on_autopilot(0.0)
+    assert k3.frame.model == "spherical"
+    assert k3.frame.to_ned(items[0].lat_deg, items[0].lon_deg, 100.0) == pytest.approx(
+        (0.0, 0.0, 0.0), abs=1e-6)
+
+
+def test_keeper_passes_the_loiter_radius_and_path_limits_to_the_check() -> None:
+    orbit = (*LEG[:2], item(2, LEG[1].lat_deg, LEG[1].lon_deg, cmd=M.MAV_CMD_NAV_LOITER_UNLIM))
+    k, _, said = keeper(default_loiter_radius_m=150.0)
+    k.on_downloaded(orbit)
+    assert k.mission is not None and k.mission.mission.segments[-1].radius_m == 150.0
+    k2, _, said2 = keeper(path_limits=PathLimits(max_leg_m=1000.0))
+    k2.on_downloaded(LEG)
+    assert k2.mission is None and "longer than max_leg_m = 1000 m" in said2.texts[-1]
+
+
+def test_feasibility_edges_left_alive() -> None:
+    home = item(0, 47.0, 8.0)
+    assert "outside -90..90" in refusal((home, item(1, 90.5, 8.0)))
+    with pytest.raises(InputError, match="home \\(item 0\\) at lat 0 lon 0"):
+        check_item_list((item(0, 0.0, 0.0), item(1, 47.1, 8.0)), "m")  # the defaults check home
+    with pytest.raises(InputError, match="^m.plan: home \\(item 0\\) at lat 0 lon 0"):
+        check_items((item(0, 0.0, 0.0), item(1, 47.1, 8.0), item(2, 47.2, 8.0)), "m.plan",
+                    speed_m_s=25.0, bank_limit_rad=0.6, loiter_radius_m=80.0)
+    # PX4 (no home item): seq 0 is a waypoint and is checked even with a frame given
+    with pytest.raises(InputError, match="^p: home \\(item 0\\) at lat 95"):
+        check_items((item(0, 95.0, 8.0), item(1, 47.1, 8.0), item(2, 47.2, 8.0)), "p",
+                    speed_m_s=25.0, bank_limit_rad=0.6, loiter_radius_m=80.0, frame=F,
+                    rules=PX4_RULES)
+    # the frame is home's (item 0), not item 1's
+    lm = check_items(CORNER, "m", speed_m_s=25.0, bank_limit_rad=0.6, loiter_radius_m=80.0)
+    home_frame = LocalFrame(CORNER[0].lat_deg, CORNER[0].lon_deg, CORNER[0].alt_m)
+    n1 = home_frame.to_ned(CORNER[1].lat_deg, CORNER[1].lon_deg, 100.0)[0]
+    assert lm.mission.segments[0].n1_m == pytest.approx(n1, abs=1e-6) and n1 > 999.0
+
+
+def test_airborne_and_tracker_edges_left_alive() -> None:
+    w = watch()
+    assert w.takeoff_seq is None
+    assert why(w, mode_name="AUTO") is None  # no mission known: no take-off to wait for
+    w.on_landed_state(M.MAV_LANDED_STATE_IN_AIR)
+    assert why(w) is None  # IN_AIR is no reason
+    tr = PathTracker(LqrLaw(), BankLimits())
+    assert tr.turn_radius_m == 0.0
+    m = local(Leg(0.0, 0.0, 1000.0, 0.0))
+    tr.update(m, 0, (10.0, 5.0), (20.0, 0.0), 0.04, 0.0, False)  # generation 0: the first
+    assert tr.leg == 0 and tr.result is not None
+    # the feasibility key steps every 2 m/s: 2.9 and 3.9 m/s are different steps
+    bank = BankLimits(limit_rad=math.radians(30.0))
+    orbit = local(Orbit(0.0, 0.0, 60.0))
+    t2 = PathTracker(LqrLaw(), bank)
+    t2.observe_wind((22.9, 0.0), 0.0, 20.0, 25.0, 100.0)
+    assert t2.infeasible(orbit, 1, 25.0)
+    t2.observe_wind((23.9, 0.0), 0.0, 20.0, 25.0, 100.0)
+    assert t2.infeasible(orbit, 1, 25.0) == ()  # 3.9 // 2 == 2.9 // 2
+    # the bank limit and the turn radius reach the feasibility check
+    legs = local(Leg(0.0, 0.0, 100.0, 0.0), Leg(100.0, 0.0, 100.0, 100.0))
+    assert PathTracker(LqrLaw(), BankLimits(), turn_radius_m=80.0).infeasible(legs, 1, 25.0)
+    assert PathTracker(LqrLaw(), BankLimits()).infeasible(legs, 1, 25.0) == ()
+    wide = local(Orbit(0.0, 0.0, 100.0))
+    assert PathTracker(LqrLaw(), BankLimits(limit_rad=math.radians(20.0))).infeasible(
+        wide, 1, 25.0)
+    assert PathTracker(LqrLaw(), BankLimits(limit_rad=math.radians(40.0))).infeasible(
+        wide, 1, 25.0) == ()
+    # the wind cap: exactly 1.5 airspeeds is kept, and each axis is scaled alike
+    cap = PathTracker(LqrLaw(), BankLimits())
+    cap.observe_wind((50.0, 0.0), 0.0, 20.0, 25.0, 100.0)  # 30 m/s: at the cap
+    assert cap.wind_ne_m_s == pytest.approx((30.0, 0.0))
+    diag = PathTracker(LqrLaw(), BankLimits())
+    diag.observe_wind((20.0 + 30.0, 40.0), 0.0, 20.0, 25.0, 100.0)  # (30, 40): 50 -> 30
+    assert diag.wind_ne_m_s == pytest.approx((18.0, 24.0))
