@@ -278,7 +278,19 @@ def summarise(name: str, status: dict[str, str], equiv: dict[str, str]) -> dict[
                      round(centre + half / (1 + z * z / total), 3)] if total else None,
             "equivalent": len(listed), "score": killed / total if total else 0.0,
             "score_without_equivalent": killed / denom if denom else 0.0,
+            "modules": per_module(status, equiv),
             "unexplained_survivors": {k: status[k] for k in missing}}
+
+
+def per_module(status: dict[str, str], equiv: dict[str, str]) -> dict[str, list[int]]:
+    """module: [killed, mutants, listed equivalent] (module: the name before ``.x_``)."""
+    out: dict[str, list[int]] = {}
+    for k, s in status.items():
+        row = out.setdefault(k.split(".x")[0], [0, 0, 0])
+        row[0] += s in KILLED
+        row[1] += 1
+        row[2] += s not in KILLED and k in equiv
+    return dict(sorted(out.items()))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -320,6 +332,8 @@ def main(argv: list[str] | None = None) -> int:
               f"95% CI {s['ci95']}, {s['equivalent']} equivalent: "
               f"{100 * s['score_without_equivalent']:.1f}% of the rest; unexplained "
               f"survivors: {len(s['unexplained_survivors'])}")
+        for mod, (k, n, e) in s["modules"].items():  # type: ignore[attr-defined]
+            print(f"    {mod:40s} {k}/{n} killed ({100 * k / n:.1f}%), {e} equivalent")
         for k, v in s["unexplained_survivors"].items():
             print(f"    {k}: {v}")
     total = sum(int(s["mutants"]) for s in results)
