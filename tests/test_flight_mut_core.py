@@ -936,3 +936,31 @@ def test_core_px4_cruise_altitude_survives_the_parameter_read() -> None:
                     PiState(), 0.0)
     assert roll_pitch_yaw(sp.q)[1] == pytest.approx(first.pitch_rad, abs=1e-6)
 
+
+
+def test_core_follows_the_autopilots_item_only_for_its_own_mission() -> None:
+    # a mission file flown while the autopilot is in AUTO: its MISSION_CURRENT counts nothing
+    items = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 1000, 0), wp(3, 1000, 1000))
+    r = Rig(mission_items=items)
+    r.mode = ARDUPLANE_AUTO
+    r.start()
+    r.feed(M.MAVLink_mission_current_message(3))
+    assert r.core.leg == 0
+    # the autopilot's mission not read yet: nothing to follow (and no crash)
+    a = Rig(path_source="autopilot")
+    a.mode = ARDUPLANE_AUTO
+    a.heartbeat()
+    a.feed(M.MAVLink_mission_current_message(2))
+    assert a.core.mission is None and a.core.leg == 0
+    a.core.handle([MissionDownloaded(items)], a.t)
+    a.feed(M.MAVLink_mission_current_message(3))
+    assert a.core.leg == 1
+    assert not any(t.startswith("companion: leg") for t in a.gcs_texts())  # the shell's
+
+
+def test_core_px4_take_off_at_seq_0_is_known_from_its_mission() -> None:
+    r = Rig("px4", path_source="autopilot")
+    r.heartbeat()
+    items = (wp(0, 0, 0, M.MAV_CMD_NAV_TAKEOFF), wp(1, 1000, 0), wp(2, 2000, 0))
+    r.core.handle([MissionDownloaded(items)], r.t)
+    assert r.core.airborne.takeoff_seq == 0  # PX4 flies seq 0
