@@ -317,7 +317,7 @@ def test_core_stale_wings_level_then_nothing() -> None:
             if m.get_type() == "SET_ATTITUDE_TARGET" and tm > stale_at + 0.011]
     assert late and all(abs(roll_pitch_yaw(m.q)[0]) < 1e-6 for m in late)
     times = r.setpoint_times(stale_at + 0.011)
-    assert times[-1] == pytest.approx(stale_at + 1.0, abs=0.05)
+    assert times[-1] == pytest.approx(stale_at + 1.0, abs=0.011)  # to the 10 ms step
     n = r.core.counters.wings_level_setpoints
     assert 0.8 * 25 <= n <= 25 + 1  # 1 s at 25 Hz
     assert "telemetry stale: wings level for 1 s" in r.said(t)
@@ -450,7 +450,7 @@ def test_core_px4_prestreams_then_asks_for_offboard() -> None:
     r.fly(1.5)
     ask = [t for t, m in r.msgs if m.get_type() == "COMMAND_LONG"
            and m.command == M.MAV_CMD_DO_SET_MODE]
-    assert ask and ask[0] - first_sp == pytest.approx(1.0, abs=0.05)  # prestream_s
+    assert ask and ask[0] - first_sp == pytest.approx(1.0, abs=0.011)  # prestream_s, to the step
     assert r.core.counters.prestream_setpoints >= 20
     assert "streaming setpoints before asking for OFFBOARD" in r.said()
     assert all(m.type_mask == PX4.type_mask for m in r.sent("SET_ATTITUDE_TARGET"))
