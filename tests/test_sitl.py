@@ -22,6 +22,10 @@ HEARTBEAT), measured independently of the companion's trace:
   it back;
 - stream freeze: the companion is SIGSTOPped 3 s; PX4 fails safe and returns to OFFBOARD
   by itself once the stream resumes, ArduPlane holds its GUIDED loiter; no height lost.
+
+ArduPlane flies each task beside a second SITL instance flying it with its own L1, and adds a
+50 m parallel line start; truth from SIMSTATE and the DataFlash SIM. The exact command and
+the measured figures: docs/sitl.md.
 """
 
 from __future__ import annotations
