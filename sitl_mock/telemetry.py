@@ -11,6 +11,7 @@ import math
 from typing import Any
 
 from companion.mavlink import wire
+from companion.mavlink.autopilots import ARDUPLANE, ARDUPLANE_AUTO
 from companion.mavlink.wire import M
 from companion.sim.dynamics import (
     ground_velocity,
@@ -112,10 +113,29 @@ class TelemetryMixin(PilotMixin):
                                               cfg.alt_m + s.down_m, self.nav_xtrack_m)
         if mid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
             seq = self._exec.seq if self._exec is not None else 0
-            return wire.mission_current(seq, self.rules.mission_current_total(len(self.items)))
+            total = self.rules.mission_current_total(len(self.items))
+            if self.flavour is ARDUPLANE:
+                return wire.mission_current(seq, total, *self._ardupilot_mission_state())
+            return wire.mission_current(seq, total)
         tn, te = self._nav_target()
         lat, lon, _ = self.frame.to_geodetic(tn, te, 0.0)
         return wire.position_target_global_int(now_s, lat, lon, cfg.alt_m)
+
+    def _ardupilot_mission_state(self) -> tuple[int, int]:
+        """MISSION_CURRENT's (mission_state, mission_mode) as ArduPlane fills them
+        (libraries/GCS_MAVLink/GCS_Common.cpp GCS_MAVLINK::send_mission_current and
+        ::mission_state): NO_MISSION unless a command besides home is stored
+        (AP_Mission::present, ``_cmd_total > 1``); ACTIVE while the mission runs, in AUTO
+        (leaving AUTO stops it: MISSION_STOPPED -> NOT_STARTED); mission_mode 1 only in AUTO
+        (Plane::current_mode_requires_mission, ``control_mode == &mode_auto``). Seen on
+        ArduPlane SITL 90700977c553: AUTO 3/1, GUIDED and LOITER 2/0. COMPLETE (a mission run
+        past its last command) is not modelled: the mock's missions end in a loiter."""
+        in_auto = self.custom_mode == ARDUPLANE_AUTO
+        if len(self.items) <= 1:
+            return M.MISSION_STATE_NO_MISSION, int(in_auto)
+        if in_auto:
+            return M.MISSION_STATE_ACTIVE, 1
+        return M.MISSION_STATE_NOT_STARTED, 0
 
     def _velocity_ned(self) -> tuple[float, float, float]:
         if self.ground is not None and not self.ground.flying:

@@ -43,6 +43,26 @@ def test_arduplane_total_excludes_home(n_items, total) -> None:
     assert ARDUPLANE_RULES.items_from_total(m.total) == n_items
 
 
+@pytest.mark.parametrize("n_items, mode, state, mission_mode", [
+    (4, "AUTO", M.MISSION_STATE_ACTIVE, 1),
+    (4, "GUIDED", M.MISSION_STATE_NOT_STARTED, 0),
+    (4, "LOITER", M.MISSION_STATE_NOT_STARTED, 0),
+    (1, "GUIDED", M.MISSION_STATE_NO_MISSION, 0),
+])
+def test_arduplane_mission_state_and_mode(n_items, mode, state, mission_mode) -> None:
+    # GCS_Common.cpp GCS_MAVLINK::send_mission_current: "mission_state(mission), //
+    # mission_state" and "current_mode_requires_mission() ? 1 : 0"; ::mission_state: "if
+    # (!mission.present()) return MISSION_STATE_NO_MISSION;" (AP_Mission.h present():
+    # "_cmd_total > 1"), MISSION_STOPPED -> NOT_STARTED, MISSION_RUNNING -> ACTIVE;
+    # Plane.h current_mode_requires_mission: "control_mode == &mode_auto". Real ArduPlane
+    # SITL 90700977c553 sent 3/1 in AUTO and 2/0 in GUIDED and LOITER (docs/sitl.md); the
+    # mock sent 0/0 before
+    items = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 500, 0), wp(3, 900, 0))[:n_items]
+    m = mission_current_of(MockAutopilot(MockConfig(flavour="arduplane", mission=items,
+                                                    mode=mode)))
+    assert (m.mission_state, m.mission_mode) == (state, mission_mode)
+
+
 @pytest.mark.parametrize("file_items, total", [(3, 2), (1, UINT16_MAX)])
 def test_px4_total_is_the_count_and_uint16_max_when_empty(file_items, total) -> None:
     # mavlink_mission.cpp MavlinkMissionManager::send_mission_current: "wpc.total =

@@ -627,8 +627,10 @@ def sys_status(voltage_v: float, remaining_pct: int, present: int | None = None,
                                         0, 0, 0, 0, 0, 0)
 
 
-def mission_current(seq: int, total: int) -> Any:
-    return M.MAVLink_mission_current_message(seq, total, 0, 0)
+def mission_current(seq: int, total: int, mission_state: int = 0, mission_mode: int = 0) -> Any:
+    """MISSION_CURRENT; mission_state MISSION_STATE_* (0 unknown), mission_mode 1 = in a
+    mission mode (0 unknown)."""
+    return M.MAVLink_mission_current_message(seq, total, mission_state, mission_mode)
 
 
 def home_position(lat_deg: float, lon_deg: float, alt_m: float) -> Any:
