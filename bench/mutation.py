@@ -45,7 +45,7 @@ TARGET = 0.90
 GROUPS: dict[str, tuple[list[str], list[str]]] = {
     "core": (["companion/core/laws.py", "companion/core/guidance.py", "companion/core/path.py"],
              ["tests/test_laws.py", "tests/test_path.py", "tests/test_laws_oracle.py",
-              "tests/test_core_edges.py"]),
+              "tests/test_core_edges.py", "tests/test_core_mut.py"]),
     "session": (["companion/mavlink/session.py"],
                 ["tests/test_link.py", "tests/test_session_gaps.py", "tests/test_params.py",
                  "tests/test_link_loop.py", "tests/test_safety.py",

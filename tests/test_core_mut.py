@@ -1,0 +1,370 @@
+"""Fast tests of the pure core that mutation testing asked for (bench/mutation.py core):
+NPFG against a reference written here from Stastny & Siegwart's formulas in vector form (the
+air reference solved as a quadratic in the ground speed along the bearing, not the product's
+along/cross split), turn-arc corners against their tangency conditions, the feasibility
+checks against their closed forms. Milliseconds each."""
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from companion.core.laws import (
+    AirData,
+    NpfgLaw,
+    air_data,
+    bearing_feasibility,
+    into_wind_accel,
+    npfg_air_reference,
+    npfg_bearing,
+)
+from companion.core.path import (
+    Line,
+    Mission,
+    Orbit,
+    PathError,
+    corner,
+    fillet_radius_m,
+    min_turn_radius_m,
+    mission_feasibility,
+    orbit_bank_need_rad,
+    track_mission,
+)
+
+G = 9.80665
+
+
+def _cross(a, b) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _feas(w, bearing, va: float, buf: float) -> float:
+    """The paper's feasibility: sin^2(pi/2 clip((V_a - w_x)/buf, 0, 1)), w_x the wind
+    across the bearing, or all of it when it has a part against the bearing."""
+    wx = np.linalg.norm(w) if np.dot(w, bearing) < 0.0 else abs(_cross(w, bearing))
+    x = min(max((va - wx) / buf, 0.0), 1.0)
+    return math.sin(0.5 * math.pi * x) ** 2
+
+
+def _air_ref(b, w, va: float):
+    """Air velocity of norm V_a whose ground velocity (air + wind) lies along +b: s b - w with
+    |s b - w| = V_a, s = w.b + sqrt((w.b)^2 - |w|^2 + V_a^2) (the larger root); where no s >= 0
+    solves it, V_a along sqrt(|w|^2 - V_a^2) b - w (into the wind, toward the bearing)."""
+    wb = float(np.dot(w, b))
+    ww = float(np.dot(w, w))
+    disc = wb * wb - ww + va * va
+    s = wb + math.sqrt(disc) if disc > 0.0 else -1.0
+    if s > 0.0 and (wb > 0.0 or ww < va * va):
+        return s * b - w
+    d = math.sqrt(max(ww - va * va, 0.0)) * b - w
+    n = float(np.linalg.norm(d))
+    return -w if n < 1e-9 else d / n * va
+
+
+def npfg_reference(law: NpfgLaw, err: PathError) -> float:
+    chi_p = err.path_course_rad
+    chi = chi_p + err.course_error_rad
+    vg = err.ground_speed_m_s
+    w = np.array([err.wind_n_m_s, err.wind_e_m_s])
+    air = vg * np.array([math.cos(chi), math.sin(chi)]) - w
+    va = max(float(np.linalg.norm(air)), 0.1)
+    period = max(law.period_s, law.period_safety * math.pi * law.roll_tau_s / law.damping)
+    k_p = 4.0 * math.pi * law.damping / period
+    tz = period * law.damping
+    bound = vg * tz if vg > 1.0 else 0.5 * tz * (vg * vg + 1.0)
+    lam = 0.5 * math.pi * (min(abs(err.ys_m) / bound, 1.0) - 1.0) ** 2
+    t = np.array([math.cos(chi_p), math.sin(chi_p)])
+    right = np.array([-t[1], t[0]])
+    to_path = -right if err.ys_m >= 0.0 else right
+    b = math.cos(lam) * to_path + math.sin(lam) * t
+    ref = _air_ref(b, w, va)
+    if np.dot(air, ref) < 0.0:
+        a = k_p * (va if _cross(air, ref) >= 0.0 else -va)
+    else:
+        a = k_p * _cross(air, ref) / max(float(np.linalg.norm(ref)), 1e-6)
+    kappa = err.curvature_1_m
+    if kappa != 0.0:
+        here = kappa / max(1.0 - kappa * err.ys_m, 0.5 * abs(kappa))
+        w_t, w_n = float(np.dot(w, t)), _cross(w, t)
+        ratio = 1.0 + w_t / max(math.sqrt(max(va * va - w_n * w_n, 0.0)), 1e-6)
+        v_t = max(vg * math.cos(err.course_error_rad), 0.0)
+        buf = law.airspeed_buffer_m_s
+        a += (_feas(w, b, va, buf) * _feas(w, t, va, buf) * math.sin(lam) ** 2 * va * ratio
+              * here * v_t)
+    return a
+
+
+def _random_errors(n: int, seed: int):
+    rng = random.Random(seed)
+    for _ in range(n):
+        ys = rng.choice([rng.uniform(-300, 300), rng.uniform(-20, 20), 0.0])
+        vg = rng.choice([rng.uniform(0.0, 35.0), rng.uniform(0.0, 2.0)])
+        w = rng.choice([0.0, rng.uniform(0.0, 10.0), rng.uniform(10.0, 30.0)])
+        wd = rng.uniform(-math.pi, math.pi)
+        kappa = rng.choice([0.0, 1.0 / rng.uniform(30, 400), -1.0 / rng.uniform(30, 400)])
+        yield PathError(ys, 0.0, rng.uniform(-math.pi, math.pi), rng.uniform(-math.pi, math.pi),
+                        kappa, vg, 0.0, 0.0, 0, w * math.cos(wd), w * math.sin(wd))
+
+
+@pytest.mark.parametrize("law", [NpfgLaw(), NpfgLaw(period_s=3.0, damping=0.5,
+                                                     airspeed_buffer_m_s=4.0)])
+def test_npfg_matches_the_reference_everywhere(law) -> None:
+    for err in _random_errors(400, 12):
+        want = npfg_reference(law, err)
+        got = law.step(err, 0.0, 0.04)
+        assert got.accel_m_s2 == pytest.approx(want, rel=1e-9, abs=1e-9), err
+        assert got.memory == 0.0 and math.isnan(got.q1)
+
+
+def test_npfg_closed_forms() -> None:
+    law = NpfgLaw()  # T 10 s, zeta 0.7: k_p = 4 pi 0.7 / 10
+    k_p = 0.28 * math.pi
+    # on a north line, flying north: no demand; flying east (90 deg off): k_p V (v x ref)/V
+    on = law.step(PathError(0.0, 0, 0.0, 0.0, 0.0, 20.0, 0, 0, 0), 0.0, 0.04)
+    assert on.accel_m_s2 == pytest.approx(0.0, abs=1e-12)
+    east = law.step(PathError(0.0, 0, 0.0, math.pi / 2, 0.0, 20.0, 0, 0, 0), 0.0, 0.04)
+    assert east.accel_m_s2 == pytest.approx(-k_p * 20.0)
+    # flying nearly south on it (the reference, north, behind): the full k_p V_a, toward
+    # the side the reference is on
+    back = law.step(PathError(0.0, 0, 0.0, math.pi - 0.1, 0.0, 20.0, 0, 0, 0), 0.0, 0.04)
+    assert back.accel_m_s2 == pytest.approx(-k_p * 20.0)
+    back = law.step(PathError(0.0, 0, 0.0, -math.pi + 0.1, 0.0, 20.0, 0, 0, 0), 0.0, 0.04)
+    assert back.accel_m_s2 == pytest.approx(k_p * 20.0)
+    # on a clockwise orbit, along it, still air: the feed-forward V^2 / R (proximity 1)
+    orb = law.step(PathError(0.0, 0, 0.0, 0.0, 0.01, 20.0, 0, 100.0, 0), 0.0, 0.04)
+    assert orb.accel_m_s2 == pytest.approx(400.0 * 0.01)
+    # a short period is raised to 1.5 pi tau / zeta
+    slow = NpfgLaw(period_s=1.0, roll_tau_s=0.5, damping=0.7)
+    p = 1.5 * math.pi * 0.5 / 0.7
+    east = slow.step(PathError(0.0, 0, 0.0, math.pi / 2, 0.0, 20.0, 0, 0, 0), 0.0, 0.04)
+    assert east.accel_m_s2 == pytest.approx(-4.0 * math.pi * 0.7 / p * 20.0)
+
+
+def test_npfg_bearing_closed_forms() -> None:
+    for ys, vg, tz in [(3.0, 20.0, 7.0), (-50.0, 20.0, 7.0), (0.3, 0.5, 7.0), (2.0, 1.0, 4.0),
+                       (-1e4, 15.0, 7.0), (0.0, 0.0, 7.0)]:
+        g = npfg_bearing(ys, 0.3, vg, tz)
+        bound = vg * tz if vg > 1.0 else 0.5 * tz * (vg * vg + 1.0)
+        lam = 0.5 * math.pi * (min(abs(ys) / bound, 1.0) - 1.0) ** 2
+        assert g.bound_m == pytest.approx(bound) and g.look_ahead_rad == pytest.approx(lam)
+        assert g.proximity == pytest.approx(math.sin(lam) ** 2)
+        # the bearing: lam from straight at the path toward the tangent (course 0.3)
+        t = (math.cos(0.3), math.sin(0.3))
+        n = (t[1], -t[0]) if ys >= 0.0 else (-t[1], t[0])  # left normal when right of path
+        assert g.bearing_n == pytest.approx(math.cos(lam) * n[0] + math.sin(lam) * t[0])
+        assert g.bearing_e == pytest.approx(math.cos(lam) * n[1] + math.sin(lam) * t[1])
+
+
+def test_air_reference_against_the_quadratic() -> None:
+    rng = random.Random(7)
+    for _ in range(300):
+        th = rng.uniform(-math.pi, math.pi)
+        b = np.array([math.cos(th), math.sin(th)])
+        va = rng.uniform(0.0, 25.0)
+        w = rng.uniform(0.0, 30.0) * np.array(
+            [math.cos(d := rng.uniform(-math.pi, math.pi)), math.sin(d)])
+        rn, re = npfg_air_reference(b[0], b[1], w[0], w[1], va, float(np.linalg.norm(w)))
+        want = _air_ref(b, w, va)
+        assert (rn, re) == pytest.approx((want[0], want[1]), rel=1e-9, abs=1e-9)
+    # no airspeed, wind along the bearing: nothing to point, -wind
+    assert npfg_air_reference(1.0, 0.0, 5.0, 0.0, 0.0, 5.0) == (-5.0, -0.0)
+
+
+def test_bearing_feasibility_closed_forms() -> None:
+    rng = random.Random(3)
+    for _ in range(300):
+        wc, wd = rng.uniform(-25, 25), rng.uniform(-25, 25)
+        va, buf = rng.uniform(0, 25), rng.uniform(0.5, 5)
+        w = math.hypot(wc, wd)
+        wx = w if wd < 0.0 else abs(wc)
+        x = min(max((va - wx) / buf, 0.0), 1.0)
+        assert bearing_feasibility(wc, wd, va, w, buf) == pytest.approx(
+            math.sin(0.5 * math.pi * x) ** 2, abs=1e-12)
+    assert bearing_feasibility(3.0, 0.0, 18.0, 5.0, 1.5) == 1.0  # w.b = 0: the cross part
+
+
+def _tangency(a: Line, b: Line, c) -> None:
+    """The arc is tangent to both legs at distance tangent_m from the shared waypoint."""
+    la, lb = a.length_m, b.length_m
+    ta = ((a.n2_m - a.n1_m) / la, (a.e2_m - a.e1_m) / la)
+    tb = ((b.n2_m - b.n1_m) / lb, (b.e2_m - b.e1_m) / lb)
+    for t, sign in ((ta, -1.0), (tb, 1.0)):
+        pn, pe = a.n2_m + sign * c.tangent_m * t[0], a.e2_m + sign * c.tangent_m * t[1]
+        rn, re = pn - c.centre_n_m, pe - c.centre_e_m
+        assert math.hypot(rn, re) == pytest.approx(c.radius_m, rel=1e-9)
+        assert rn * t[0] + re * t[1] == pytest.approx(0.0, abs=1e-6 * c.radius_m)
+    # the centre on the inside of the turn: right of leg a for a right turn
+    side = _cross(ta, (c.centre_n_m - a.n2_m, c.centre_e_m - a.e2_m))
+    assert (side > 0.0) == (c.angle_rad > 0.0)
+    assert (c.bis_n, c.bis_e) == pytest.approx((ta[0] + tb[0], ta[1] + tb[1]))
+    assert c.angle_rad == pytest.approx(math.atan2(_cross(ta, tb), ta[0] * tb[0] + ta[1] * tb[1]))
+
+
+def test_corners_are_tangent_arcs() -> None:
+    rng = random.Random(5)
+    for _ in range(200):
+        p0 = (rng.uniform(-500, 500), rng.uniform(-500, 500))
+        p1 = (rng.uniform(-500, 500), rng.uniform(-500, 500))
+        p2 = (rng.uniform(-500, 500), rng.uniform(-500, 500))
+        a, b = Line(*p0, *p1), Line(*p1, *p2)
+        r = rng.uniform(5, 300)
+        c = corner(a, b, r)
+        if c is None:
+            continue
+        if abs(c.angle_rad) <= math.radians(175):
+            _tangency(a, b, c)
+        half = math.tan(0.5 * min(abs(c.angle_rad), math.radians(175)))
+        assert c.tangent_m == pytest.approx(min(r * half, 0.5 * a.length_m, 0.5 * b.length_m))
+        assert c.radius_m == pytest.approx(c.tangent_m / half)
+
+
+def test_corner_edges() -> None:
+    a = Line(0.0, 0.0, 100.0, 0.0)
+    assert corner(a, Line(100.0, 0.0, 200.0, 0.0), 50.0) is None  # straight on
+    assert corner(a, Line(100.0, 0.0, 200.0, 100.0 * math.tan(math.radians(1.5))), 50.0)
+    left = corner(a, Line(100.0, 0.0, 100.0, -100.0), 50.0)  # a left turn: centre west
+    assert left.angle_rad == pytest.approx(-math.pi / 2)
+    assert (left.centre_n_m, left.centre_e_m) == pytest.approx((50.0, -50.0))
+    right = corner(a, Line(100.0, 0.0, 100.0, 100.0), 50.0)
+    assert (right.centre_n_m, right.centre_e_m) == pytest.approx((50.0, 50.0))
+    # legs of exactly 1 m are legs; shorter ones are not
+    assert corner(Line(0.0, 0.0, 1.0, 0.0), Line(1.0, 0.0, 1.0, 1.0), 50.0) is not None
+    assert corner(Line(0.0, 0.0, 0.99, 0.0), Line(0.99, 0.0, 0.99, 5.0), 50.0) is None
+    assert corner(Line(0.0, 0.0, 5.0, 0.0), Line(5.0, 0.0, 5.0, 0.99), 50.0) is None
+    # the waypoints must meet within 1 mm
+    assert corner(Line(0.0, 0.0, 0.0, 100.0), Line(0.001, 100.0, 100.0, 100.0), 50.0)
+    assert corner(Line(0.0, 0.0, 0.0, 100.0), Line(0.0011, 100.0, 100.0, 100.0), 50.0) is None
+    assert corner(a, Line(100.0, 0.0, 100.0, 100.0), 0.0).radius_m == 0.0
+    # a reversal is filleted as 175 deg
+    back = corner(a, Line(100.0, 0.0, 0.0, 0.0), 50.0)
+    assert back.tangent_m == pytest.approx(50.0)  # half the leg: R tan(87.5 deg) is more
+    assert back.radius_m == pytest.approx(50.0 / math.tan(math.radians(87.5)))
+
+
+def test_track_mission_flies_the_fillet_arc() -> None:
+    a, b = Line(0.0, 0.0, 1000.0, 0.0), Line(1000.0, 0.0, 1000.0, -1000.0)  # a left turn
+    m = Mission((a, b))
+    r = 100.0  # tangent points (900, 0) and (1000, -100), centre (900, -100)
+    # before the lead: the leg itself
+    err = track_mission(m, 0, 880.0, 2.0, 20.0, 0.0, r)
+    assert err.curvature_1_m == 0.0 and err.ys_m == pytest.approx(2.0)
+    # within the lead (0.6 s x 20 m/s = 12 m) before the tangent point: the arc's curvature
+    err = track_mission(m, 0, 890.0, 2.0, 20.0, 0.0, r)
+    assert err.curvature_1_m == pytest.approx(-1.0 / r) and err.ys_m == pytest.approx(2.0)
+    # on the arc, 45 deg round: counter-clockwise orbit error, ys = d - R
+    pn, pe = 900.0 + 105.0 * math.sin(math.pi / 4), -100.0 + 105.0 * math.cos(math.pi / 4)
+    err = track_mission(m, 0, pn - 1.0, pe + 1.0, 14.0, -14.0, r)
+    d = math.hypot(pn - 1.0 - 900.0, pe + 1.0 + 100.0)
+    assert err.leg_index == 0 and err.ys_m == pytest.approx(d - r)
+    assert err.curvature_1_m == pytest.approx(-1.0 / r)
+    err = track_mission(m, 0, pn + 1.0, pe - 1.0, 14.0, -14.0, r)  # past the bisector
+    assert err.leg_index == 1 and err.curvature_1_m == pytest.approx(-1.0 / r)
+    # on leg 1 still before the tangent point (1000, -100), within the lead of it: the arc's
+    # error without its curvature; further back, with it
+    err = track_mission(m, 1, 1001.0, -95.0, 0.0, -20.0, r)
+    assert err.leg_index == 1 and err.curvature_1_m == 0.0
+    assert err.ys_m == pytest.approx(math.hypot(101.0, 5.0) - r)
+    err = track_mission(m, 1, 1001.0, -80.0, 0.0, -20.0, r)
+    assert err.curvature_1_m == pytest.approx(-1.0 / r)
+    assert err.ys_m == pytest.approx(math.hypot(101.0, 20.0) - r)
+    err = track_mission(m, 1, 1001.0, -120.0, 0.0, -20.0, r)  # beyond: the leg
+    assert err.ys_m == pytest.approx(1.0) and err.curvature_1_m == 0.0
+    # an acceptance radius ends the leg early even with fillets
+    m2 = Mission((Line(0.0, 0.0, 1000.0, 0.0, 30.0), b))
+    assert track_mission(m2, 0, 975.0, 0.0, 20.0, 0.0, r).leg_index == 1
+    assert track_mission(m, 0, 975.0, 0.0, 20.0, 0.0, r).leg_index == 0
+
+
+def test_turn_radii_are_the_closed_forms() -> None:
+    lim = math.radians(30.0)
+    assert min_turn_radius_m(20.0, lim) == pytest.approx(400.0 / (G * math.tan(lim)))
+    assert fillet_radius_m(20.0, 5.0, lim) == pytest.approx(625.0 / (0.8 * G * math.tan(lim)))
+    assert fillet_radius_m(20.0, -5.0, lim, 0.5) == pytest.approx(400.0 / (0.5 * G
+                                                                         * math.tan(lim)))
+    assert orbit_bank_need_rad(100.0, 20.0, 5.0) == pytest.approx(math.atan(625.0 / (G * 100)))
+
+
+def test_feasibility_reasons_carry_the_numbers() -> None:
+    lim = math.radians(35.0)
+    orbit = Mission((Line(0, 0, 10, 0), Orbit(0.0, 0.0, 80.0, False)))
+    need = math.degrees(math.atan(30.0**2 / (G * 80.0)))
+    bad = mission_feasibility(orbit, 25.0, 5.0, lim)
+    assert bad == ((1, f"orbit R 80 m needs {need:.0f} deg of bank downwind (limit 35 deg) "
+                       "at 25.0 m/s in 5.0 m/s wind"),)
+    assert mission_feasibility(orbit, 25.0, 25.0, lim)[0] == (
+        -1, "wind 25.0 m/s is not below the airspeed 25.0 m/s: no track can be held upwind")
+    assert len(mission_feasibility(orbit, 25.0, 24.9, lim)) == 1  # the orbit only
+    legs = Mission((Line(0, 0, 1000, 0), Line(1000, 0, 1000, 40), Line(1000, 40, 0, 40)))
+    arc = 20.0  # half the 40 m leg
+    need = math.degrees(math.atan(18.0**2 / (G * arc)))
+    bad = mission_feasibility(legs, 18.0, 0.0, lim, 100.0)
+    assert bad[0] == (0, f"turn of +90 deg after leg 0: legs too short for a 100 m arc; the "
+                         f"20 m arc needs {need:.0f} deg of bank (limit 35 deg)")
+    assert [b.segment for b in bad] == [0, 1]
+    assert mission_feasibility(legs, 18.0, 0.0, lim, 20.0) == ()  # the arc fits: no shrink
+    assert mission_feasibility(legs, 18.0, 0.0, lim) == ()  # no fillets: no turn checked
+    assert mission_feasibility(legs, 5.0, 0.0, lim, 100.0) == ()  # slow enough for 20 m
+
+
+def test_air_data_is_the_wind_triangle() -> None:
+    rng = random.Random(11)
+    for _ in range(300):
+        chi_p, e = rng.uniform(-math.pi, math.pi), rng.uniform(-math.pi, math.pi)
+        vg = rng.choice([rng.uniform(0.5, 35.0), 0.0])
+        w = rng.uniform(0.0, 20.0) * np.array(
+            [math.cos(d := rng.uniform(-math.pi, math.pi)), math.sin(d)])
+        ys = rng.choice([rng.uniform(-50, 50), 0.0])
+        err = PathError(ys, 0.0, chi_p, e, 0.0, vg, 0.0, 0.0, 0, w[0], w[1])
+        air = air_data(err)
+        gnd = vg * np.array([math.cos(chi_p + e), math.sin(chi_p + e)])
+        va = gnd - w
+        assert (air.air_n_m_s, air.air_e_m_s) == pytest.approx((va[0], va[1]), abs=1e-9)
+        assert air.airspeed_m_s == pytest.approx(np.linalg.norm(va))
+        assert air.wind_m_s == pytest.approx(np.linalg.norm(w))
+        # crab = course - heading: the signed angle from the air velocity to the ground one
+        crab = math.atan2(_cross(va, gnd), float(np.dot(va, gnd))) if vg > 0.0 else 0.0
+        assert air.crab_rad == pytest.approx(crab, abs=1e-9)
+        right = np.array([-math.sin(chi_p), math.cos(chi_p)])
+        toward = -right if ys >= 0.0 else right
+        assert air.wind_toward_m_s == pytest.approx(float(np.dot(w, toward)), abs=1e-9)
+    # flying with the wind at its speed: no air velocity, no crab
+    still = air_data(PathError(0.0, 0.0, 0.0, 0.0, 0.0, 5.0, 0.0, 0.0, 0, 5.0, 0.0))
+    assert still.airspeed_m_s == 0.0 and still.crab_rad == 0.0
+
+
+def test_into_wind_accel_turns_the_nose_into_the_wind() -> None:
+    rng = random.Random(13)
+    for _ in range(200):
+        an, ae = rng.uniform(-20, 20), rng.uniform(-20, 20)
+        wn, we = rng.uniform(-30, 30), rng.uniform(-30, 30)
+        air = AirData(an, ae, math.hypot(an, ae), math.hypot(wn, we), 0.0, 0.0)
+        k = rng.uniform(0.1, 2.0)
+        # the heading error to the direction the wind comes from, in (-pi, pi]
+        diff = _cross((an, ae), (-wn, -we)), an * -wn + ae * -we
+        want = k * math.hypot(an, ae) * math.atan2(*diff)
+        assert into_wind_accel(air, wn, we, k) == pytest.approx(want, abs=1e-9)
+    air = AirData(10.0, 0.0, 10.0, 12.0, 0.0, 0.0)  # nose north, wind from the east
+    assert into_wind_accel(air, 0.0, -12.0) == pytest.approx(0.5 * 10.0 * math.pi / 2)
+
+
+def test_switch_distance_scales_with_the_turn_angle() -> None:
+    s = 60.0
+    for turn_deg, side in ((45.0, 1.0), (30.0, -1.0), (135.0, 1.0), (90.0, -1.0)):
+        th = math.radians(turn_deg) * side
+        m = Mission((Line(0.0, 0.0, 1000.0, 0.0),
+                     Line(1000.0, 0.0, 1000.0 + 500.0 * math.cos(th), 500.0 * math.sin(th)),
+                     Orbit(0.0, 0.0, 100.0)))
+        d = s * min(turn_deg, 90.0) / 90.0
+        assert track_mission(m, 0, 1000.0 - d + 0.05, 0.0, 18.0, 0.0, 0.0, s).leg_index == 1
+        assert track_mission(m, 0, 1000.0 - d - 0.05, 0.0, 18.0, 0.0, 0.0, s).leg_index == 0
+        assert track_mission(m, 0, 1000.0 - d - 0.05, 0.0, 18.0, 0.0).leg_index == 0
+    # before an orbit (no corner) and on the last leg: the end plane only
+    m = Mission((Line(0.0, 0.0, 1000.0, 0.0), Orbit(1000.0, 100.0, 100.0)))
+    assert track_mission(m, 0, 990.0, 0.0, 18.0, 0.0, 0.0, s).leg_index == 0
+    assert track_mission(m, 0, 990.0, 0.0, 18.0, 0.0, 50.0, s).leg_index == 0
+    assert track_mission(m, 0, 1000.0, 0.0, 18.0, 0.0, 50.0, s).leg_index == 1
+    # with fillets the switch distance is not used where a corner is filleted
+    m = Mission((Line(0.0, 0.0, 1000.0, 0.0), Line(1000.0, 0.0, 1000.0, 500.0)))
+    assert track_mission(m, 0, 950.0, -30.0, 18.0, 0.0, 10.0, s).leg_index == 0
+    assert track_mission(m, 0, 995.0, 6.0, 18.0, 0.0, 10.0, s).leg_index == 1  # bisector
