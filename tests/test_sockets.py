@@ -25,7 +25,10 @@ MISSION = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0))
 # (issue 15) the UDP leg's last 10 s hold the trim's decaying capture tail: ArduPlane
 # flavour 0.036-0.045 m, PX4 flavour 0.091 m (21:28-21:30 at load 12), falling to
 # 0.009-0.018 m by the end of the run
-ORBIT_BOUND_M = 0.017
+# configs/arduplane.toml flies q2 = 4 since 8040670 (chosen on ArduPlane SITL): the mock's TCP
+# orbit, last 5 s, 0.024-0.027 m (4 runs, 00:10 at load 17; 0.006-0.008 m with q2 = 2 in
+# the same sitting); the bound is 2x the worst
+ORBIT_BOUND_M = 0.055
 LEG_BOUND_M = 0.18
 
 
