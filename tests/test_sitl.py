@@ -904,14 +904,18 @@ def _fly_missions(px: Px4Sih, tmp: Path, frame: LocalFrame) -> dict:
 
 
 def _ring_turns(frame: LocalFrame, tr, centre: tuple[float, float], radius_m: float) -> float:
-    """Turns swept about ``centre`` by the truth samples within 10 m of the circle (PX4's
-    NAV_ACC_RAD), unwrapped, clockwise positive."""
+    """Turns swept about ``centre`` (unwrapped, clockwise positive) by the truth samples from
+    the circle reached (within PX4's NAV_ACC_RAD, 10 m, outside it) until the aircraft leaves
+    it inwards (more than 30 m inside: the leg after a PX4 loiter starts at its centre)."""
     ne = np.array([frame.to_ned(la, lo, frame.alt0_m)[:2] for la, lo in zip(tr["lat"],
                                                                            tr["lon"], strict=True)])
     rel = ne - np.asarray(centre)
-    ring = np.abs(np.hypot(rel[:, 0], rel[:, 1]) - radius_m) <= 10.0
-    ang = np.unwrap(np.arctan2(rel[ring, 1], rel[ring, 0]))
-    return float((ang[-1] - ang[0]) / (2.0 * np.pi)) if len(ang) > 1 else 0.0
+    r = np.hypot(rel[:, 0], rel[:, 1])
+    first = int(np.argmax(r <= radius_m + 10.0))
+    settled = first + int(np.argmax(r[first:] >= radius_m - 10.0))  # a cut inside on entry
+    left = settled + int(np.argmax(r[settled:] < radius_m - 30.0))
+    ang = np.unwrap(np.arctan2(rel[first:left + 1, 1], rel[first:left + 1, 0]))
+    return float((ang[-1] - ang[0]) / (2.0 * np.pi))
 
 
 def test_px4_missions_two_three_items_and_loiter_turns(tmp_path) -> None:
@@ -936,7 +940,11 @@ def test_px4_missions_two_three_items_and_loiter_turns(tmp_path) -> None:
     print(f"\n2-waypoint mission: |xtrack| max {two.max():.2f} m RMS {_rms(two):.2f} m "
           f"({len(two)}); 3-item: leg 0 max {leg0.max():.2f} m, leg 1 max {leg1.max():.2f} m; "
           f"LOITER_TURNS 2 left after {turns:.3f} turns")
-    print("\n".join(ln for v in logs.values() for ln in v.splitlines() if "segment" in ln))
-    assert len(two) > 100 and two.max() <= 5.0  # the leg from item 0 to item 1, flown
-    assert len(leg0) > 100 and leg0.max() <= 5.0 and len(leg1) > 100 and leg1.max() <= 5.0
-    assert 2.0 <= turns <= 2.2
+    # item 0 flown: PX4's seq 0 starts the path (the issue: "needs at least two distinct
+    # waypoints" for two, one leg lost for three)
+    assert "autopilot mission: 2 items, 1 segments" in logs["two"]
+    assert "autopilot mission: 3 items, 2 segments" in logs["three"]
+    # bounds within 2x of the first real flight: 2.45 m; 1.75 m and 2.63 m; 2.037 turns
+    assert len(two) > 100 and two.max() <= 4.9  # the leg from item 0 to item 1, flown
+    assert len(leg0) > 100 and leg0.max() <= 3.5 and len(leg1) > 100 and leg1.max() <= 5.2
+    assert 2.0 <= turns <= 2.08  # PX4's rules: no exit heading without force_heading
