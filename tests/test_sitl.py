@@ -814,9 +814,9 @@ def test_px4_orbit_against_npfg_freeze_and_takeover(tmp_path) -> None:
           f"below the hold; after the takeover: {late}")
     # bounds: the issue's, or within 2x of what was measured (docs/sitl.md: 3 flights)
     assert _rms(e_ours) <= _rms(e_npfg)  # no worse than PX4's own NPFG, same orbit, same sitting
-    assert _rms(e_ours) <= 2.5 and e_ours.max() <= 6.0  # measured 1.26 m RMS, 2.90 m max
+    assert _rms(e_ours) <= 2.5 and e_ours.max() <= 6.0  # measured 0.96-1.44 m, 2.87-4.14 m
     assert np.abs(cas - trim_m_s).max() <= 1.0  # measured 0.72 m/s (airspeed_validated, 5 Hz)
-    assert np.abs(ours["alt"] - hold_alt).max() <= 2.4  # measured 1.17-1.46 m
+    assert np.abs(ours["alt"] - hold_alt).max() <= 3.0  # measured 1.20-1.75 m
     assert 0.9 <= left - t["freeze"] <= 2.0  # COM_OF_LOSS_T 1 s: measured 1.00-1.05 s
     assert back - t["resume"] <= 2.0  # PX4 returns to OFFBOARD by itself: 0.04-0.93 s
     assert hold_alt - after["alt"].min() <= 2.4  # no height lost beyond the steady band
@@ -944,7 +944,8 @@ def test_px4_missions_two_three_items_and_loiter_turns(tmp_path) -> None:
     # waypoints" for two, one leg lost for three)
     assert "autopilot mission: 2 items, 1 segments" in logs["two"]
     assert "autopilot mission: 3 items, 2 segments" in logs["three"]
-    # bounds within 2x of the first real flight: 2.45 m; 1.75 m and 2.63 m; 2.037 turns
+    # bounds within 2x of the worst of two real flights (docs/sitl.md): 2.45 m; legs 2.82 m;
+    # 2.035-2.037 turns
     assert len(two) > 100 and two.max() <= 4.9  # the leg from item 0 to item 1, flown
-    assert len(leg0) > 100 and leg0.max() <= 3.5 and len(leg1) > 100 and leg1.max() <= 5.2
+    assert len(leg0) > 100 and leg0.max() <= 5.2 and len(leg1) > 100 and leg1.max() <= 5.2
     assert 2.0 <= turns <= 2.08  # PX4's rules: no exit heading without force_heading
