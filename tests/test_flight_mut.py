@@ -1861,3 +1861,62 @@ def test_airborne_and_tracker_edges_left_alive() -> None:
     diag = PathTracker(LqrLaw(), BankLimits())
     diag.observe_wind((20.0 + 30.0, 40.0), 0.0, 20.0, 25.0, 100.0)  # (30, 40): 50 -> 30
     assert diag.wind_ne_m_s == pytest.approx((18.0, 24.0))
+
+
+def test_tracker_loiter_edges_left_alive() -> None:
+    # an orbit that is held (LOITER_UNLIM: no rule) never completes
+    held = local(Orbit(0.0, 0.0, 100.0), Leg(0.0, 100.0, 1000.0, 100.0), exits=(None, None))
+    tr = PathTracker(LqrLaw(), BankLimits())
+    assert tr.loiter_exit(held, (100.0, 0.0), (0.0, 20.0), 100.0, 50.0) is False
+    # the exit heading (towards the next waypoint) needs the velocity as it is
+    rule = LoiterExit("turns", turns=0.25, heading_tol_rad=0.2, next_ne=(0.0, 1000.0))
+    m = local(Orbit(0.0, 0.0, 100.0, clockwise=True), Leg(0.0, 100.0, 0.0, 1000.0),
+              exits=(rule, None))
+    t2 = PathTracker(LqrLaw(), BankLimits())
+    prog, ref_k, got_k = LoiterProgress(), None, None
+    for k in range(1, 720):
+        a = math.radians(0.5 * k)
+        ne = (100.0 * math.cos(a), 100.0 * math.sin(a))
+        v = (-20.0 * math.sin(a), 20.0 * math.cos(a))
+        prog, done = loiter_step(rule, prog, 0.0, 0.0, 100.0, True, ne[0], ne[1], v[0], v[1],
+                                 100.0, 0.1 * k)
+        if done and ref_k is None:
+            ref_k = k
+        if got_k is None and t2.loiter_exit(m, ne, v, 100.0, 0.1 * k):
+            got_k = k
+    assert ref_k is not None and got_k == ref_k
+    # a leg change into a loiter starts its progress afresh (then it can complete)
+    into = local(Leg(0.0, 0.0, 100.0, 0.0), Orbit(200.0, 0.0, 100.0),
+                 Leg(300.0, 0.0, 1000.0, 0.0), exits=(None, LoiterExit("time", time_s=0.0),
+                                                      None))
+    t3 = PathTracker(LqrLaw(), BankLimits())
+    t3.update(into, 1, (50.0, 0.0), (20.0, 0.0), 0.04, 0.0, True)
+    assert t3.update(into, 1, (101.0, 0.0), (20.0, 0.0), 0.04, 0.0, True) is True
+    assert t3.leg == 1
+    for k in range(50):
+        if t3.loiter_exit(into, (100.0, 0.0), (0.0, 20.0), 100.0, float(k)):
+            break
+    assert t3.leg == 2
+
+
+def test_tracker_turn_radius_reaches_the_guidance_near_a_corner() -> None:
+    law, bank = LqrLaw(), BankLimits()
+    m = local(Leg(0.0, 0.0, 1000.0, 0.0), Leg(1000.0, 0.0, 1000.0, 1000.0))
+    tr = PathTracker(law, bank, turn_radius_m=100.0)
+    tr.update(m, 1, (950.0, 0.0), (20.0, 0.0), 0.04, 0.0, False)
+    ref = guidance_update(m.mission, 0, 950.0, 0.0, 20.0, 0.0, law, 0.0, 0.0, 0.04, bank,
+                          0.0, 0.0, 100.0)
+    flat = guidance_update(m.mission, 0, 950.0, 0.0, 20.0, 0.0, law, 0.0, 0.0, 0.04, bank)
+    assert tr.result == ref and ref.bank_cmd_rad != flat.bank_cmd_rad
+
+
+def test_feasibility_and_keeper_edges_left_alive() -> None:
+    with pytest.raises(InputError, match="^x.plan: the mission needs at least two distinct"):
+        check_items((wp(0, 0, 0), wp(1, 0, 0), wp(2, 0, 0)), "x.plan", speed_m_s=25.0,
+                    bank_limit_rad=0.6, loiter_radius_m=80.0)
+    # a file's frame is at its item 0's altitude, not item 1's
+    low = MissionItem(1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0,
+                      0, LEG[1].lat_deg, LEG[1].lon_deg, 300.0)
+    k, _, _ = keeper("items", mission_items=(LEG[0], low, LEG[2]))
+    k.on_autopilot(0.0)
+    assert k.frame.alt0_m == LEG[0].alt_m
