@@ -964,3 +964,73 @@ def test_core_px4_take_off_at_seq_0_is_known_from_its_mission() -> None:
     items = (wp(0, 0, 0, M.MAV_CMD_NAV_TAKEOFF), wp(1, 1000, 0), wp(2, 2000, 0))
     r.core.handle([MissionDownloaded(items)], r.t)
     assert r.core.airborne.takeoff_seq == 0  # PX4 flies seq 0
+
+
+def test_core_trace_rows_are_the_fixes_and_commands() -> None:
+    r = Rig()
+    r.start()
+    r.fly(0.4)
+    cols = r.core.trace.columns()
+    res = r.core.result
+    sp = r.sent("SET_ATTITUDE_TARGET")[-1]
+    t_fix = max(t for t, m in r.msgs if m.get_type() == "SET_ATTITUDE_TARGET")
+    assert cols["t_s"][-1] == pytest.approx(t_fix)
+    assert cols["north_m"][-1] == pytest.approx(r.n_m, abs=0.01)
+    assert cols["east_m"][-1] == pytest.approx(EAST_M, abs=0.01)
+    assert cols["ys_m"][-1] == res.error.ys_m and cols["v_ys_m_s"][-1] == res.error.v_ys_m_s
+    assert cols["bank_cmd_rad"][-1] == pytest.approx(roll_pitch_yaw(sp.q)[0], abs=1e-6)
+    assert cols["leg"][-1] == 0.0 and cols["bank_rad"][-1] == 0.0
+    assert cols["commanding"][-1] == 1.0 and cols["guided"][-1] == 1.0
+    assert len(cols["t_s"]) == r.core.counters.fixes
+
+
+def test_core_px4_abort_with_no_mode_offers_nothing_after_px4s_failsafe() -> None:
+    r = Rig("px4", failsafe=FailsafeConfig(abort_xtrack_m=100.0, abort_mode="none"))
+    r.start()
+    r.fly(0.3)
+    r.east_m = 130.0
+    r.fly(0.1)
+    assert r.core.counters.aborts == 1
+    r.heartbeat(mode=PX4_POSCTL)  # PX4's offboard-loss failsafe
+    t = r.t
+    r.fly(2.0)
+    assert r.setpoint_times(t) == []  # a stream would put PX4 back in OFFBOARD
+
+
+def test_core_our_own_abort_mode_is_no_takeover() -> None:
+    r = Rig(failsafe=FailsafeConfig(abort_xtrack_m=100.0, abort_mode="LOITER"))
+    r.start()
+    r.fly(0.3)
+    r.east_m = 130.0
+    r.fly(0.1)
+    t = r.t
+    r.heartbeat(mode=ARDUPLANE_LOITER)  # the mode we asked for
+    assert not any("pilot took over" in n for n in r.said(t))
+    assert r.core.pilot_has_control is False
+
+
+def test_core_each_leg_is_announced_once_and_a_mission_ack_reads_again() -> None:
+    r = Rig(mission_items=(wp(0, 0, 0), *(wp(k + 1, *ne) for k, ne in enumerate(
+        ((0, 0), (1000, 0), (1000, 1000))))))
+    r.east_m, r.n_m = 0.0, 950.0
+    r.start()
+    r.fly(3.0)
+    assert r.said().count("leg 1") == 1
+    a = Rig(path_source="autopilot")
+    a.heartbeat()
+    a.core.handle([MissionDownloaded(LEG)], a.t)
+    # a GCS's upload accepted (the session's first download still runs: no second one yet);
+    # the record reaches the mission watch as it came
+    a.feed(M.MAVLink_mission_ack_message(255, 0, M.MAV_MISSION_ACCEPTED,
+                                         M.MAV_MISSION_TYPE_MISSION))
+    assert a.core.mission is not None
+
+
+def test_core_arduplane_idle_timer_has_no_stream_to_wake_for() -> None:
+    r = Rig(stale_after_s=5.0)
+    r.start()
+    r.fly(1.5)
+    r.heartbeat(mode=ARDUPLANE_LOITER)  # the pilot's: nothing streams for ArduPlane
+    r.tick()
+    t = r.core.get_timer()
+    assert t is not None and t > r.t + 1.0  # the stale instant, not a setpoint period
