@@ -26,6 +26,7 @@ from companion.core.path import (
     PathError,
     corner,
     fillet_radius_m,
+    leg_complete,
     min_turn_radius_m,
     mission_feasibility,
     orbit_bank_need_rad,
@@ -368,3 +369,82 @@ def test_switch_distance_scales_with_the_turn_angle() -> None:
     m = Mission((Line(0.0, 0.0, 1000.0, 0.0), Line(1000.0, 0.0, 1000.0, 500.0)))
     assert track_mission(m, 0, 950.0, -30.0, 18.0, 0.0, 10.0, s).leg_index == 0
     assert track_mission(m, 0, 995.0, 6.0, 18.0, 0.0, 10.0, s).leg_index == 1  # bisector
+
+
+def test_leg_end_off_the_axes() -> None:
+    leg = Line(100.0, 200.0, 400.0, 600.0, acceptance_radius_m=5.0)  # along (0.6, 0.8)
+    assert leg_complete(leg, 397.0, 596.0)  # exactly 5 m from the end, before its plane
+    assert not leg_complete(leg, 397.0, 595.9)
+    assert leg_complete(leg, 400.0 + 8.0, 600.0 - 6.0)  # on the plane (perpendicular)
+    assert not leg_complete(leg, 400.0 + 8.0 - 0.06, 600.0 - 6.0 - 0.08)
+    # no acceptance radius: the plane alone
+    assert not leg_complete(Line(100.0, 200.0, 400.0, 600.0), 399.4, 599.2)
+
+
+def test_fillet_switch_and_acceptance_edges() -> None:
+    a = Line(100.0, 200.0, 400.0, 600.0, acceptance_radius_m=5.0)  # along (0.6, 0.8)
+    h = math.sqrt(0.5)
+    tb = (0.6 * h - 0.8 * h, 0.6 * h + 0.8 * h)  # 45 deg to the right
+    b = Line(400.0, 600.0, 400.0 + 500.0 * tb[0], 600.0 + 500.0 * tb[1])
+    m = Mission((a, b))
+    c = corner(a, b, 50.0)
+    assert c.angle_rad == pytest.approx(math.pi / 4)
+    # the bisector plane through the waypoint: 0.5 m before it, not switched; after, switched
+    k = math.hypot(c.bis_n, c.bis_e)
+    bn, be = c.bis_n / k, c.bis_e / k
+    assert track_mission(m, 0, 400.0 - 0.5 * bn - 9.0 * be, 600.0 - 0.5 * be + 9.0 * bn,
+                         20.0, 0.0, 50.0).leg_index == 0
+    assert track_mission(m, 0, 400.0 + 0.5 * bn - 9.0 * be, 600.0 + 0.5 * be + 9.0 * bn,
+                         20.0, 0.0, 50.0).leg_index == 1
+    assert track_mission(m, 0, 400.0, 600.0, 20.0, 0.0, 50.0).leg_index == 1  # on the plane
+    # with fillets, the acceptance radius still ends the leg: exactly 5 m, off the axes
+    assert track_mission(m, 0, 397.0, 596.0, 20.0, 0.0, 50.0).leg_index == 1
+    assert track_mission(m, 0, 397.0, 595.9, 20.0, 0.0, 50.0).leg_index == 0
+    # a sub-metre fillet still flies its corner (switches at the bisector, not the plane)
+    plain = Mission((Line(100.0, 200.0, 400.0, 600.0), b))
+    p = (400.0 + 0.5 * bn - 9.0 * be, 600.0 + 0.5 * be + 9.0 * bn)
+    assert track_mission(plain, 0, *p, 20.0, 0.0, 0.5).leg_index == 1
+    assert track_mission(plain, 0, *p, 20.0, 0.0).leg_index == 0  # before the end plane
+    # on the arc of a right turn of under a radian: a clockwise arc, curvature + 1/R, R - d
+    un, ue = 400.0 - c.centre_n_m, 600.0 - c.centre_e_m
+    u = math.hypot(un, ue)
+    on = track_mission(m, 0, c.centre_n_m + 1.02 * c.radius_m * un / u,
+                       c.centre_e_m + 1.02 * c.radius_m * ue / u, 20.0, 0.0, 50.0)
+    assert on.curvature_1_m == pytest.approx(1.0 / c.radius_m)
+    assert on.ys_m == pytest.approx(-0.02 * c.radius_m)
+    back = c.tangent_m + 5.0  # within the 12 m lead before the arc: its curvature already
+    lead = track_mission(m, 0, 400.0 - 0.6 * back, 600.0 - 0.8 * back, 20.0, 0.0, 50.0)
+    assert lead.curvature_1_m == pytest.approx(1.0 / c.radius_m) and lead.leg_index == 0
+    # the switch distance: exactly at it (90 deg turn: the whole distance), and sub-metre
+    sq = Mission((Line(0.0, 0.0, 1000.0, 0.0), Line(1000.0, 0.0, 1000.0, 500.0)))
+    assert math.hypot(30.0, 40.0) == 50.0
+    assert track_mission(sq, 0, 970.0, 40.0, 18.0, 0.0, 0.0, 50.0).leg_index == 1
+    assert track_mission(sq, 0, 970.0, 40.01, 18.0, 0.0, 0.0, 50.0).leg_index == 0
+    assert track_mission(sq, 0, 999.7, -0.3, 18.0, 0.0, 0.0, 0.5).leg_index == 1
+    assert track_mission(sq, 0, 999.7, -0.3, 18.0, 0.0, 0.0, 0.0).leg_index == 0
+
+
+def test_feasibility_edges() -> None:
+    orbit = Mission((Orbit(0.0, 0.0, 80.0),))
+    exact = orbit_bank_need_rad(80.0, 25.0, 5.0)
+    assert mission_feasibility(orbit, 25.0, 5.0, exact) == ()  # needs exactly the limit
+    assert mission_feasibility(orbit, 25.0, 5.0, exact - 1e-9)
+    # a 1.5 m leg and a sharp turn: flyable only without fillets, and a 0.5 m fillet counts
+    tiny = Mission((Line(0.0, 0.0, 1.5, 0.0), Line(1.5, 0.0, 0.0, 0.2), Line(0.0, 0.2, 0.0, 9)))
+    lim = math.radians(35.0)
+    assert mission_feasibility(tiny, 18.0, 0.0, lim) == ()
+    assert mission_feasibility(tiny, 18.0, 0.0, lim, 0.5)
+    # a shrink of 0.5 m (arc 99.5 m of 100 m) is a shrink
+    legs = Mission((Line(0.0, 0.0, 199.0, 0.0), Line(199.0, 0.0, 199.0, 199.0)))
+    assert corner(*legs.segments, 100.0).radius_m == pytest.approx(99.5)
+    assert mission_feasibility(legs, 40.0, 0.0, lim, 100.0)
+    # the shrunk arc needing exactly the limit is flyable
+    legs = Mission((Line(0, 0, 1000, 0), Line(1000, 0, 1000, 40), Line(1000, 40, 0, 40)))
+    r = corner(*legs.segments[:2], 100.0).radius_m
+    assert mission_feasibility(legs, 18.0, 0.0, orbit_bank_need_rad(r, 18.0, 0.0), 100.0) == ()
+
+
+def test_corner_needs_the_waypoints_to_meet_east_too() -> None:
+    a = Line(0.0, 0.0, 100.0, 0.0)
+    assert corner(a, Line(100.0, 0.0011, 100.0, 100.0), 50.0) is None
+    assert corner(a, Line(100.0, 0.001, 100.0, 100.0), 50.0) is not None
