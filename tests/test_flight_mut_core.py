@@ -453,6 +453,7 @@ def test_core_px4_prestreams_then_asks_for_offboard() -> None:
     assert ask and ask[0] - first_sp == pytest.approx(1.0, abs=0.011)  # prestream_s, to the step
     assert r.core.counters.prestream_setpoints >= 20
     assert "streaming setpoints before asking for OFFBOARD" in r.said()
+    assert not any("streaming setpoints" in t for t in r.gcs_texts())  # the operator's
     assert all(m.type_mask == PX4.type_mask for m in r.sent("SET_ATTITUDE_TARGET"))
 
 
@@ -1034,3 +1035,19 @@ def test_core_arduplane_idle_timer_has_no_stream_to_wake_for() -> None:
     r.tick()
     t = r.core.get_timer()
     assert t is not None and t > r.t + 1.0  # the stale instant, not a setpoint period
+
+
+def test_core_px4_resumes_the_stream_after_its_failsafe_following_our_stale_stop() -> None:
+    r = Rig("px4", stale_after_s=0.5)
+    r.start()
+    r.fly(0.5)
+    r.fly(0.8, fixes=False)  # our own stop: stale telemetry
+    assert r.core.stop_reason == "telemetry stale"
+    t = r.t
+    r.heartbeat(mode=PX4_POSCTL)  # PX4's offboard-loss failsafe, not the pilot
+    assert not any("pilot took over" in n for n in r.said(t))
+    assert r.core.pilot_has_control is False
+    r.fly(0.5)  # fixes again: stream for PX4 to return to OFFBOARD by itself
+    assert "resuming the setpoint stream for PX4 to return to OFFBOARD" in r.said(t)
+    assert r.setpoint_times(t) and r.core.counters.prestream_setpoints > 0
+    assert not any("resuming" in x for x in r.gcs_texts())  # the operator's line
