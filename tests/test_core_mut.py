@@ -12,7 +12,11 @@ import pytest
 
 from companion.core.laws import (
     AirData,
+    L1Law,
+    LinearLaw,
+    LqrLaw,
     NpfgLaw,
+    PaperLqrLaw,
     air_data,
     bearing_feasibility,
     into_wind_accel,
@@ -32,6 +36,7 @@ from companion.core.path import (
     orbit_bank_need_rad,
     track_mission,
 )
+from companion.core.xp import NUMPY
 
 G = 9.80665
 
@@ -448,3 +453,49 @@ def test_corner_needs_the_waypoints_to_meet_east_too() -> None:
     a = Line(0.0, 0.0, 100.0, 0.0)
     assert corner(a, Line(100.0, 0.0011, 100.0, 100.0), 50.0) is None
     assert corner(a, Line(100.0, 0.001, 100.0, 100.0), 50.0) is not None
+
+
+def test_npfg_edges() -> None:
+    law = NpfgLaw()
+    k_p = 4.0 * math.pi * 0.7 / 10.0
+    # near a small orbit's centre the path-frame curvature is floored at R/2 (0.2 m and 1 m
+    # from the centre of a clockwise 30 m orbit), and a 1 m orbit has its feed-forward
+    cases = [PathError(29.8, 0.0, 0.0, 0.1, 1 / 30.0, 5.0, 0.0, 0.2, 0),
+             PathError(29.0, 0.0, 0.0, -0.1, 1 / 30.0, 5.0, 0.0, 1.0, 0),
+             PathError(0.1, 0.0, 0.0, 0.0, 1.0, 2.0, 0.0, 0.9, 0)]
+    for err in cases:
+        assert law.step(err, 0.0, 0.04).accel_m_s2 == pytest.approx(
+            npfg_reference(law, err), rel=1e-9, abs=1e-12)
+    assert npfg_reference(law, cases[2]) > 2.0  # the feed-forward is there
+    # creeping at 0.05 m/s (airspeed floored at 0.1) square to the bearing: the demand is
+    # k_p |v x ref| / |ref| = k_p 0.05, not the full k_p 0.1 of a reference behind
+    slow = PathError(-100.0, 0.0, 0.0, 0.0, 0.0, 0.05, 0.0, 0.0, 0)  # bearing east, flying N
+    assert law.step(slow, 0.0, 0.04).accel_m_s2 == pytest.approx(k_p * 0.05)
+    # standing in a 10 m/s wind blowing east (nose west), bearing east: the reference is
+    # exactly behind; the tie turns right, the full k_p V_a
+    tie = PathError(-100.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0, 10.0)
+    assert law.step(tie, 0.0, 0.04).accel_m_s2 == pytest.approx(k_p * 10.0)
+
+
+LAWS = [LqrLaw(), PaperLqrLaw(), LinearLaw(), L1Law(), NpfgLaw(), LqrLaw(wind_aware=False),
+        LqrLaw(feedforward=False, brake_feedforward=0.0)]
+
+
+@pytest.mark.parametrize("law", LAWS, ids=lambda law: law.name)
+def test_each_law_on_arrays_is_the_law_on_floats(law) -> None:
+    """One text, two evaluations (companion.core.xp): the numpy evaluation of a batch equals
+    the float evaluation of each run."""
+    errs = list(_random_errors(60, 21))
+    errs = [e._replace(v_ys_m_s=e.ground_speed_m_s * math.sin(e.course_error_rad),
+                       along_track_m=300.0 * i - 900.0, start_dist_m=abs(300.0 * i - 900.0)
+                       + abs(e.ys_m)) for i, e in enumerate(errs)]
+    cols = PathError(*[np.array([getattr(e, f) for e in errs], dtype=float)
+                       for f in PathError._fields])
+    memory = np.array([0.01 * (i % 5 - 2) for i in range(len(errs))])
+    out = law.step(cols, memory, 0.04, NUMPY)
+    for i, e in enumerate(errs):
+        one = law.step(e, float(memory[i]), 0.04)
+        assert float(np.asarray(out.accel_m_s2 + 0.0 * memory)[i]) == pytest.approx(
+            one.accel_m_s2, rel=1e-9, abs=1e-9)
+        assert float(np.broadcast_to(out.memory, memory.shape)[i]) == pytest.approx(
+            one.memory, rel=1e-9, abs=1e-12)
