@@ -8,12 +8,18 @@ skip) are measured in the same run, alternating.
 
 End to end: wall time of each command as a fresh process (interpreter start included),
 alternating the two so machine load hits both alike; the replay with its plots, and once more
-with --no-plots. Scan: messages per second through companion.mavlink.tlogscan.scan_tlog, in process.
+with --no-plots. Beside each wall time its CPU time (user + sys of the process and its
+children: the replay's plot worker included), and the ratio of those: on a shared machine the
+wall ratio of a replay that draws in a second process says little (the drawing overlaps the
+reading only when a core is free), the CPU ratio is what the load does not move. On an idle
+2-core machine the wall ratio is the headline figure. Scan: messages per second through
+companion.mavlink.tlogscan.scan_tlog, in process.
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
 import subprocess
 import sys
@@ -27,32 +33,42 @@ DEFAULT_LOG = ROOT.parent / "shared" / "tlogs" / "copter_real_dronekit_flight_re
 DEFAULT_BIN = ROOT.parent / "shared" / "logs" / "arduplane_sitl_l1_line_offset50_w5.bin"
 
 
-def timed(cmd: list[str]) -> float:
-    t0 = time.perf_counter()
+def _children_cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def timed(cmd: list[str]) -> tuple[float, float]:
+    """(wall s, CPU s of the process and everything it waited for)."""
+    c0, t0 = _children_cpu_s(), time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, _children_cpu_s() - c0
 
 
 def spread(xs: list[float]) -> str:
     return f"median {statistics.median(xs):.3f} s (min {min(xs):.3f}, max {max(xs):.3f})"
 
 
+def ratio(theirs: list[float], ours: list[float]) -> str:
+    r = [t / o for t, o in zip(theirs, ours, strict=True)]
+    return f"{statistics.median(r):.1f}x (min {min(r):.1f}, max {max(r):.1f})"
+
+
 def compare(log: str, repeats: int, dump: Path, out: str) -> None:
-    ours, ours_np, theirs = [], [], []
+    runs: dict[str, list[tuple[float, float]]] = {"ours": [], "theirs": [], "ours_np": []}
+    replay = [sys.executable, "-m", "companion", "replay", log, "--out", out, "--quiet"]
     for _ in range(repeats):
-        ours.append(timed([sys.executable, "-m", "companion", "replay", log, "--out", out,
-                           "--quiet"]))
-        theirs.append(timed([sys.executable, str(dump), log]))
-        ours_np.append(timed([sys.executable, "-m", "companion", "replay", log, "--out",
-                              out, "--quiet", "--no-plots"]))
-    ratios = [t / o for t, o in zip(theirs, ours, strict=True)]
-    ratios_np = [t / o for t, o in zip(theirs, ours_np, strict=True)]
+        runs["ours"].append(timed(replay))
+        runs["theirs"].append(timed([sys.executable, str(dump), log]))
+        runs["ours_np"].append(timed([*replay, "--no-plots"]))
+    wall = {k: [w for w, _ in v] for k, v in runs.items()}
+    cpu = {k: [c for _, c in v] for k, v in runs.items()}
     print(f"log: {log}")
-    print(f"mavlogdump.py          {spread(theirs)}")
-    print(f"companion replay       {spread(ours)}   ratio {statistics.median(ratios):.1f}x "
-          f"(min {min(ratios):.1f}, max {max(ratios):.1f})")
-    print(f"  ... --no-plots       {spread(ours_np)}   ratio {statistics.median(ratios_np):.1f}x "
-          f"(min {min(ratios_np):.1f}, max {max(ratios_np):.1f})")
+    print(f"mavlogdump.py          wall {spread(wall['theirs'])}; cpu {spread(cpu['theirs'])}")
+    for key, label in (("ours", "companion replay    "), ("ours_np", "  ... --no-plots    ")):
+        print(f"{label}   wall {spread(wall[key])}; cpu {spread(cpu[key])}")
+        print(f"{' ' * len(label)}   ratio: wall {ratio(wall['theirs'], wall[key])}, "
+              f"cpu {ratio(cpu['theirs'], cpu[key])}")
 
 
 def main() -> None:

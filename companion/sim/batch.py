@@ -425,7 +425,8 @@ class _Disturbed:
         """Each run's newest sample taken at or before k - its latency (else what it saw)."""
         age = k - self.latency
         flat = ((age // self.tel_every) % self.n_ring) * self.rows.size + self.rows
-        out = tuple(np.take(self.ring[j], flat) for j in range(4))
+        ring = self.ring
+        out = (ring[0].take(flat), ring[1].take(flat), ring[2].take(flat), ring[3].take(flat))
         if k >= self.max_lat:
             return out
         ok = age >= 0
@@ -445,8 +446,7 @@ class _Disturbed:
             r = self.rows.size
             at = (k % self.n_cmd) * r
             self.cmd_ring[at:at + r] = self.latest
-            applied = np.take(self.cmd_ring, ((k - self.roll_delay) % self.n_cmd) * r
-                              + self.rows)
+            applied = self.cmd_ring.take(((k - self.roll_delay) % self.n_cmd) * r + self.rows)
         bank = applied + self.roll_err
         if not self.gusty_any:
             return s, bank
