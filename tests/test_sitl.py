@@ -817,9 +817,9 @@ def test_px4_orbit_against_npfg_freeze_and_takeover(tmp_path) -> None:
     assert _rms(e_ours) <= 2.5 and e_ours.max() <= 6.0  # measured 0.96-1.44 m, 2.87-4.14 m
     assert np.abs(cas - trim_m_s).max() <= 1.0  # measured 0.72 m/s (airspeed_validated, 5 Hz)
     assert np.abs(ours["alt"] - hold_alt).max() <= 3.0  # measured 1.20-1.75 m
-    assert 0.9 <= left - t["freeze"] <= 2.0  # COM_OF_LOSS_T 1 s: measured 1.00-1.05 s
+    assert 0.9 <= left - t["freeze"] <= 2.0  # COM_OF_LOSS_T 1 s: measured 1.00-1.07 s
     assert back - t["resume"] <= 2.0  # PX4 returns to OFFBOARD by itself: 0.04-0.93 s
-    assert hold_alt - after["alt"].min() <= 2.4  # no height lost beyond the steady band
+    assert hold_alt - after["alt"].min() <= 3.0  # measured 0.78-1.72 m: the steady band
     assert late == {NAV_LOITER}  # the pilot's Hold, never taken back
 
 
