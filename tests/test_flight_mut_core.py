@@ -1051,3 +1051,18 @@ def test_core_px4_resumes_the_stream_after_its_failsafe_following_our_stale_stop
     assert "resuming the setpoint stream for PX4 to return to OFFBOARD" in r.said(t)
     assert r.setpoint_times(t) and r.core.counters.prestream_setpoints > 0
     assert not any("resuming" in x for x in r.gcs_texts())  # the operator's line
+
+
+def test_core_a_new_path_restarts_at_its_first_leg() -> None:
+    corner = (wp(0, 0, 0), *(wp(k + 1, *ne) for k, ne in enumerate(
+        ((0, 0), (1000, 0), (1000, 1000)))))
+    r = Rig(path_source="autopilot")
+    r.east_m, r.n_m = 0.0, 950.0
+    r.heartbeat()
+    r.core.handle([MissionDownloaded(corner)], r.t)
+    r.vfr()
+    r.fly(3.0)
+    assert r.core.leg == 1
+    r.core.handle([MissionDownloaded(LEG)], r.t)  # another mission: one leg north
+    r.fly(0.1)
+    assert r.core.leg == 0 and r.core.paths.generation == 2
