@@ -187,7 +187,7 @@ def test_bearing_feasibility_closed_forms() -> None:
         x = min(max((va - wx) / buf, 0.0), 1.0)
         assert bearing_feasibility(wc, wd, va, w, buf) == pytest.approx(
             math.sin(0.5 * math.pi * x) ** 2, abs=1e-12)
-    assert bearing_feasibility(3.0, 0.0, 18.0, 5.0, 1.5) == 1.0  # w.b = 0: the cross part
+    assert bearing_feasibility(3.0, 0.0, 5.0, 4.0, 1.5) == 1.0  # w.b = 0: the cross part
 
 
 def _tangency(a: Line, b: Line, c) -> None:
