@@ -69,6 +69,7 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
 # the closed loops against the mock (seconds a mutant). Every stage's tests are in the group's
 # list, so the verdict is the same as one run of the whole list.
 QUICK: dict[str, list[list[str]]] = {
+    "core": [["tests/test_core_mut.py", "tests/test_core_edges.py", "tests/test_path.py"]],
     "session": [["tests/test_session_mut.py", "tests/test_session_gaps.py",
                  "tests/test_link.py"]],
     "flight": [["tests/test_flight_mut.py"] + [
