@@ -86,8 +86,8 @@ def guidance_update(
         switch = law.switch_distance_m(math.hypot(v_n_m_s, v_e_m_s))  # type: ignore[attr-defined]
     err = track_mission(mission, active_index, north_m, east_m, v_n_m_s, v_e_m_s, fillet,
                         switch)
-    if wind_n_m_s != 0.0 or wind_e_m_s != 0.0:
-        err = err._replace(wind_n_m_s=wind_n_m_s, wind_e_m_s=wind_e_m_s)
+    if wind_n_m_s != 0.0 or wind_e_m_s != 0.0:  # (_make: a third of _replace's cost)
+        err = PathError._make((*err[:9], wind_n_m_s, wind_e_m_s))
     if err.leg_index != active_index:
         memory = 0.0
     out = law.step(err, memory, dt_s)

@@ -106,7 +106,7 @@ def _wrap(a: float, xp: Ops = SCALAR) -> float:
 def bounded_feedback(
     err: PathError, k_y: float, k_v: float, capture_angle_rad: float, capture_accel_m_s2: float,
     approach_m_s: float | None = None, air_turn: tuple[float, float] | None = None,
-    xp: Ops = SCALAR, turn_radius_m: float | None = None, drift_m: float = 0.0,
+    xp: Ops = SCALAR, turn_radius_m: float | None = None, drift_m_rad: float = 0.0,
 ) -> tuple[float, float]:
     """(ys, V_ys) as fed to a PD-type law, bounded for large errors (notes, slip 4).
 
@@ -145,13 +145,15 @@ def bounded_feedback(
     # 90 deg of the path course (V_ys = V_a sin(heading error) + wind), in still air the course
     e = err.course_error_rad if air_turn is None else air_turn[0]
     inside = (e >= -_HALF_PI) & (e <= _HALF_PI)
+    if xp.all(inside):
+        return ys, err.v_ys_m_s
     if air_turn is not None:
         e, gamma = air_turn
     else:
         moving = vg > 0.0
         ratio = xp.minimum(vs / xp.where(moving, vg, 1.0), 1.0)
         gamma = xp.where(moving, xp.asin(xp.maximum(ratio, -1.0)), capture_angle_rad)
-    turn_right = _turn_round_right(err.ys_m, e, gamma, turn_radius_m, drift_m, xp)
+    turn_right = _turn_round_right(err.ys_m, e, gamma, turn_radius_m, drift_m_rad, xp)
     # the full turn demand k_v V_g whatever ys_eff holds: V_ys offset by c |ys_eff|
     kv_pos = k_v > 0.0
     hold = vg + xp.where(kv_pos, k_y / xp.where(kv_pos, k_v, 1.0) * abs(ys), 0.0)
@@ -159,14 +161,15 @@ def bounded_feedback(
 
 
 def _turn_round_right(ys_m: float, e: float, gamma: float, turn_radius_m: float | None,
-                      drift_m: float, xp: Ops = SCALAR) -> bool:
+                      drift_m_rad: float, xp: Ops = SCALAR) -> bool:
     """Which way :func:`bounded_feedback` turns round (True: right), heading error e beyond
     90 deg, capture angle gamma. Without a turn radius: the short way to the capture course.
 
     With ``turn_radius_m`` = r the direction is chosen by where the turn ends: the turn
     toward the path (through the heading straight at it: right for ys > 0) is a circle
-    whose centre lies |ys| + r cos(e) from the path (cos e < 0 here), moved ``drift_m``
-    further from it by the wind over the turn; it joins without crossing the path only if
+    whose centre lies |ys| + r cos(e) from the path (cos e < 0 here), moved further from it
+    by the wind over the turn, ``drift_m_rad`` per radian the nose has still to swing onto
+    the path course (toward it, to e = 0 mod 2 pi); it joins without crossing the path only if
     that is at least r. Otherwise, unless already closing on the path, the vehicle turns
     away until it is (the centre of the toward-turn moves out as it does), then toward: the
     least excursion that joins without an overshoot (a jog, not L1's full loop the other
@@ -178,7 +181,8 @@ def _turn_round_right(ys_m: float, e: float, gamma: float, turn_radius_m: float 
     if turn_radius_m is None:
         return short_right
     right = ys_m >= 0.0
-    centre = abs(ys_m) + turn_radius_m * xp.cos(e) + drift_m
+    rest = _wrap(xp.where(right, -e, e) - math.pi, xp) + math.pi
+    centre = abs(ys_m) + turn_radius_m * xp.cos(e) + drift_m_rad * rest
     # closing on the path (heading at least 3 deg toward it): turning away would only bring
     # the toward-turn's centre nearer first
     s_e = xp.sin(e)
@@ -194,8 +198,10 @@ def curvature_feedforward(err: PathError, frame: bool = False,
     away from the path direction); + right. frame: use the curvature of the concentric
     circle through the vehicle, kappa / (1 - kappa ys) (NPFG's path-frame curvature), held
     within [0.5, 2] times kappa: with it the linear model ys'' = -u holds off an orbit too."""
-    c = xp.cos(err.course_error_rad)
     k = err.curvature_1_m
+    if xp.all(k == 0.0):
+        return 0.0
+    c = xp.cos(err.course_error_rad)
     if frame:
         f = 1.0 - k * err.ys_m
         k = k / xp.where(f > 2.0, 2.0, xp.where(f < 0.5, 0.5, f))
@@ -255,7 +261,7 @@ class LqrLaw:
 
     Beyond the paper (all off in ``lqr-paper``):
     - capture speed from the wind triangle: V_cap = V_a sin(capture) + min(w_toward, 0),
-      never below min(V_a sin(capture), 0.99 (V_a + w_toward)), so a cross wind blowing away
+      never below min(V_a sin(capture), 0.999 (V_a + w_toward)), so a cross wind blowing away
       from the path cannot stall the approach (the capture heading steepens toward 90 deg in
       the air), and one blowing toward it does not hurry the join into an overshoot;
     - the braking budget shrinks to what the bank limit leaves beside the feed-forward, so a
@@ -265,7 +271,7 @@ class LqrLaw:
       / cos(heading - path course), the wind's change of the V_ys gain off the path (each
       cosine floored at 0.3); both are 1 in still air;
     - far from the path the approach speed may rise to that of far_capture_angle_rad (70
-      deg), but never beyond 0.99 (V_a + w_toward); the braking curve brings it back to the
+      deg), but never beyond 0.999 (V_a + w_toward); the braking curve brings it back to the
       45-deg one before the join;
     - steeper than the capture course the still-air gain cos(course - path course) of the
       model is held at cos(capture angle): from square to the path the turn starts at once;
@@ -298,7 +304,7 @@ class LqrLaw:
         k_y, k_v = lqr_gains(q1, self.q2, self.r0, xp)
         ff = curvature_feedforward(err, True, xp) if self.feedforward else 0.0
         brake, approach, air_turn = self._capture(err, air, ff, xp)
-        r_turn, drift = self._turn_round(err, air, air_turn, xp)
+        r_turn, drift = self._turn_round(err, air, xp)
         ys, v_ys = bounded_feedback(err, k_y, k_v, self.capture_angle_rad, brake, approach,
                                     air_turn, xp, r_turn, drift)
         a = -(k_y * ys + k_v * v_ys) + ff + memory
@@ -321,31 +327,27 @@ class LqrLaw:
         # from square to the path barely slows the approach at first): hold it at the
         # capture course's, so the turn is as hard as the linear law means it to be
         c_cap = math.cos(self.capture_angle_rad)
-        ratio = xp.where(c_gnd > c_cap, c_gnd, c_cap) / xp.where(c_air > 0.3, c_air, 0.3)
-        c_crab = xp.cos(air.crab_rad)
-        crab = 1.0 / xp.where(c_crab > 0.3, c_crab, 0.3)
-        a = a * xp.where(ratio > crab, ratio, crab)
+        ratio = xp.maximum(c_gnd, c_cap) / xp.maximum(c_air, 0.3)
+        crab = 1.0 / xp.maximum(xp.cos(air.crab_rad), 0.3)
+        a = a * xp.maximum(ratio, crab)
         # excess wind (wind >= airspeed): the nose into the wind, no trim
         excess = (air.wind_m_s >= air.airspeed_m_s) & (air.airspeed_m_s > 0.0)
+        if not xp.any(excess):
+            return LawOutput(a, trim, q1)
         into = into_wind_accel(air, err.wind_n_m_s, err.wind_e_m_s, xp=xp)
         return LawOutput(xp.where(excess, into, a), xp.where(excess, 0.0, trim), q1)
 
-    def _turn_round(self, err: PathError, air: AirData | None,
-                    air_turn: tuple[float, float] | None, xp: Ops = SCALAR
+    def _turn_round(self, err: PathError, air: AirData | None, xp: Ops = SCALAR
                     ) -> tuple[float, float]:
-        """(r, drift) judging which way to turn round (:func:`bounded_feedback`): the air
-        turn radius V_a^2 / (0.8 g tan(phi_max)), and how far the wind carries the turn away
-        from the path while the nose swings the rest of the way onto the path course,
-        -w_toward x (turn angle) r / V_a."""
-        if air is None or air_turn is None:
+        """(r, drift per radian) judging which way to turn round (:func:`bounded_feedback`):
+        the air turn radius V_a^2 / (0.8 g tan(phi_max)), and how far the wind carries the
+        turn away from the path per radian the nose swings, -w_toward r / V_a."""
+        if air is None:
             vg = err.ground_speed_m_s
             return vg * vg / (_TURN_SHARE * self.accel_limit_m_s2), 0.0
         va = air.airspeed_m_s
         r = va * va / (_TURN_SHARE * self.accel_limit_m_s2)
-        # the turn toward the path: right (e rising) for ys > 0, to e = 0 mod 2 pi
-        e = xp.where(err.ys_m >= 0.0, -air_turn[0], air_turn[0])
-        rest = _wrap(e - math.pi, xp) + math.pi
-        return r, -air.wind_toward_m_s * rest * r / xp.maximum(va, 1.0)
+        return r, -air.wind_toward_m_s * r / xp.maximum(va, 1.0)
 
     def _brake_feedforward(self, err: PathError, c: float, brake: float,
                            approach: float | None, xp: Ops = SCALAR) -> float:
@@ -354,11 +356,13 @@ class LqrLaw:
         (+ away from the path side) while the curve is the limit and the vehicle closes
         faster than the 45-deg capture speed (the far approach; nearer in, the lag is what
         the paper's scenarios were tuned with)."""
+        base = err.ground_speed_m_s * math.sin(self.capture_angle_rad)
+        closing = xp.where(err.ys_m > 0.0, -err.v_ys_m_s, err.v_ys_m_s)
+        if self.brake_feedforward <= 0.0 or xp.all(closing <= base):
+            return 0.0  # (what the test below gives then)
         mag = abs(err.ys_m)
         v_brake = xp.sqrt(2.0 * brake * mag)
-        base = err.ground_speed_m_s * xp.sin(self.capture_angle_rad)
         cap = base if approach is None else approach
-        closing = xp.where(err.ys_m > 0.0, -err.v_ys_m_s, err.v_ys_m_s)
         off = ((self.brake_feedforward <= 0.0) | (mag <= 0.0) | (v_brake >= cap)
                | (v_brake >= c * mag) | (closing <= base)
                | (abs(err.course_error_rad) > _HALF_PI))
@@ -377,14 +381,13 @@ class LqrLaw:
         if air is None:
             return brake, None, None
         va, w_to = air.airspeed_m_s, air.wind_toward_m_s
-        base = va * xp.sin(self.capture_angle_rad)
+        base = va * math.sin(self.capture_angle_rad)
         floor = _SQUARE_SHARE * (va + w_to)
         approach = xp.maximum(base + xp.minimum(w_to, 0.0), xp.minimum(base, floor))
         flying = va > 0.0
         va_s = xp.where(flying, va, 1.0)
         sin_air = xp.where(flying, (approach - w_to) / va_s, 1.0)
         gamma_air = xp.asin(xp.minimum(xp.maximum(sin_air, 0.0), 1.0))
-        heading = xp.atan2(air.air_e_m_s, air.air_n_m_s)
         # on the capture heading a bank moves V_ys only by g tan(phi) cos(gamma_air): brake
         # no harder than that allows
         brake = xp.maximum(xp.minimum(brake, 0.7 * self.accel_limit_m_s2 * xp.cos(gamma_air)),
@@ -392,16 +395,20 @@ class LqrLaw:
         # far from the path a steeper course closes faster: a second braking curve, at what
         # a bank does on that steeper heading, takes the speed back to the 45-deg one by the
         # distance where the first curve begins
-        far = xp.minimum(va * xp.sin(self.far_capture_angle_rad) + xp.minimum(w_to, 0.0),
+        # heading - path course = course error - crab (crab = course - heading)
+        turn = (_wrap(err.course_error_rad - air.crab_rad, xp), gamma_air)
+        beyond = abs(err.ys_m) - approach * approach / (2.0 * brake)
+        if not xp.any(beyond > 0.0):
+            return brake, approach, turn
+        far = xp.minimum(va * math.sin(self.far_capture_angle_rad) + xp.minimum(w_to, 0.0),
                          xp.maximum(floor, approach))
         sin_far = xp.where(flying, xp.minimum(xp.maximum((far - w_to) / va_s, 0.0), 1.0), 1.0)
         brake_far = xp.maximum(0.7 * self.accel_limit_m_s2 * xp.sqrt(1.0 - sin_far * sin_far),
                                low)
-        beyond = abs(err.ys_m) - approach * approach / (2.0 * brake)
         steeper = xp.minimum(far, xp.sqrt(approach * approach
                                           + 2.0 * brake_far * xp.maximum(beyond, 0.0)))
         approach = xp.where((far > approach) & (beyond > 0.0), steeper, approach)
-        return brake, approach, (_wrap(heading - err.path_course_rad, xp), gamma_air)
+        return brake, approach, turn
 
 
 _SQUARE_SHARE = 0.999  # of the closing speed square to the path (V_a + w_toward) a capture may use

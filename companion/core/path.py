@@ -115,18 +115,22 @@ def line_error_at(n1_m, e1_m, n2_m, e2_m, north_m, east_m, v_n_m_s, v_e_m_s,
     vg = xp.hypot(v_n_m_s, v_e_m_s)
     point = length < _EPS_M
     moving = vg > _EPS_M
-    # a zero-length leg: the bearing to its end (along the velocity, or north, when there)
-    pn, pe = n2_m - north_m, e2_m - east_m
-    dist = xp.hypot(pn, pe)
-    at = dist < _EPS_M
-    pn = xp.where(at, xp.where(moving, v_n_m_s, 1.0), pn)
-    pe = xp.where(at, xp.where(moving, v_e_m_s, 0.0), pe)
-    dist = xp.where(at, xp.where(moving, vg, 1.0), dist)
-    safe = xp.where(point, 1.0, length)
-    tn = xp.where(point, pn / dist, dn / safe)
-    te = xp.where(point, pe / dist, de / safe)
-    ys = xp.where(point, 0.0, rn * (-te) + re * tn)
-    along = xp.where(point, 0.0, rn * tn + re * te)
+    if xp.any(point):
+        # a zero-length leg: the bearing to its end (along the velocity, or north, when there)
+        pn, pe = n2_m - north_m, e2_m - east_m
+        dist = xp.hypot(pn, pe)
+        at = dist < _EPS_M
+        pn = xp.where(at, xp.where(moving, v_n_m_s, 1.0), pn)
+        pe = xp.where(at, xp.where(moving, v_e_m_s, 0.0), pe)
+        dist = xp.where(at, xp.where(moving, vg, 1.0), dist)
+        safe = xp.where(point, 1.0, length)
+        tn = xp.where(point, pn / dist, dn / safe)
+        te = xp.where(point, pe / dist, de / safe)
+        ys = xp.where(point, 0.0, rn * (-te) + re * tn)
+        along = xp.where(point, 0.0, rn * tn + re * te)
+    else:  # the same, every leg with a length
+        tn, te = dn / length, de / length
+        ys, along = rn * (-te) + re * tn, rn * tn + re * te
     v_ys = v_n_m_s * (-te) + v_e_m_s * tn
     v_along = v_n_m_s * tn + v_e_m_s * te
     path_course = xp.atan2(te, tn)
@@ -160,10 +164,13 @@ def orbit_error_at(centre_n_m, centre_e_m, radius_m, clockwise, north_m, east_m,
     vg = xp.hypot(v_n_m_s, v_e_m_s)
     off = d > _EPS_M
     moving = vg > _EPS_M
-    d_s = xp.where(off, d, 1.0)
-    vg_s = xp.where(moving, vg, 1.0)
-    un = xp.where(off, rn / d_s, xp.where(moving, v_n_m_s / vg_s, 1.0))
-    ue = xp.where(off, re / d_s, xp.where(moving, v_e_m_s / vg_s, 0.0))
+    if xp.all(off):  # the same as below, no vehicle at a centre
+        un, ue = rn / d, re / d
+    else:
+        d_s = xp.where(off, d, 1.0)
+        vg_s = xp.where(moving, vg, 1.0)
+        un = xp.where(off, rn / d_s, xp.where(moving, v_n_m_s / vg_s, 1.0))
+        ue = xp.where(off, re / d_s, xp.where(moving, v_e_m_s / vg_s, 0.0))
     tn = xp.where(clockwise, -ue, ue)
     te = xp.where(clockwise, un, -un)
     ys = xp.where(clockwise, radius_m - d, d - radius_m)

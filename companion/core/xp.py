@@ -6,7 +6,11 @@ plain conditionals: what flies, at its speed) and on numpy arrays of runs with :
 data-dependent choices are ``xp.where(cond, a, b)`` (both sides are evaluated, so each side
 must be safe for every input: guard square roots, divisions and arcsines), boolean
 combinations use ``&``, ``|`` and ``~``-free comparisons, and only *parameters* (a law's
-configuration, uniform over a batch) may steer a Python ``if``.
+configuration, uniform over a batch) may steer a Python ``if``. The one exception:
+``if xp.any(mask):`` / ``if xp.all(mask):`` may skip the work of a branch that no element
+takes (e.g. the excess-wind law when no run is in excess wind). The result is the same as
+evaluating it and discarding it with ``xp.where``; floats skip it whenever it is not taken,
+arrays only when no run takes it, so neither pays for a branch nobody uses.
 """
 
 from __future__ import annotations
@@ -53,6 +57,8 @@ class Ops:
     minimum: Any
     maximum: Any
     clip: Any
+    any: Any
+    all: Any
 
 
 class _ScalarOps(Ops):
@@ -73,6 +79,8 @@ class _ScalarOps(Ops):
     minimum = staticmethod(_minimum)
     maximum = staticmethod(_maximum)
     clip = staticmethod(_clip)
+    any = staticmethod(bool)
+    all = staticmethod(bool)
 
 
 class _NumpyOps(Ops):
@@ -93,6 +101,8 @@ class _NumpyOps(Ops):
     minimum = staticmethod(np.minimum)
     maximum = staticmethod(np.maximum)
     clip = staticmethod(np.clip)
+    any = staticmethod(np.any)
+    all = staticmethod(np.all)
 
 
 SCALAR: Ops = _ScalarOps()
