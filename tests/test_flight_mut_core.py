@@ -1063,6 +1063,8 @@ def test_core_a_new_path_restarts_at_its_first_leg() -> None:
     r.vfr()
     r.fly(3.0)
     assert r.core.leg == 1
-    r.core.handle([MissionDownloaded(LEG)], r.t)  # another mission: one leg north
+    # another mission, whose first leg (north to 3000 m) the aircraft is on: leg 0 again
+    longer = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 3000, 0), wp(3, 3000, 1000))
+    r.core.handle([MissionDownloaded(longer)], r.t)
     r.fly(0.1)
     assert r.core.leg == 0 and r.core.paths.generation == 2
