@@ -499,3 +499,14 @@ def test_each_law_on_arrays_is_the_law_on_floats(law) -> None:
             one.accel_m_s2, rel=1e-9, abs=1e-9)
         assert float(np.broadcast_to(out.memory, memory.shape)[i]) == pytest.approx(
             one.memory, rel=1e-9, abs=1e-12)
+
+
+def test_wind_triangle_at_low_speeds() -> None:
+    # an airspeed of 0.5 m/s (10 m/s over the ground in a 9.6 m/s wind) still has its crab
+    err = PathError(0.0, 0.0, 0.0, 0.0, 0.0, 10.0, 0.0, 0.0, 0, 9.6, 0.3)
+    assert air_data(err).crab_rad == pytest.approx(math.atan2(0.3, 0.4))
+    # and so has a ground speed of 0.5 m/s in a 3 m/s wind
+    err = PathError(0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0, 0.0, 3.0)
+    assert air_data(err).crab_rad == pytest.approx(math.atan2(3.0, 0.5))
+    # no airspeed, the wind along the bearing: nothing to point, the air reference is -wind
+    assert npfg_air_reference(0.6, 0.8, 3.0, 4.0, 0.0, 5.0) == pytest.approx((-3.0, -4.0))
