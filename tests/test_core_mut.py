@@ -10,6 +10,7 @@ import random
 import numpy as np
 import pytest
 
+from companion.core.guidance import BankLimits, bank_command
 from companion.core.laws import (
     AirData,
     L1Law,
@@ -510,3 +511,21 @@ def test_wind_triangle_at_low_speeds() -> None:
     assert air_data(err).crab_rad == pytest.approx(math.atan2(3.0, 0.5))
     # no airspeed, the wind along the bearing: nothing to point, the air reference is -wind
     assert npfg_air_reference(0.6, 0.8, 3.0, 4.0, 0.0, 5.0) == pytest.approx((-3.0, -4.0))
+
+
+def test_slow_slew_and_corner_ties() -> None:
+    # a slew of 0.5 rad/s is a slew: 0.1 s moves the command 0.05 rad at most
+    lim = BankLimits(math.radians(35.0), 0.5)
+    assert bank_command(5.0, 0.0, 0.1, lim) == pytest.approx(0.05)
+    a = Line(100.0, 200.0, 400.0, 600.0)
+    h = math.sqrt(0.5)
+    b = Line(400.0, 600.0, 400.0 + 500.0 * (0.6 * h - 0.8 * h), 600.0 + 500.0 * 1.4 * h)
+    # exactly on the bisector plane (at the waypoint): switched
+    assert track_mission(Mission((a, b)), 0, 400.0, 600.0, 20.0, 0.0, 50.0).leg_index == 1
+    # a sub-metre acceptance radius ends a filleted leg before its bisector
+    c = corner(a, b, 50.0)
+    k = math.hypot(c.bis_n, c.bis_e)
+    p = (400.0 - 0.3 * c.bis_n / k, 600.0 - 0.3 * c.bis_e / k)
+    near = Mission((Line(100.0, 200.0, 400.0, 600.0, 0.5), b))
+    assert track_mission(near, 0, *p, 20.0, 0.0, 50.0).leg_index == 1
+    assert track_mission(Mission((a, b)), 0, *p, 20.0, 0.0, 50.0).leg_index == 0
