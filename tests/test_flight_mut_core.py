@@ -206,6 +206,7 @@ def test_core_commands_in_guided_with_the_guidance_bank_at_the_stream_rate() -> 
                             "commanding: GUIDED, armed, leg 0"]
     assert "companion: commanding: GUIDED, armed, leg 0" in r.gcs_texts()
     assert "companion: mode GUIDED" not in r.gcs_texts()  # the shell's only
+    assert not any(t.startswith("companion: autopilot ") for t in r.gcs_texts())
     assert r.core.counters.engagements == 1
     t0 = r.t
     r.fly(2.0)
@@ -626,6 +627,7 @@ def test_core_loiter_turns_complete_then_the_next_leg_is_announced() -> None:
     assert done_t is not None and done_t == pytest.approx(0.2 + 2 * math.pi * 60 / 20, abs=0.1)
     assert [n for n in r.said() if n.startswith("loiter item")] == [
         "loiter item 1 complete (1 turns): leg 1"]
+    assert not any("loiter item" in t for t in r.gcs_texts())  # the shell's line
     assert r.core.leg == 1
 
 
