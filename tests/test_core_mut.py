@@ -529,3 +529,15 @@ def test_slow_slew_and_corner_ties() -> None:
     near = Mission((Line(100.0, 200.0, 400.0, 600.0, 0.5), b))
     assert track_mission(near, 0, *p, 20.0, 0.0, 50.0).leg_index == 1
     assert track_mission(Mission((a, b)), 0, *p, 20.0, 0.0, 50.0).leg_index == 0
+
+
+def test_small_contracts() -> None:
+    with pytest.raises(ValueError, match="^a mission needs at least one leg or orbit$"):
+        Mission(())
+    err = PathError(3.0, -1.0, 0.0, 0.1, 0.0, 20.0, 0.0, 0.0, 0)
+    for law in (LinearLaw(), PaperLqrLaw()):  # no state: nothing to hand back
+        assert law.step(err, 0.3, 0.04).memory == 0.0
+    # the switch distance measured to the waypoint off the axes (the mission 500 m east)
+    sq = Mission((Line(0.0, 500.0, 1000.0, 500.0), Line(1000.0, 500.0, 1000.0, 1000.0)))
+    assert track_mission(sq, 0, 970.0, 540.0, 18.0, 0.0, 0.0, 50.0).leg_index == 1
+    assert track_mission(sq, 0, 970.0, 540.01, 18.0, 0.0, 0.0, 50.0).leg_index == 0
