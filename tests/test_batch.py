@@ -25,7 +25,7 @@ PATHS = (
 )
 
 
-def _scenarios(law: str, n: int = 100, duration_s: float = 24.0):
+def _scenarios(law: str, n: int = 100, duration_s: float = 12.0):
     """n seeded runs of ``law``: random wind, start, path and disturbances (a mix per run)."""
     rng = np.random.default_rng(LAW_NAMES.index(law))
     out = []
