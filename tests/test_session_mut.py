@@ -8,6 +8,7 @@ Times are binary fractions (0.25, 0.5, ...) so that "exactly at the deadline" is
 
 from __future__ import annotations
 
+import ctypes
 import math
 import struct
 
@@ -315,6 +316,37 @@ def test_px4_integers_are_read_bytewise_and_ardupilot_ones_as_cast() -> None:
     assert ardu.receive(frame(aap, param_value(
         "NAVL1_PERIOD", 17.0, M.MAV_PARAM_TYPE_REAL32)), 0.1) == [
         ParamsRead({"WP_RADIUS": 90.0, "NAVL1_PERIOD": 17.0}, ())]
+
+
+class _ParamUnion(ctypes.Union):
+    """mavlink_param_union_t (mavlink_types.h), the C union PX4 and MAVSDK copy a parameter
+    through: an independent model of the bytewise encoding."""
+
+    _fields_ = [("param_float", ctypes.c_float), ("int32", ctypes.c_int32),
+                ("uint32", ctypes.c_uint32), ("int16", ctypes.c_int16),
+                ("uint16", ctypes.c_uint16), ("int8", ctypes.c_int8), ("uint8", ctypes.c_uint8)]
+
+
+@pytest.mark.parametrize(("ptype", "member", "value"), [
+    (M.MAV_PARAM_TYPE_UINT32, "uint32", 3_000_000_001),  # above 2**31: stays positive
+    (M.MAV_PARAM_TYPE_INT32, "int32", -7),  # its bytes are a NaN on the wire: still -7
+    (M.MAV_PARAM_TYPE_INT32, "int32", 2_000_000_000),
+    (M.MAV_PARAM_TYPE_UINT16, "uint16", 65_000),
+    (M.MAV_PARAM_TYPE_INT16, "int16", -300),
+    (M.MAV_PARAM_TYPE_UINT8, "uint8", 250),
+    (M.MAV_PARAM_TYPE_INT8, "int8", -5),
+])
+def test_px4_bytewise_integers_read_as_their_own_type(ptype: int, member: str,
+                                                      value: int) -> None:
+    u = _ParamUnion()
+    u.uint32 = 0
+    setattr(u, member, value)  # the union as PX4 fills it, then sent as its float
+    s = MavlinkSession()
+    ap = autopilot(1, 1)
+    s.receive(hb(ap, px4_mode(3), autopilot_id=M.MAV_AUTOPILOT_PX4), 0.0)
+    s.read_params(("SOME_INT",), 0.0)
+    assert s.receive(frame(ap, param_value("SOME_INT", u.param_float, ptype)), 0.1) == [
+        ParamsRead({"SOME_INT": float(value)}, ())]
 
 
 def test_only_finite_values_of_the_requested_names_count() -> None:

@@ -690,10 +690,14 @@ def _next_queued(s: MavlinkSession, command: int, now_s: float) -> None:
 
 def _on_param_value(s: MavlinkSession, pv: wire.ParamValue, events: list[Event]) -> None:
     pr = s._params
-    if pr is None or pv.name not in pr.names or not math.isfinite(pv.value):
+    if pr is None or pv.name not in pr.names:
         return
+    # checked after decoding: a PX4 integer below zero travels as a NaN's bit pattern
     bytewise = s.flavour is not None and s.flavour.name == "px4"
-    pr.values[pv.name] = wire.param_as_number(pv, bytewise)
+    value = wire.param_as_number(pv, bytewise)
+    if not math.isfinite(value):
+        return
+    pr.values[pv.name] = value
     if len(pr.values) == len(pr.names):
         s._params = None
         events.append(ParamsRead(dict(pr.values), ()))

@@ -754,18 +754,23 @@ class ParamValue:
     index: int
 
 
-INT_PARAM_TYPES = frozenset((M.MAV_PARAM_TYPE_UINT8, M.MAV_PARAM_TYPE_INT8,
-                             M.MAV_PARAM_TYPE_UINT16, M.MAV_PARAM_TYPE_INT16,
-                             M.MAV_PARAM_TYPE_UINT32, M.MAV_PARAM_TYPE_INT32))
+# MAVLink's param union (mavlink_param_union_t): an integer sits in the float's first bytes,
+# little-endian, read as its own type (MAVSDK reads it the same way). struct formats per type.
+_BYTEWISE_FORMAT = {M.MAV_PARAM_TYPE_UINT8: "<B3x", M.MAV_PARAM_TYPE_INT8: "<b3x",
+                    M.MAV_PARAM_TYPE_UINT16: "<H2x", M.MAV_PARAM_TYPE_INT16: "<h2x",
+                    M.MAV_PARAM_TYPE_UINT32: "<I", M.MAV_PARAM_TYPE_INT32: "<i"}
+INT_PARAM_TYPES = frozenset(_BYTEWISE_FORMAT)
 
 
 def param_as_number(pv: ParamValue, bytewise: bool) -> float:
     """The parameter's value: integers bytewise-decoded when the autopilot sends them so (PX4),
-    else the float as sent (ArduPilot casts)."""
+    each as its own type (a UINT32 above 2**31 stays positive), else the float as sent
+    (ArduPilot casts)."""
     if bytewise and pv.param_type in INT_PARAM_TYPES:
         import struct
 
-        return float(struct.unpack("<i", struct.pack("<f", pv.value))[0])
+        raw = struct.pack("<f", pv.value)
+        return float(struct.unpack(_BYTEWISE_FORMAT[pv.param_type], raw)[0])
     return pv.value
 
 
