@@ -45,6 +45,25 @@ def test_written_waypoints_read_back_identically_by_pymavlink(tmp_path) -> None:
         assert theirs.param3 == pytest.approx(ours.param3)
 
 
+def test_comments_and_blank_lines_read_as_pymavlink_reads_them(tmp_path) -> None:
+    """mavwp skips '#' lines and blank lines between items; so does ours, and an error names
+    the line's number in the file (counted with the comments)."""
+    second = "\t".join(["1", "0", "3", "16", "0", "0", "0", "0", "-35.36", "149.17", "100",
+                        "1"])
+    p = tmp_path / "commented.waypoints"
+    p.write_text(f"QGC WPL 110\n# saved by hand\n{HOME}\n#  next: the first waypoint\n"
+                 f"{second}\n")
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(p)) == 2
+    back = read_mission_file(p)
+    assert [(b.seq, b.command, b.lat_deg) for b in back] == [
+        (w.seq, w.command, pytest.approx(w.x)) for w in loader.wpoints]
+    bad = tmp_path / "bad.waypoints"
+    bad.write_text(f"QGC WPL 110\n# c\n\n{HOME}# c\n{second.replace('100', 'x')}\n")
+    with pytest.raises(InputError, match=r"line 6: a field is not a number"):
+        read_mission_file(bad)
+
+
 def test_pymavlink_written_waypoints_read_identically_by_ours(tmp_path) -> None:
     loader = mavwp.MAVWPLoader()
     for it in _items():

@@ -204,11 +204,16 @@ def read_mission_file(path: str | Path) -> list[MissionItem]:
 
 
 def _read_wpl(text: str, origin: str) -> list[MissionItem]:
-    lines = [ln for ln in text.splitlines() if ln.strip()]
-    if not lines[0].strip().startswith("QGC WPL 110"):
-        raise InputError(f"{origin}: line 1: expected 'QGC WPL 110', got {lines[0].strip()!r}")
+    # numbered as in the file; blank lines and '#' comments skipped, as pymavlink's mavwp
+    # reader skips them (MAVWPLoader._read_waypoints_v110)
+    lines = [(n, ln) for n, ln in enumerate(text.splitlines(), start=1)
+             if ln.strip() and not ln.startswith("#")]
+    head_n, head = lines[0]
+    if not head.strip().startswith("QGC WPL 110"):
+        raise InputError(f"{origin}: line {head_n}: expected 'QGC WPL 110', got "
+                         f"{head.strip()!r}")
     items = []
-    for n, ln in enumerate(lines[1:], start=2):
+    for n, ln in lines[1:]:
         f = ln.split("\t") if "\t" in ln else ln.split()
         if len(f) != 12:
             raise InputError(f"{origin}: line {n}: expected 12 fields, found {len(f)}")
