@@ -627,11 +627,13 @@ def set_mode_commands(msgs: list) -> list[tuple[float, float, float]]:
 
 
 def test_mode_requests_send_do_set_mode_and_announce() -> None:
-    s, said = linked_session(), Said()
+    s, said = MavlinkSession(), Said()
     mr = ModeRequests(s, said)
-    mr.ask("LOITER", 1.0)  # no flavour yet: nothing
+    mr.ask("LOITER", 1.0)  # no autopilot heard yet: nothing
     assert sent(s) == [] and said.lines == [] and mr.requested is None
-    mr.flavour = ARDUPLANE
+    s.receive(heartbeat(custom_mode=0), 0.5)  # ArduPilot's HEARTBEAT: the flavour
+    sent(s)
+    assert mr.flavour is ARDUPLANE
     mr.ask("none", 1.0)
     assert sent(s) == [] and said.lines == []
     mr.ask("RTL", 1.0)
@@ -646,8 +648,7 @@ def test_mode_requests_send_do_set_mode_and_announce() -> None:
 
 def test_a_mode_change_ends_the_pending_request_and_says_whose_it_was() -> None:
     s, said = linked_session(), Said()
-    mr = ModeRequests(s, said)
-    mr.flavour = ARDUPLANE
+    mr = ModeRequests(s, said)  # the session heard ArduPilot's HEARTBEAT
     mr.ask_guided(1.0)
     sent(s)
     assert mr.on_mode(ARDUPLANE_GUIDED) is True  # ours
@@ -670,8 +671,8 @@ def test_a_mode_change_ends_the_pending_request_and_says_whose_it_was() -> None:
 
 def test_px4_mode_requests_use_main_and_sub_modes() -> None:
     s, said = linked_session(M.MAV_AUTOPILOT_PX4), Said()
-    mr = ModeRequests(s, said)
-    mr.flavour = PX4
+    mr = ModeRequests(s, said)  # the session heard PX4's HEARTBEAT
+    assert mr.flavour is PX4
     mr.ask_guided(0.0)
     assert set_mode_commands(sent(s)) == [(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6.0, 0.0)]
     assert said.texts == ["asking for OFFBOARD"]
@@ -732,7 +733,8 @@ def test_px4_shaper_runs_the_pi_hold_with_the_time_step_and_default_trims() -> N
     v = VehicleView(bank_rad=0.3, yaw_rad=0.7, airspeed_m_s=17.0, rel_alt_m=80.0, climb_m_s=-1)
     sh.on_engaged(v)
     assert sh.hold_alt_m == 80.0  # the height at engaging
-    v.rel_alt_m = 75.0  # then it sinks: the hold climbs back to 80 m
+    # then it sinks: the hold climbs back to 80 m (the vehicle as heard next)
+    v = VehicleView(bank_rad=0.3, yaw_rad=0.7, airspeed_m_s=17.0, rel_alt_m=75.0, climb_m_s=-1)
     st, pg = PiState(), PiGains()
     # binary-exact instants: the first step, 0.25 s, a gap (held to 0.5 s), back in time, 1/8 s
     for now, dt in ((1.0, 0.0), (1.25, 0.25), (3.0, 0.5), (2.5, 0.0), (2.625, 0.125)):
@@ -1356,15 +1358,17 @@ def test_airborne_in_the_mission_mode_waits_for_the_take_off_item() -> None:
     assert why(w, mode_name="AUTO") is GroundReason.TAKEOFF_ITEM  # no MISSION_CURRENT yet
     assert why(w, mode_name="AUTO_MISSION") is GroundReason.TAKEOFF_ITEM
     assert why(w, mode_name="LOITER") is None  # another mode: not the mission's take-off
-    w.current_seq = 1
+    w.on_mission_current(MissionCurrent(1, 3))  # flying the take-off item
     assert why(w, mode_name="AUTO") is GroundReason.TAKEOFF_ITEM
-    w.current_seq = 2
+    w.on_mission_current(MissionCurrent(2, 3))  # past it
     assert why(w, mode_name="AUTO") is None
+    w.on_mission_current(MissionCurrent(0, 3))  # a restarted mission: not past it any more
+    assert why(w, mode_name="AUTO") is GroundReason.TAKEOFF_ITEM
     # PX4 flies seq 0: a take-off at seq 0
     px4 = watch()
     px4.on_items((wp(0, 0, 0, M.MAV_CMD_NAV_TAKEOFF), wp(1, 1000, 0)), home_item=False)
     assert px4.takeoff_seq == 0
-    px4.current_seq = 0
+    px4.on_mission_current(MissionCurrent(0, 2))
     assert why(px4, mode_name="AUTO_MISSION") is GroundReason.TAKEOFF_ITEM
     # no take-off first: nothing to wait for
     plain = watch()

@@ -383,6 +383,36 @@ def test_plan_items_that_are_no_list_are_refused(tmp_path, items) -> None:
     assert f"mission.items must be a list, found {items!r}" in msg
 
 
+def test_a_huge_non_list_of_items_is_echoed_within_200_characters(tmp_path) -> None:
+    """read_mission_file's documented cap: one line of at most 200 characters however large
+    the value it echoes."""
+    msg = _read_error(tmp_path / "big.plan", _plan("x" * 500,
+                                                   plannedHomePosition=[-35, 149, 584]))
+    assert len(msg) == 200 and "mission.items must be a list, found 'xxx" in msg
+
+
+def test_the_largest_mavlink_command_and_frame_are_read(tmp_path) -> None:
+    """command is MAVLink's uint16 (65535 the largest), frame its uint8 (255): both in range,
+    in a .plan and in a QGC WPL 110 file."""
+    p = tmp_path / "max.plan"
+    p.write_text(_plan([{**_simple(), "command": 65535, "frame": 255}],
+                       plannedHomePosition=[-35, 149, 584]))
+    it = read_mission_file(p)[1]
+    assert (it.command, it.frame) == (65535, 255)
+    w = tmp_path / "max.waypoints"
+    w.write_text("QGC WPL 110\n" + HOME + ROW.replace("\t3\t16\t", "\t255\t65535\t") + "\n")
+    it = read_mission_file(w)[1]
+    assert (it.command, it.frame) == (65535, 255)
+
+
+def test_a_written_plan_says_qgroundcontrols_default_hover_speed(tmp_path) -> None:
+    """hoverSpeed: QGroundControl's offline-editing default, 5 m/s (offlineEditingHoverSpeed
+    in its src/Settings/App.SettingsGroup.json): a plan of ours reads as one of QGC's."""
+    p = tmp_path / "h.plan"
+    write_mission_file(p, [wp(0, 0, 0), wp(1, 100, 0)])
+    assert json.loads(p.read_text())["mission"]["hoverSpeed"] == 5.0
+
+
 @pytest.mark.parametrize("key, value, hi", [
     ("command", 16.7, 65535), ("command", "16", 65535), ("command", True, 65535),
     ("command", -1, 65535), ("command", 65536, 65535), ("command", None, 65535),

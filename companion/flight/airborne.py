@@ -23,7 +23,7 @@ from enum import Enum
 
 from companion.flight.config import EngageConfig
 from companion.flight.missions import execution_order
-from companion.mavlink.wire import M, MissionItem
+from companion.mavlink.wire import M, MissionCurrent, MissionItem
 
 MISSION_MODES = frozenset({"AUTO", "AUTO_MISSION"})
 TAKEOFF_MODES = frozenset({"TAKEOFF", "AUTO_TAKEOFF"})
@@ -60,6 +60,10 @@ class AirborneWatch:
 
     def on_items(self, items: Sequence[MissionItem], home_item: bool = True) -> None:
         self.takeoff_seq = takeoff_seq(items, home_item)
+
+    def on_mission_current(self, rec: MissionCurrent) -> None:
+        """The autopilot's current item (MISSION_CURRENT.seq, its own numbering)."""
+        self.current_seq = rec.seq
 
     def on_landed_state(self, landed_state: int) -> None:
         if landed_state != M.MAV_LANDED_STATE_UNDEFINED:

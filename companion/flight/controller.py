@@ -132,7 +132,7 @@ class CompanionCore:
         if isinstance(rec, wire.GlobalPosition):
             self._on_fix(rec, now_s)
         elif isinstance(rec, wire.MissionCurrent):
-            self.airborne.current_seq = rec.seq
+            self.airborne.on_mission_current(rec)
             self.paths.on_mission_current(rec, now_s)
             follow_autopilot(self, rec)
         elif isinstance(rec, wire.ExtendedSysState):

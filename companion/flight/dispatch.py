@@ -84,7 +84,7 @@ def on_cancelled(core: CompanionCore, ev: CommandCancelled, now_s: float) -> Non
 
 
 def on_autopilot(core: CompanionCore, ev: AutopilotFound, now_s: float) -> None:
-    core.flavour = core.modes.flavour = ev.flavour
+    core.flavour = ev.flavour
     core.paths.set_rules(ev.flavour.mission)
     core._notice(f"autopilot {ev.flavour.name} sysid {ev.sysid} compid {ev.compid}",
                  gcs=False)

@@ -189,6 +189,9 @@ def home_of(items: Sequence[MissionItem]) -> MissionItem | None:
 # ---- files ---------------------------------------------------------------------------------
 
 def read_mission_file(path: str | Path) -> list[MissionItem]:
+    """The items of a QGC WPL 110 or QGroundControl .plan file, home (seq 0) first. Bad input
+    raises InputError: one line that starts with the file's name, at most 200 characters where
+    it echoes a value of unbounded size."""
     p = Path(path)
     try:
         text = p.read_text()
@@ -328,6 +331,8 @@ def _plan_doc(items: Sequence[MissionItem]) -> dict[str, Any]:
         "rallyPoints": {"points": [], "version": 2},
         "mission": {
             "version": 2, "firmwareType": 3, "vehicleType": 1, "cruiseSpeed": PLAN_CRUISE_SPEED_M_S,
+            # QGroundControl's own default (offlineEditingHoverSpeed, 5 m/s): multirotor
+            # time estimates only
             "hoverSpeed": 5,
             "plannedHomePosition": [home.lat_deg, home.lon_deg, home.alt_m] if home else
             [rest[0].lat_deg, rest[0].lon_deg, 0.0],

@@ -16,8 +16,12 @@ class ModeRequests:
     def __init__(self, session: MavlinkSession, notify: Callable[..., None]) -> None:
         self.session = session
         self.notify = notify
-        self.flavour: Flavour | None = None
         self.requested: int | None = None  # the custom mode last asked for, until seen
+
+    @property
+    def flavour(self) -> Flavour | None:
+        """The autopilot's, as the session found it from its first HEARTBEAT (None before)."""
+        return self.session.flavour
 
     def ask(self, name: str, now_s: float) -> None:
         """Ask for a fallback mode by name (LOITER, RTL, AUTO; "none": nothing)."""
