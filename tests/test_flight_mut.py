@@ -768,6 +768,30 @@ def test_px4_shaper_says_when_the_airspeed_is_limited() -> None:
     assert sh.limited == "airspeed target 30.0 m/s beyond FW_AIRSPD_MAX: holding 25.0 m/s"
 
 
+def test_px4_stream_before_offboard_neither_integrates_nor_learns() -> None:
+    """Before OFFBOARD, PX4 ignores the stream's pitch and thrust: 10 s of it 5 m/s short of
+    the target at the hold's thrust limit must not wind the integrators up, learn a
+    'reachable' airspeed or announce one; the same 10 s while holding does all three."""
+    cruise = 20.0
+    slow = VehicleView(airspeed_m_s=15.0, rel_alt_m=80.0)
+    before = Shaper(cruise, 100.0)
+    first = pi_hold(80.0, 0.0, 15.0, 100.0, cruise, 0.0, before.trims, PiGains(), PiState(), 0.0)
+    for k in range(21):
+        sp = before.shape(0.0, slow, PX4, 10.0 + 0.5 * k, holding=False)
+        assert (sp.pitch_rad, sp.thrust) == (first.pitch_rad, first.throttle)
+    assert before.state == PiState() and before.limited is None
+    held = Shaper(cruise, 100.0)
+    for k in range(21):
+        held.shape(0.0, slow, PX4, 10.0 + 0.5 * k)
+    assert held.state.reachable_m_s == 15.0 - 0.3  # max(15 - 0.3, 0.6 * 20 = 12)
+    assert held.limited is not None and "not reached at full thrust" in held.limited
+    # handed back (the resume stream): the output is the held state's, no step taken
+    st = held.state
+    again = pi_hold(80.0, 0.0, 15.0, 100.0, cruise, 0.0, held.trims, PiGains(), st, 0.0)
+    sp = held.shape(0.0, slow, PX4, 20.5, holding=False)
+    assert (sp.pitch_rad, sp.thrust) == (again.pitch_rad, again.throttle) and held.state == st
+
+
 def test_setpoint_stream_sends_checked_setpoints_and_counts_them() -> None:
     s, counters = linked_session(), CompanionCounters()
     st = SetpointStream(s, counters, 20.0)

@@ -559,6 +559,24 @@ def test_core_says_once_when_the_airspeed_cannot_be_reached() -> None:
     assert r.core.commanding
 
 
+def test_core_px4_stream_before_offboard_learns_nothing_of_the_airspeed() -> None:
+    """PX4 ignores the pre-OFFBOARD stream's thrust: 8 s of it at 19 m/s (25 asked) is not
+    'full thrust failing'; once in OFFBOARD the same shortfall is learned and said once."""
+    r = Rig("px4", engage=True)
+    r.mode = (4 << 16) | (3 << 24)  # AUTO_LOITER: allowed; the ask is never answered
+    r.airspeed_m_s = 19.0
+    r.start()
+    r.fly(8.0)
+    assert r.core.counters.prestream_setpoints >= 100 and not r.core.commanding
+    assert not [n for n in r.said() if n.startswith("airspeed target")]
+    t_in = r.t
+    r.heartbeat(mode=PX4_OFFBOARD)
+    r.fly(8.0)
+    assert r.core.commanding
+    limited = [n for n in r.said(t_in) if n.startswith("airspeed target")]
+    assert limited == ["airspeed target 25.0 m/s not reached at full thrust: holding 18.7 m/s"]
+
+
 def test_core_estimates_the_wind_from_its_fixes_airspeed_and_heading() -> None:
     r = Rig()
     r.start()  # nose north (no ATTITUDE: yaw 0) at 22 m/s air, 20 m/s over the ground

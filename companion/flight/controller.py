@@ -260,7 +260,7 @@ class CompanionCore:
         if self.result is None or self.flavour is None:
             return
         sp = self.shaper.shape(0.0 if wings_level else self.result.bank_cmd_rad, self.vehicle,
-                               self.flavour, now_s)
+                               self.flavour, now_s, holding=not prestream)
         if self.shaper.limited is not None and self.shaper.limited != self._limited_said:
             self._notice(self.shaper.limited)
         self._limited_said = self.shaper.limited

@@ -85,18 +85,21 @@ class Shaper:
         self.state, self._last_s = PiState(reachable_m_s=self.state.reachable_m_s), None
 
     def shape(self, bank_cmd_rad: float, v: VehicleView, flavour: Flavour,
-              now_s: float | None = None) -> Setpoint:
+              now_s: float | None = None, holding: bool = True) -> Setpoint:
+        """``holding``: the autopilot flies these setpoints (False for the stream PX4 wants
+        before OFFBOARD, which it ignores): only then does the hold integrate and learn what
+        full thrust reaches, since before it the aircraft answers the pilot's or the
+        autopilot's own throttle, not ours."""
         if not flavour.needs_pitch_thrust or now_s is None:
             return shape(bank_cmd_rad, v, flavour, self.hold_alt_m, self.cruise_airspeed_m_s,
                          self.gains)
         dt = 0.0 if self._last_s is None else min(max(now_s - self._last_s, 0.0), 0.5)
-        self._last_s = now_s
         target_alt = self.hold_alt_m if self.hold_alt_m is not None else v.rel_alt_m
         out = pi_hold(v.rel_alt_m, v.climb_m_s, v.airspeed_m_s, target_alt,
                       self.cruise_airspeed_m_s, v.bank_rad, self.trims, self.pi_gains,
                       self.state, dt)
-        self.state = out.state
-        self.limited = out.limited
+        if holding:
+            self._last_s, self.state, self.limited = now_s, out.state, out.limited
         return Setpoint(bank_cmd_rad, out.pitch_rad, v.yaw_rad, out.throttle)
 
 
