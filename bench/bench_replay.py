@@ -9,10 +9,9 @@ skip) are measured in the same run, alternating.
 End to end: wall time of each command as a fresh process (interpreter start included),
 alternating the two so machine load hits both alike; the replay with its plots, and once more
 with --no-plots. Beside each wall time its CPU time (user + sys of the process and its
-children: the replay's plot worker included), and the ratio of those: on a shared machine the
-wall ratio of a replay that draws in a second process says little (the drawing overlaps the
-reading only when a core is free), the CPU ratio is what the load does not move. On an idle
-2-core machine the wall ratio is the headline figure. Scan: messages per second through
+children), and the ratio of those: on a shared machine the CPU ratio is what the load does not
+move. On an idle machine the wall ratio is the headline figure (both commands are a single
+process, so there it equals the CPU ratio). Scan: messages per second through
 companion.mavlink.tlogscan.scan_tlog, in process.
 """
 

@@ -24,7 +24,7 @@ def test_flying_process_imports_no_plotting_or_test_packages() -> None:
         "import sys, companion.app.cli, companion.shells.runner, companion.shells.runconfig,"
         " companion.flight.controller;"
         "bad = [m for m in sys.modules if m.split('.')[0] in "
-        "('matplotlib', 'pytest', 'hypothesis', 'scipy', 'dask', 'distributed', 'pyarrow')];"
+        "('matplotlib', 'PIL', 'pytest', 'hypothesis', 'scipy', 'dask', 'distributed', 'pyarrow')];"
         "print(','.join(bad)); sys.exit(1 if bad else 0)"
     )
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)

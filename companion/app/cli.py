@@ -274,21 +274,11 @@ def _run_exit_code(out: Any, endpoint: str) -> int:
 def _replay(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from companion.app.plotworker import PlotWorker
-
-    # forked before the heavy imports: the child imports matplotlib while this process
-    # imports the codec and scans
-    worker = None if args.no_plots else PlotWorker()
     from companion.app.replay import replay, write_outputs
 
-    try:
-        res = replay(args.log, mission_file=args.mission, laws=args.law, sysid=args.sysid,
-                     progress=not args.quiet)
-    except BaseException:
-        if worker is not None:
-            worker.cancel()
-        raise
-    write_outputs(Path(args.out), res, args.log, plots=not args.no_plots, worker=worker)
+    res = replay(args.log, mission_file=args.mission, laws=args.law, sysid=args.sysid,
+                 progress=not args.quiet)
+    write_outputs(Path(args.out), res, args.log, plots=not args.no_plots)
     m = res.metrics
     if not args.quiet:
         for line in replay_summary(args.log, args.out, m, plots=not args.no_plots):

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -13,11 +12,13 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from companion.core.path import Line, Mission, Orbit
+from companion.app.plotdata import path_polyline, zoom_half_width
+from companion.app.plotdata import style as _style
+from companion.app.plotdata import thin as _thin
+from companion.core.path import Mission
 
 # Figure + Agg canvas directly, without pyplot: no GUI backend probing and a faster import
 # (replay's end-to-end time counts it).
-MAX_POINTS = 4000
 
 
 def _figure(w: float, h: float) -> tuple[Figure, Axes]:
@@ -27,36 +28,6 @@ def _figure(w: float, h: float) -> tuple[Figure, Axes]:
     return fig, ax
 
 
-def _thin(*arrays: np.ndarray) -> list[np.ndarray]:
-    """Every k-th point so a series has at most MAX_POINTS (plots only)."""
-    n = len(arrays[0])
-    k = max(1, n // MAX_POINTS)
-    return [np.asarray(a)[::k] for a in arrays]
-
-
-def path_polyline(mission: Mission) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(east, north) arrays for each segment, for drawing."""
-    out = []
-    for seg in mission.segments:
-        if isinstance(seg, Line):
-            out.append((np.array([seg.e1_m, seg.e2_m]), np.array([seg.n1_m, seg.n2_m])))
-        elif isinstance(seg, Orbit):
-            a = np.linspace(0.0, 2.0 * np.pi, 361)
-            out.append((seg.centre_e_m + seg.radius_m * np.sin(a),
-                        seg.centre_n_m + seg.radius_m * np.cos(a)))
-    return out
-
-
-# series that may lie on top of one another stay visible: each next one thinner and in
-# another dash pattern, so the ones beneath show through
-STYLES = (("-", 2.4), ("--", 1.8), ("-.", 1.4), (":", 1.2), ("-", 0.8))
-
-
-def _style(k: int) -> dict[str, Any]:
-    ls, lw = STYLES[k % len(STYLES)]
-    return {"ls": ls, "lw": lw}
-
-
 def _draw_path(ax: Axes, mission: Mission) -> None:
     # wide and light beneath the tracks: the path reads as a corridor, the track as a line
     for i, (e, n) in enumerate(path_polyline(mission)):
@@ -64,30 +35,14 @@ def _draw_path(ax: Axes, mission: Mission) -> None:
                 label="path" if i == 0 else None)
 
 
-def _distance_to_path(mission: Mission, n: float, e: float) -> float:
-    best = math.inf
-    for pe, pn in path_polyline(mission):
-        for k in range(len(pe) - 1):
-            ax_, ay, bx, by = pe[k], pn[k], pe[k + 1], pn[k + 1]
-            dx, dy = bx - ax_, by - ay
-            len2 = dx * dx + dy * dy
-            u = 0.0 if len2 == 0 else min(1.0, max(0.0, ((e - ax_) * dx + (n - ay) * dy) / len2))
-            best = min(best, math.hypot(e - ax_ - u * dx, n - ay - u * dy))
-    return best
-
-
 def _zoom_inset(ax: Axes, mission: Mission,
                 tracks: Sequence[tuple[str, np.ndarray, np.ndarray]], colors: list[Any]) -> None:
     """Where the approach (the track's start, d0 from the path) is under a twentieth of the
     figure's extent, an inset 8 d0 (at least 200 m) across around the start shows it."""
     n0, e0 = float(tracks[0][1][0]), float(tracks[0][2][0])
-    if not (math.isfinite(n0) and math.isfinite(e0)):
-        return
-    d0 = _distance_to_path(mission, n0, e0)
     xl, yl = ax.get_xlim(), ax.get_ylim()
-    extent = max(xl[1] - xl[0], yl[1] - yl[0])
-    half = max(4.0 * d0, 100.0)
-    if not math.isfinite(d0) or extent < 10.0 * half:
+    half = zoom_half_width(mission, n0, e0, max(xl[1] - xl[0], yl[1] - yl[0]))
+    if half is None:
         return
     ins = ax.inset_axes((0.58, 0.06, 0.38, 0.38))
     _draw_path(ins, mission)
@@ -156,31 +111,3 @@ def time_series(
     fig.subplots_adjust(left=0.11, right=0.97, top=0.92, bottom=0.12)
     # light zlib compression: a quarter of the drawing time, for files about 1.5x larger
     fig.savefig(path, dpi=100, pil_kwargs={"compress_level": 1})
-
-
-def replay_figures(out: Path, rows: dict[str, np.ndarray], mission: Mission | None) -> None:
-    """``companion replay``: the ground track coloured by flight mode, on the mission; our ys
-    beside the autopilot's over time."""
-    replay_track(out, rows, mission)
-    replay_ys(out, rows)
-
-
-def replay_track(out: Path, rows: dict[str, np.ndarray], mission: Mission | None) -> None:
-    """track.png of :func:`replay_figures`."""
-    modes = rows["mode"]
-    tracks = []
-    for name in sorted(set(modes.tolist())):
-        sel = modes == name
-        tracks.append((name, np.where(sel, rows["north_m"], np.nan),
-                       np.where(sel, rows["east_m"], np.nan)))
-    ground_track(out / "track.png", mission or Mission((Line(0.0, 0.0, 0.0, 0.0),)), tracks,
-                 "replay: ground track by flight mode")
-
-
-def replay_ys(out: Path, rows: dict[str, np.ndarray]) -> None:
-    """ys.png of :func:`replay_figures` (none when the log gives no path)."""
-    if not np.isfinite(rows["ys_m"]).any():
-        return  # no path in this log (no mission, no targets): an ys plot would be empty
-    time_series(out / "ys.png", [("ours", rows["t_s"], rows["ys_m"]),
-                                 ("autopilot (our sign)", rows["t_s"], rows["autopilot_ys_m"])],
-                "ys (m, + right)", "replay: cross-track error, ours beside the autopilot's")

@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 
-from companion.app.plotworker import PlotWorker
 from companion.app.progress import Progress
 from companion.config.settings import build_law
 from companion.core.errors import InputError
@@ -618,18 +617,9 @@ def _replay_metrics(scan: Scan, tl: Timeline, rows: dict[str, np.ndarray], t_end
     return m
 
 
-def write_outputs(out: Path, res: ReplayResult, log_path: str, plots: bool = True,
-                  worker: PlotWorker | None = None) -> None:
-    """metrics.json, replay.csv and the plots (drawn by ``worker`` when given)."""
+def write_outputs(out: Path, res: ReplayResult, log_path: str, plots: bool = True) -> None:
+    """metrics.json, replay.csv and the plots (Pillow: :mod:`companion.app.replayplots`)."""
     out.mkdir(parents=True, exist_ok=True)
-    if worker is not None:
-        # by name: importing companion.app.plots here would load matplotlib in this process
-        out_, rows, mission = _plot_args(out, res)
-        jobs: list[tuple[str, tuple]] = [("companion.app.plots:replay_track",
-                                          (out_, rows, mission))]
-        if np.isfinite(rows["ys_m"]).any():
-            jobs.append(("companion.app.plots:replay_ys", (out_, rows)))
-        worker.submit_all(jobs)
     res.metrics["log"] = str(log_path)
     (out / "metrics.json").write_text(json.dumps(res.metrics, indent=2) + "\n")
     cols = list(res.rows)
@@ -640,9 +630,7 @@ def write_outputs(out: Path, res: ReplayResult, log_path: str, plots: bool = Tru
         text = [[v if isinstance(v, str) else f"{v:.7g}" for v in np.asarray(res.rows[c]).tolist()]
                 for c in cols]
         w.writerows(zip(*text, strict=True))
-    if worker is not None:
-        worker.finish()
-    elif plots:
+    if plots:
         _plots(out, res)
 
 
@@ -653,5 +641,5 @@ def _plot_args(out: Path, res: ReplayResult) -> tuple[Any, ...]:
 
 
 def _plots(out: Path, res: ReplayResult) -> None:
-    from companion.app import plots
-    plots.replay_figures(*_plot_args(out, res))
+    from companion.app import replayplots
+    replayplots.replay_figures(*_plot_args(out, res))
