@@ -19,6 +19,7 @@ from test_missions import F, wp
 
 from companion.core.guidance import BankLimits
 from companion.core.hold import PiGains, PiState, pi_hold
+from companion.core.path import Line as Leg
 from companion.core.path import Mission, Orbit
 from companion.flight.airborne import GroundReason
 from companion.flight.autopilot_params import (
@@ -1088,3 +1089,362 @@ def test_core_a_new_path_restarts_at_its_first_leg() -> None:
     r.core.handle([MissionDownloaded(longer)], r.t)
     r.fly(0.1)
     assert r.core.leg == 0 and r.core.paths.generation == 2
+
+
+# -- what mutation testing found untested in the core's decisions (bench/mutation.py flight) --
+
+
+def download(r: Rig, items: tuple[MissionItem, ...]) -> None:
+    """Answer the session's mission download as the autopilot does, frame by frame:
+    MISSION_COUNT, then each MISSION_ITEM_INT the session asks for (MAVLink mission protocol)."""
+    r.feed(M.MAVLink_mission_count_message(0, 0, len(items), M.MAV_MISSION_TYPE_MISSION))
+    for _ in items:
+        req = [m for _, m in r.msgs if m.get_type() == "MISSION_REQUEST_INT"][-1]
+        it = items[req.seq]
+        r.feed(M.MAVLink_mission_item_int_message(
+            0, 0, it.seq, it.frame, it.command, 0, it.autocontinue, it.param1, it.param2,
+            it.param3, it.param4, round(it.lat_deg * 1e7), round(it.lon_deg * 1e7), it.alt_m,
+            M.MAV_MISSION_TYPE_MISSION))
+
+
+def test_core_an_autopilot_mission_waits_for_home_then_its_items_then_a_fix() -> None:
+    r = Rig(path_source="autopilot", stale_after_s=5.0)
+    r.heartbeat()  # at 0: the autopilot is found, its mission asked for
+    r.tick()
+    r.t = 0.25  # off the heartbeats' whole seconds: only the core's timer wakes at 3.0
+    r.run_timed(3.5)
+    assert r.core.stop_reason == "no path yet"
+    # no home: HOME_POSITION asked for by MAV_CMD_REQUEST_MESSAGE (param1 = its id, 242)
+    # HOME_REQUEST_S (3 s) after the autopilot was found, the timer waking for it
+    asks = [(t, m.param1) for t, m in r.msgs if m.get_type() == "COMMAND_LONG"
+            and m.command == M.MAV_CMD_REQUEST_MESSAGE]
+    assert asks[0] == (pytest.approx(3.0, abs=1e-9), float(M.MAVLINK_MSG_ID_HOME_POSITION))
+    assert "no home from the autopilot yet: asking for HOME_POSITION" in r.said()
+    assert r.core.get_timer() == pytest.approx(6.0)  # and again 3 s later
+    lat, lon = HOME_LL
+    r.feed(M.MAVLink_home_position_message(round(lat * 1e7), round(lon * 1e7), 584000, 0, 0, 0,
+                                           [1, 0, 0, 0], 0, 0, 0))
+    assert any(n.startswith("home at ") for n in r.said())
+    r.vfr()
+    for _ in range(3):  # fixes before the mission is read: counted, nothing to fly yet
+        r.t = round(r.t + 0.04, 6)
+        r.fix()
+        r.tick()
+    assert r.core.counters.fixes == 3 and r.core.result is None
+    assert r.core.stop_reason == "no path yet" and r.setpoint_times() == []
+    download(r, LEG)
+    assert r.core.mission is not None
+    # a path and fresh fixes, but no fix flown through the guidance yet
+    assert r.core.stop_reason == "no guidance yet" and not r.core.commanding
+    r.fly(0.1)
+    assert r.core.commanding
+
+
+def test_core_waits_for_a_position_before_anything() -> None:
+    r = Rig()
+    assert (r.core.guided, r.core.armed, r.core.link_up, r.core.commanding) == (
+        False, False, False, False)
+    r.heartbeat()
+    assert r.core.stop_reason == "no position yet"
+
+
+def test_core_a_config_path_without_origin_is_placed_at_the_first_fix() -> None:
+    """[[path]] with no origin: the frame's origin is the first fix's position (its home's
+    height), so the aircraft starts at (0, 0) of a leg drawn 50 m east of it, going north."""
+    r = Rig(path_source="mission", local_mission=Mission((Leg(0.0, 50.0, 3000.0, 50.0),)))
+    r.start()
+    assert "path from the config" in r.said()
+    res = r.core.result
+    assert res is not None and res.error.ys_m == pytest.approx(-50.0, abs=0.01)  # left of it
+    assert r.core.commanding
+
+
+def test_core_a_fix_that_jumps_is_ignored_and_said() -> None:
+    r = Rig()
+    r.start()
+    r.fly(0.5)
+    ys = r.core.result.error.ys_m
+    r.t = round(r.t + 0.04, 6)
+    r.fix(east_m=EAST_M + 2000.0)  # 2 km in 40 ms: beyond 80 m/s x 0.04 s + 100 m
+    assert r.core.counters.rejected_fixes == 1
+    assert r.said()[-1] == "ignoring implausible telemetry: a jump of 2000 m"
+    assert r.core.result.error.ys_m == ys  # not flown
+
+
+def test_core_never_asks_for_guided_while_disarmed_or_stale() -> None:
+    r = Rig(engage=True)
+    r.mode, r.armed = ARDUPLANE_LOITER, False
+    r.start()
+    r.fly(1.0)
+    assert r.mode_asks() == [] and r.core.stop_reason == "disarmed"
+    r.heartbeat(armed=True)
+    r.fly(0.1)
+    assert r.mode_asks() == [ARDUPLANE_GUIDED]  # armed: it asks
+    s = Rig(engage=True, stale_after_s=0.5)
+    s.mode = ARDUPLANE_RTL  # not an allowed mode while the fixes are fresh
+    s.start()
+    s.fly(0.5)
+    s.fly(1.0, fixes=False)
+    s.heartbeat(mode=ARDUPLANE_LOITER)  # allowed now, but the telemetry is stale
+    t = s.t
+    s.fly(1.0, fixes=False)
+    assert s.mode_asks(t) == []
+    s.fly(0.2)
+    assert s.mode_asks(t) == [ARDUPLANE_GUIDED]
+
+
+def test_core_px4_resume_waits_for_fresh_telemetry() -> None:
+    r = Rig("px4", stale_after_s=0.5)
+    r.start()
+    r.fly(0.5)
+    r.fly(0.8, fixes=False)  # our own stop
+    r.heartbeat(mode=PX4_POSCTL)  # PX4's failsafe: a resume is pending
+    t = r.t
+    r.fly(1.0, fixes=False)  # still stale: nothing streams
+    assert r.setpoint_times(t) == []
+    assert not any(n.startswith("resuming") for n in r.said(t))
+    r.fly(0.2)
+    assert "resuming the setpoint stream for PX4 to return to OFFBOARD" in r.said(t)
+
+
+def test_core_px4_resume_stops_once_back_in_offboard_even_when_not_commanding() -> None:
+    r = Rig("px4", stale_after_s=0.5)
+    r.start()
+    r.fly(0.5)
+    r.fly(0.8, fixes=False)
+    r.heartbeat(mode=PX4_POSCTL)
+    r.fly(0.2)  # resuming
+    assert r.setpoint_times(r.t - 0.1)
+    other = M.MAVLink(None, 200, 191)  # another controller's setpoint
+    r.core.handle(r.session.receive(M.MAVLink_set_attitude_target_message(
+        0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(other), r.t), r.t)
+    r.heartbeat(mode=PX4_OFFBOARD)  # back in OFFBOARD: the resume is over
+    t = r.t
+    r.fly(0.5)
+    assert r.core.stop_reason == "another controller is commanding the autopilot"
+    assert r.setpoint_times(t) == []
+
+
+def test_core_px4_offers_setpoints_at_the_setpoint_rate_when_not_engaging() -> None:
+    """engage = false on PX4: setpoints stream outside OFFBOARD (PX4 ignores them) so that the
+    pilot can select it, at the setpoint rate (25 Hz) between fixes at 5 Hz."""
+    r = Rig("px4", stale_after_s=1.0)
+    r.mode = PX4_POSCTL
+    r.start()
+    t0 = r.t
+    r.run_timed(2.0, fix_hz=5.0)
+    assert not r.core.commanding
+    times = r.setpoint_times(t0)
+    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
+    assert len(times) >= 2.0 * 25 - 2 and max(gaps) == pytest.approx(1 / 25.0, abs=1e-5)
+    assert r.core.counters.prestream_setpoints >= len(times)
+
+
+def test_core_a_pilot_who_has_control_hands_back_by_selecting_guided() -> None:
+    r = Rig(engage=True, pilot_has_control=True)
+    r.mode = ARDUPLANE_LOITER
+    r.start()
+    r.fly(1.0)
+    assert r.mode_asks() == [] and r.core.pilot_has_control is True
+    t = r.t
+    r.heartbeat(mode=ARDUPLANE_GUIDED)
+    assert "the pilot handed the vehicle back (GUIDED)" in r.said(t)
+    assert r.core.pilot_has_control is False
+    r.fly(0.1)
+    assert r.core.commanding
+
+
+def test_core_without_vfr_hud_the_airspeed_is_taken_as_the_cruise_airspeed() -> None:
+    r = Rig()
+    r.heartbeat()
+    r.fly(0.5)  # no VFR_HUD at all
+    assert r.core.commanding and r.core.ground_reason is None
+
+
+def test_core_turn_radius_flies_the_arc_before_a_corner() -> None:
+    """turn_radius_m = 200 at a right-angle turn north then east at 1000 m north: the arc
+    starts 200 m before the corner (R tan 45 deg), centre (800, 200). On the leg at n m north
+    the cross-track error is to the arc: hypot(n - 800, 200) - 200, outside it (left)."""
+    corner = (wp(0, 0, 0), wp(1, 0, 0), wp(2, 1000, 0), wp(3, 1000, 1000))
+    for radius in (0.0, 200.0):
+        r = Rig(mission_items=corner, turn_radius_m=radius)
+        r.east_m, r.n_m = 0.0, 900.0
+        r.start()
+        ys = r.core.result.error.ys_m
+        want = math.hypot(r.n_m - 800.0, 200.0) - 200.0 if radius else 0.0
+        assert abs(ys) == pytest.approx(want, abs=0.01)
+        assert ys <= 0.01  # left of the path, or on it
+
+
+def test_core_px4_leaving_offboard_we_never_commanded_is_the_pilots() -> None:
+    r = Rig("px4")
+    r.heartbeat()  # in OFFBOARD, never commanded (no position yet)
+    t = r.t
+    r.heartbeat(mode=PX4_POSCTL)
+    assert "pilot took over: not engaging again until handed back (POSCTL)" in r.said(t)
+    assert r.core.pilot_has_control is True
+    p = Rig("px4")
+    p.start()
+    p.fly(0.5)
+    assert p.core.commanding
+    t = p.t
+    p.heartbeat(mode=PX4_POSCTL)  # commanding, not our stop: the pilot's
+    assert "pilot took over: not engaging again until handed back (POSCTL)" in p.said(t)
+    p.fly(1.0)
+    assert not any(n.startswith("resuming") for n in p.said(t))
+
+
+def test_core_aborts_again_after_the_pilot_re_enters_guided() -> None:
+    r = Rig(failsafe=FailsafeConfig(abort_xtrack_m=100.0, abort_mode="LOITER"))
+    r.start()
+    r.fly(0.5)
+    for _ in range(2):
+        for e in (EAST_M + 45.0, EAST_M + 90.0):  # steps the jump check believes
+            r.east_m = e
+            r.fly(0.1)
+        assert not r.core.commanding
+        r.east_m = EAST_M
+        r.heartbeat(mode=ARDUPLANE_LOITER)
+        r.heartbeat(mode=ARDUPLANE_GUIDED)
+        r.fly(2.0)
+        assert r.core.commanding
+    assert r.core.counters.aborts == 2
+    assert r.said().count("abort: cross-track +130 m beyond 100 m, handing back") == 2
+
+
+def test_core_arduplane_abort_with_no_mode_says_nothing_of_px4s_failsafe() -> None:
+    r = Rig(failsafe=FailsafeConfig(abort_xtrack_m=100.0, abort_mode="none"))
+    r.start()
+    r.fly(0.3)
+    r.east_m = 130.0
+    r.fly(0.1)
+    assert r.core.counters.aborts == 1 and r.mode_asks() == []
+    r.heartbeat(mode=ARDUPLANE_LOITER)  # the pilot's
+    n = len(r.notices)
+    r.heartbeat(mode=ARDUPLANE_RTL)
+    assert [x for _, x in r.notices[n:]] == ["mode RTL"]
+
+
+def test_core_a_0_hz_telemetry_rate_leaves_the_autopilots_rate_alone() -> None:
+    gpi, att = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE
+    r = Rig(telemetry_hz={att: 0.0, gpi: 25.0})
+    r.heartbeat()
+    asked = []
+    for _ in range(20):
+        new = [m for m in r.sent("COMMAND_LONG") if m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL]
+        r.msgs.clear()
+        asked += [int(m.param1) for m in new]
+        if new:
+            r.feed(M.MAVLink_command_ack_message(M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                                 M.MAV_RESULT_ACCEPTED))
+        r.t = round(r.t + 0.01, 6)
+        r.tick()
+    assert asked == [gpi]
+
+
+def test_core_the_gap_filling_setpoint_waits_1_25_periods() -> None:
+    """At 10 ms ticks and fixes at 10 Hz, a setpoint from the timer (not at a fix) comes no
+    sooner than 1.25 periods (50 ms at 25 Hz) after the one before."""
+    r = Rig(stale_after_s=1.0)
+    r.start()
+    t0 = r.t
+    r.fly(2.0, fix_hz=10.0)
+    times = r.setpoint_times(t0)
+    timer = [b - a for a, b in zip(times, times[1:], strict=False)
+             if abs(b * 10 - round(b * 10)) > 1e-6]
+    assert timer and min(timer) >= 1.25 / 25.0 - 1e-9
+
+
+def test_core_refused_setpoints_retry_exactly_at_the_end_of_the_stop() -> None:
+    """run as the shell runs it (fixes at 7 Hz: never at the instant the 1 s stop ends),
+    commanding resumes at the timer's instant, REFUSED_STOP_S after each refusal."""
+    r = Rig("px4", cruise_alt_m=math.nan, stale_after_s=0.5)
+    r.heartbeat()
+    r.vfr()
+    r.run_timed(3.5, fix_hz=7.0)
+    refused = [t for t, n in r.notices if n == "setpoint refused (pitch not finite): not sent"]
+    assert len(refused) >= 3
+    assert [b - a for a, b in zip(refused, refused[1:], strict=False)] == pytest.approx(
+        [1.0] * (len(refused) - 1), abs=1e-6)
+
+
+def test_core_a_mission_changed_on_the_autopilot_is_read_again() -> None:
+    r = Rig(path_source="autopilot")
+    r.heartbeat()
+    download(r, LEG)
+    assert r.core.mission is not None
+    n = sum(m.get_type() == "MISSION_REQUEST_LIST" for _, m in r.msgs)
+    # MISSION_CURRENT.total 4: ArduPilot's num_commands - 1 (home left out), so 5 items
+    # where 3 are held: read again
+    r.feed(M.MAVLink_mission_current_message(1, 4))
+    assert "the autopilot's mission changed (MISSION_CURRENT implies 5 items, 3 held): " \
+        "reading it again" in r.said()
+    assert sum(m.get_type() == "MISSION_REQUEST_LIST" for _, m in r.msgs) == n + 1
+    download(r, LEG)
+    # a GCS's upload accepted: read again
+    r.feed(M.MAVLink_mission_ack_message(255, 0, M.MAV_MISSION_ACCEPTED,
+                                         M.MAV_MISSION_TYPE_MISSION))
+    assert sum(m.get_type() == "MISSION_REQUEST_LIST" for _, m in r.msgs) == n + 2
+    assert any("(a mission upload to system 255 was accepted)" in x for x in r.said())
+
+
+def test_core_a_reboot_and_a_new_mode_in_one_batch_while_commanding_is_a_takeover() -> None:
+    """One datagram can carry the frame that shows the reboot and the next HEARTBEAT: the
+    reboot forgets guided before the mode change is seen, yet we were commanding, so the
+    change is the pilot's (engage off: the policy itself was not trying anything)."""
+    r = Rig()
+    r.start()
+    r.fly(0.5)
+    assert r.core.commanding
+    base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED
+    hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_FIXED_WING, r.autopilot, base,
+                                     ARDUPLANE_LOITER, M.MAV_STATE_ACTIVE, 3).pack(r.mav)
+    t = r.t
+    r.core.handle([AutopilotRebooted(0.5, 2.0), *r.session.receive(hb, t)], t)
+    assert "pilot took over: not engaging again until handed back (LOITER)" in \
+        r.core.take_notices()
+    assert r.core.pilot_has_control is True and not r.core.commanding
+
+
+def test_core_each_new_path_is_checked_again_in_the_wind() -> None:
+    """As test_core_says_when_the_path_cannot_be_flown_in_the_wind (an orbit of 95 m in 5 m/s
+    of estimated wind), for the autopilot's mission: a new mission (an orbit of 96 m, no more
+    flyable) is checked again and said again; the same wind step alone says nothing twice."""
+    def orbit(radius_m: float) -> tuple[MissionItem, ...]:
+        return (wp(0, 0, 0), MissionItem(1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                         M.MAV_CMD_NAV_LOITER_UNLIM, 0, 1, 0.0, 0.0, radius_m,
+                                         0.0, LEG[1].lat_deg, LEG[1].lon_deg, 100.0))
+    r = Rig(path_source="autopilot")
+    r.airspeed_m_s, r.v_n, r.east_m = 20.0, 25.0, 95.0
+    r.heartbeat()
+    r.vfr()
+    r.core.handle([MissionDownloaded(orbit(95.0))], r.t)
+    r.fly(5.0)
+    said = [n for n in r.said() if n.startswith("not flyable as drawn: path[0]: ")]
+    # the estimate 5 (1 - exp(-t / 5 s)) m/s stays in its 2-4 m/s step from 2.2 s to 8 s
+    assert len(said) == 1
+    r.core.handle([MissionDownloaded(orbit(96.0))], r.t)
+    r.fly(1.0)
+    said = [n for n in r.said() if n.startswith("not flyable as drawn: path[0]: ")]
+    assert len(said) == 2
+
+
+def test_core_a_loiter_to_altitude_completes_at_its_altitude() -> None:
+    """MAV_CMD_NAV_LOITER_TO_ALT (p1 0: no exit heading, p2 radius 60 m) at 100 m: on the
+    circle at 100 m above home it is done, on to the next leg (the fix's height decides)."""
+    to_alt = MissionItem(1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_LOITER_TO_ALT, 0, 1,
+                         0.0, 60.0, 0.0, 0.0, LEG[1].lat_deg, LEG[1].lon_deg, 100.0)
+    r = Rig(mission_items=(LEG[0], to_alt, wp(2, 0, 1000)), cruise_airspeed_m_s=20.0)
+    r.rel_alt_m = 150.0  # well above it: circling down
+    r.start()
+    r.fly(0.2, fixes=False)
+    for _ in range(10):
+        r.t = round(r.t + 0.1, 6)
+        r.fix(n_m=60.0, east_m=0.0, v_n=0.0, v_e=20.0)
+        r.tick()
+    assert r.core.leg == 0 and not any(n.startswith("loiter item") for n in r.said())
+    r.rel_alt_m = 104.0  # within ArduPlane's 5 m of 100 m (ARDUPLANE_RULES), 150 m was not
+    r.t = round(r.t + 0.1, 6)
+    r.fix(n_m=60.0, east_m=0.0, v_n=0.0, v_e=20.0)
+    assert r.core.leg == 1
+    assert "loiter item 1 complete (altitude 100 m): leg 1" in r.said()
