@@ -10,10 +10,11 @@ import random
 import numpy as np
 import pytest
 
-from companion.core.guidance import BankLimits, bank_command
+from companion.core.guidance import BankLimits, bank_command, guidance_update
 from companion.core.laws import (
     AirData,
     L1Law,
+    LawOutput,
     LinearLaw,
     LqrLaw,
     NpfgLaw,
@@ -541,3 +542,96 @@ def test_small_contracts() -> None:
     sq = Mission((Line(0.0, 500.0, 1000.0, 500.0), Line(1000.0, 500.0, 1000.0, 1000.0)))
     assert track_mission(sq, 0, 970.0, 540.0, 18.0, 0.0, 0.0, 50.0).leg_index == 1
     assert track_mission(sq, 0, 970.0, 540.01, 18.0, 0.0, 0.0, 50.0).leg_index == 0
+
+
+# guidance_update: geometry -> law -> bank, driven through its arguments. A 90 deg right turn:
+# leg 0 north from the origin to (1000, 0), leg 1 east from there to (1000, 1000).
+SQUARE = Mission((Line(0.0, 0.0, 1000.0, 0.0), Line(1000.0, 0.0, 1000.0, 1000.0)))
+
+
+class _Spy:
+    """A law (the Law protocol: a name and a step) that records what it is handed and
+    answers a fixed demand; ``turns`` only when given (a law may have none)."""
+
+    name = "spy"
+
+    def __init__(self, accel: float = 1.0, q1: float = 0.7, **attrs) -> None:
+        self.seen: list[tuple[PathError, float, float]] = []
+        self.accel, self.q1 = accel, q1
+        for k, v in attrs.items():
+            setattr(self, k, v)
+
+    def step(self, err, memory, dt_s, xp=None):
+        self.seen.append((err, memory, dt_s))
+        return LawOutput(self.accel, memory + 0.25, self.q1)
+
+
+def _update(law, n, e, vn, ve, memory=0.3, active=0, **kw):
+    return guidance_update(SQUARE, active, n, e, vn, ve, law, memory, 0.0, 0.1, BankLimits(),
+                           **kw)
+
+
+def test_guidance_update_hands_the_law_the_leg_error_and_the_wind() -> None:
+    spy = _Spy()  # no ``turns``: no turn anticipation
+    res = _update(spy, 100.0, 20.0, 20.0, 5.0)
+    (err, memory, dt), = spy.seen
+    # 20 m east of a northbound leg is 20 m right of it, closing at 5 m/s to the right
+    want = PathError(20.0, 5.0, 0.0, math.atan2(5.0, 20.0), 0.0, math.hypot(20.0, 5.0), 100.0,
+                     math.hypot(100.0, 20.0), 0, 0.0, 0.0)
+    assert err == pytest.approx(want, abs=1e-12) and (memory, dt) == (0.3, 0.1)
+    # the law's demand, its memory and q1 come back; the bank is atan(1 / g), under the
+    # 6 deg the 60 deg/s slew allows in 0.1 s
+    assert (res.accel_m_s2, res.memory, res.q1) == (1.0, 0.55, 0.7)
+    assert res.bank_cmd_rad == pytest.approx(math.atan(1.0 / G))
+    assert res.error == err
+    for wn, we in ((3.0, 0.0), (0.0, -2.0), (1.0, 0.0), (0.0, 1.0), (1.5, 2.5), (0.0, 0.0)):
+        spy = _Spy()
+        _update(spy, 100.0, 20.0, 20.0, 5.0, wind_n_m_s=wn, wind_e_m_s=we)
+        got = spy.seen[0][0]
+        assert (got.wind_n_m_s, got.wind_e_m_s) == (wn, we)
+        assert got[:9] == pytest.approx(want[:9], abs=1e-12)
+
+
+def test_guidance_update_resets_the_memory_on_a_leg_change() -> None:
+    # 5 m past leg 0's end plane, 5 m north of leg 1 (left of an eastbound leg)
+    spy = _Spy()
+    _update(spy, 1005.0, 3.0, 0.0, 20.0, memory=0.4)
+    err, memory, _ = spy.seen[0]
+    assert (err.leg_index, memory) == (1, 0.0)
+    assert (err.ys_m, err.along_track_m) == pytest.approx((-5.0, 3.0))
+    _update(spy, 1005.0, 3.0, 0.0, 20.0, memory=0.4, active=1)  # no change: kept
+    assert spy.seen[1][1] == 0.4
+
+
+def test_guidance_update_turns_only_as_the_law_says() -> None:
+    # no anticipation: 0.5 m before the waypoint still leg 0; 10 m before it (12 m of turn
+    # lead at 20 m/s) no arc, whatever fillet radius is offered
+    for spy in (_Spy(), _Spy(turns="")):
+        _update(spy, 999.5, 0.0, 20.0, 0.0)
+        _update(spy, 990.0, 0.0, 20.0, 0.0)
+        _update(spy, 990.0, 0.0, 20.0, 0.0, fillet_radius_m=200.0)
+        assert [(e.leg_index, e.curvature_1_m) for e, _, _ in spy.seen] == [(0, 0.0)] * 3
+    # a fillet law with a 100 m fillet: 50 m before the waypoint it is on the arc, tangent
+    # 100 tan(45 deg) = 100 m before it, centre 100 m right of leg 0 there, (900, 100)
+    spy = _Spy(turns="fillet")
+    _update(spy, 950.0, 0.0, 20.0, 0.0, fillet_radius_m=100.0)
+    err = spy.seen[0][0]
+    d = math.hypot(50.0, 100.0)
+    assert (err.leg_index, err.curvature_1_m) == (0, pytest.approx(0.01))
+    assert (err.start_dist_m, err.ys_m) == pytest.approx((d, 100.0 - d))
+    _update(spy, 990.0, 0.0, 20.0, 0.0)  # no fillet given: none flown
+    assert (spy.seen[1][0].leg_index, spy.seen[1][0].curvature_1_m) == (0, 0.0)
+
+
+def test_guidance_update_switches_l1_at_its_turn_distance() -> None:
+    # L1 distance zeta T V_g / pi = 0.75 x 17 x 20 / pi = 81.2 m (under WP_RADIUS 90 m), from
+    # the ground speed of both velocity components, fillets ignored
+    l1 = 0.75 * 17.0 * 20.0 / math.pi
+    law = L1Law()
+    assert 81.0 < l1 < 82.0
+    for n, vn, ve, fillet, leg in ((930.0, 16.0, 12.0, 0.0, 1), (930.0, 16.0, 12.0, 50.0, 1),
+                                   (920.0, 20.0, 0.0, 0.0, 1), (920.0, 12.0, 16.0, 0.0, 1),
+                                   (917.0, 20.0, 0.0, 0.0, 0), (910.0, 16.0, 12.0, 0.0, 0)):
+        res = _update(law, n, 0.0, vn, ve, memory=0.05, fillet_radius_m=fillet)
+        assert res.error.leg_index == leg, (n, vn, ve, fillet)
+        assert res.error.curvature_1_m == 0.0
