@@ -3,6 +3,7 @@ done, the bank command's clamps and slew, degenerate geometry."""
 
 import math
 
+import numpy as np
 import pytest
 
 from companion.core.guidance import BankLimits, bank_command
@@ -12,11 +13,14 @@ from companion.core.path import (
     Orbit,
     leg_complete,
     line_error,
+    line_error_at,
     orbit_error,
+    orbit_error_at,
     segment_error,
     track_mission,
 )
 from companion.core.units import GRAVITY_M_S2
+from companion.core.xp import NUMPY
 
 
 def test_segment_error_is_the_segments_own_error_with_its_index() -> None:
@@ -129,3 +133,76 @@ def test_the_feedforward_on_any_curvature() -> None:
     for kappa in (1.0, -1.0, 1e-4):
         err = PathError(0.0, 0.0, 0.0, 0.0, kappa, 25.0, 0.0, 0.0, 0)
         assert curvature_feedforward(err) == pytest.approx(kappa * 625.0)
+
+
+def test_errors_default_to_segment_zero_and_an_orbit_has_no_along_track() -> None:
+    leg, orbit = Line(0.0, 0.0, 100.0, 0.0), Orbit(0.0, 0.0, 50.0)
+    assert line_error(leg, 10.0, 5.0, 20.0, 0.0).leg_index == 0
+    assert line_error_at(0.0, 0.0, 100.0, 0.0, 10.0, 5.0, 20.0, 0.0).leg_index == 0
+    assert orbit_error(orbit, 60.0, 0.0, 0.0, 20.0).leg_index == 0
+    err = orbit_error_at(0.0, 0.0, 50.0, True, 60.0, 0.0, 0.0, 20.0)
+    assert (err.leg_index, err.along_track_m, err.start_dist_m) == (0, 0.0, 60.0)
+    with pytest.raises(ValueError, match=r"^orbit radius must be > 0 m, not 0\.0$"):
+        Orbit(0.0, 0.0, 0.0)
+
+
+def test_the_direct_to_point_and_the_centre_at_their_thresholds() -> None:
+    # a leg 1e-6 m long is still a leg (north), not a point: 5 m east is 5 m right of it
+    err = line_error(Line(0.0, 0.0, 1e-6, 0.0), 0.0, 5.0, 20.0, 0.0)
+    assert (err.ys_m, err.path_course_rad) == (5.0, 0.0)
+    # 1e-6 m from a point is not at it: the course is the bearing to it (north), not the
+    # velocity's (east)
+    err = line_error(Line(0.0, 0.0, 0.0, 0.0), -1e-6, 0.0, 0.0, 20.0)
+    assert err.path_course_rad == 0.0 and err.course_error_rad == pytest.approx(math.pi / 2)
+    # at a point, a diagonal velocity gives the course: a unit tangent along it, no V_ys
+    err = line_error(Line(5.0, 5.0, 5.0, 5.0), 5.0, 5.0, 12.0, 16.0)
+    assert err.path_course_rad == pytest.approx(math.atan2(16.0, 12.0), abs=1e-15)
+    assert (err.v_ys_m_s, err.course_error_rad) == pytest.approx((0.0, 0.0), abs=1e-14)
+    # at it and (all but) still: north, a unit tangent, so V_ys is the east speed itself
+    err = line_error(Line(5.0, 5.0, 5.0, 5.0), 5.0, 5.0, 0.0, 5e-7)
+    assert (err.path_course_rad, err.v_ys_m_s, err.course_error_rad) == (0.0, 5e-7, 0.0)
+    # 1e-6 m/s is not moving: no course error
+    err = line_error(Line(0.0, 0.0, 100.0, 0.0), 10.0, 0.0, 0.0, 1e-6)
+    assert err.course_error_rad == 0.0
+    err = orbit_error(Orbit(0.0, 0.0, 100.0, True), 50.0, 0.0, 0.0, 1e-6)
+    assert err.course_error_rad == 0.0
+    # 1e-6 m from an orbit's centre still counts as at it (off it beyond 1e-6 m): the radial
+    # is the velocity's (east, tangent south), not north (tangent east)
+    err = orbit_error(Orbit(0.0, 0.0, 100.0, True), 1e-6, 0.0, 0.0, 20.0)
+    assert err.path_course_rad == pytest.approx(math.pi)
+    err = orbit_error(Orbit(0.0, 0.0, 100.0, True), 2e-6, 0.0, 0.0, 20.0)
+    assert err.path_course_rad == pytest.approx(math.pi / 2)
+    # at the centre, flying (12, 16): radial along it, clockwise tangent (-0.8, 0.6),
+    # all of the speed across the path
+    err = orbit_error(Orbit(0.0, 0.0, 100.0, True), 0.0, 0.0, 12.0, 16.0)
+    assert err.path_course_rad == pytest.approx(math.atan2(0.6, -0.8), abs=1e-15)
+    assert err.v_ys_m_s == pytest.approx(-20.0, abs=1e-12)
+    # at the centre and (all but) still: radial north, tangent east, V_ys the north speed
+    err = orbit_error(Orbit(0.0, 0.0, 100.0, True), 0.0, 0.0, 5e-7, 0.0)
+    assert err.path_course_rad == pytest.approx(math.pi / 2) and err.v_ys_m_s == -5e-7
+
+
+def test_errors_on_arrays_mixing_points_and_centres_are_the_float_ones() -> None:
+    """line_error_at / orbit_error_at on numpy arrays where some legs are points and some
+    vehicles sit at a centre: each element is the float evaluation of its own case."""
+    legs = [(0.0, 0.0, 100.0, 50.0, 30.0, 40.0, 12.0, -5.0),
+            (5.0, 5.0, 5.0, 5.0, 30.0, 40.0, 12.0, -5.0),
+            (5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 12.0, 16.0),
+            (-20.0, 10.0, 40.0, -70.0, 0.0, 0.0, -3.0, 8.0),
+            (5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 0.0, 0.0)]
+    cols = [np.array(c) for c in zip(*legs, strict=True)]
+    got = line_error_at(*cols, leg_index=3, xp=NUMPY)
+    for i, args in enumerate(legs):
+        one = line_error_at(*args, leg_index=3)
+        assert [float(np.broadcast_to(f, (len(legs),))[i]) for f in got] == pytest.approx(
+            list(one), abs=1e-12), i
+    orbits = [(0.0, 0.0, 100.0, True, 30.0, 40.0, 12.0, -5.0),
+              (0.0, 0.0, 100.0, True, 0.0, 0.0, 12.0, 16.0),
+              (10.0, -20.0, 50.0, False, 70.0, 60.0, -3.0, 8.0),
+              (10.0, -20.0, 50.0, False, 10.0, -20.0, 0.0, 0.0)]
+    cols = [np.array(c) for c in zip(*orbits, strict=True)]
+    got = orbit_error_at(*cols, leg_index=2, xp=NUMPY)
+    for i, args in enumerate(orbits):
+        one = orbit_error_at(*args, leg_index=2)
+        assert [float(np.broadcast_to(f, (len(orbits),))[i]) for f in got] == pytest.approx(
+            list(one), abs=1e-12), i

@@ -21,11 +21,13 @@ from companion.core.laws import (
     PaperLqrLaw,
     air_data,
     bearing_feasibility,
+    curvature_feedforward,
     into_wind_accel,
     npfg_air_reference,
     npfg_bearing,
 )
 from companion.core.path import (
+    TURN_LEAD_S,
     Line,
     Mission,
     Orbit,
@@ -33,9 +35,11 @@ from companion.core.path import (
     corner,
     fillet_radius_m,
     leg_complete,
+    line_error,
     min_turn_radius_m,
     mission_feasibility,
     orbit_bank_need_rad,
+    orbit_error,
     track_mission,
 )
 from companion.core.xp import NUMPY
@@ -635,3 +639,392 @@ def test_guidance_update_switches_l1_at_its_turn_distance() -> None:
         res = _update(law, n, 0.0, vn, ve, memory=0.05, fillet_radius_m=fillet)
         assert res.error.leg_index == leg, (n, vn, ve, fillet)
         assert res.error.curvature_1_m == 0.0
+
+
+# LqrLaw against a reference written here from its docstrings (LqrLaw, bounded_feedback,
+# _turn_round_right, _capture, _brake_feedforward) and the notes' gains, in plain branches
+# and vector form (the wind triangle with numpy), over laws with their parameters varied so
+# that every branch (the braking budget, the far approach, turning round, the trim, the crab,
+# excess wind) is taken somewhere.
+
+
+def _wrap_ref(a: float) -> float:
+    a = math.fmod(a + math.pi, 2.0 * math.pi)
+    return (a + 2.0 * math.pi if a <= 0.0 else a) - math.pi
+
+
+def _round_right(ys, e, gamma, r, drift) -> bool:
+    target = -gamma if ys >= 0.0 else gamma
+    short_right = _wrap_ref(target - e) > 0.0
+    right = ys >= 0.0
+    # the nose's swing still to go onto the path course, in [0, 2 pi)
+    rest = (-e if right else e) % (2.0 * math.pi)
+    centre = abs(ys) + r * math.cos(e) + drift * rest
+    closing = math.sin(e) < -0.05 if right else math.sin(e) > 0.05
+    if closing or r <= centre < 2.0 * r:
+        return right
+    return short_right if centre >= r else not right
+
+
+def lqr_reference(law: LqrLaw, err: PathError, memory: float, dt: float):
+    ys, e, vg, kappa = err.ys_m, err.course_error_rad, err.ground_speed_m_s, err.curvature_1_m
+    chi_p = err.path_course_rad
+    q1 = law.d_b_m / max(law.d_b_m - abs(ys), law.d_b_m / law.q1_max)
+    k_y = q1 / math.sqrt(law.r0)
+    k_v = math.sqrt(law.q2 ** 2 + 2.0 * math.sqrt(law.r0) * q1) / math.sqrt(law.r0)
+    c = k_y / k_v
+    ff = 0.0
+    if law.feedforward and kappa != 0.0 and math.cos(e) > 0.0:
+        f = min(max(1.0 - kappa * ys, 0.5), 2.0)
+        ff = kappa / f * vg * vg * math.cos(e)
+    low = 0.25 * law.capture_accel_m_s2
+    brake = law.capture_accel_m_s2
+    spare = 0.65 * law.accel_limit_m_s2 - abs(ff)
+    if spare < brake:
+        brake = max(spare, low)
+    approach = None
+    if law.wind_aware:
+        t = np.array([math.cos(chi_p), math.sin(chi_p)])
+        chi = chi_p + e
+        w = np.array([err.wind_n_m_s, err.wind_e_m_s])
+        air = vg * np.array([math.cos(chi), math.sin(chi)]) - w
+        va, wind = float(np.linalg.norm(air)), float(np.linalg.norm(w))
+        crab = _wrap_ref(chi - math.atan2(air[1], air[0])) if va > 1e-6 and vg > 1e-6 else 0.0
+        w_to = -_cross(t, w) if ys >= 0.0 else _cross(t, w)  # toward the path
+        base = va * math.sin(law.capture_angle_rad)
+        floor = 0.999 * (va + w_to)
+        approach = max(base + min(w_to, 0.0), min(base, floor))
+        sin_air = (approach - w_to) / va if va > 0.0 else 1.0
+        gamma_air = math.asin(min(max(sin_air, 0.0), 1.0))
+        brake = max(min(brake, 0.7 * law.accel_limit_m_s2 * math.cos(gamma_air)), low)
+        nose = _wrap_ref(e - crab)  # heading - path course
+        beyond = abs(ys) - approach * approach / (2.0 * brake)
+        if beyond > 0.0:
+            far = min(va * math.sin(law.far_capture_angle_rad) + min(w_to, 0.0),
+                      max(floor, approach))
+            sin_far = min(max((far - w_to) / va, 0.0), 1.0) if va > 0.0 else 1.0
+            brake_far = max(0.7 * law.accel_limit_m_s2 * math.sqrt(1.0 - sin_far ** 2), low)
+            if far > approach:
+                approach = min(far, math.sqrt(approach ** 2 + 2.0 * brake_far * beyond))
+        r_turn = va * va / (0.8 * law.accel_limit_m_s2)
+        drift = -w_to * r_turn / max(va, 1.0)
+    else:
+        nose, r_turn, drift = e, vg * vg / (0.8 * law.accel_limit_m_s2), 0.0
+    # bounded_feedback
+    vs = vg * math.sin(law.capture_angle_rad) if approach is None else approach
+    vs = min(math.sqrt(2.0 * brake * abs(ys)), vs)
+    ys_eff = math.copysign(vs / c, 1.0 if ys >= 0.0 else -1.0) if vs < c * abs(ys) else ys
+    v_ys = err.v_ys_m_s
+    if abs(nose) > 0.5 * math.pi:
+        if law.wind_aware:
+            gamma = gamma_air
+        else:
+            gamma = math.asin(min(vs / vg, 1.0)) if vg > 0.0 else law.capture_angle_rad
+        hold = vg + c * abs(ys_eff)
+        v_ys = -hold if _round_right(ys, nose, gamma, r_turn, drift) else hold
+    a = -(k_y * ys_eff + k_v * v_ys) + ff + memory
+    # the braking feed-forward: on the braking curve, closing faster than the 45 deg speed
+    base_g = vg * math.sin(law.capture_angle_rad)
+    closing = -err.v_ys_m_s if ys > 0.0 else err.v_ys_m_s
+    v_brake = math.sqrt(2.0 * brake * abs(ys))
+    cap = base_g if approach is None else approach
+    if (law.brake_feedforward > 0.0 and abs(ys) > 0.0 and v_brake < cap
+            and v_brake < c * abs(ys) and closing > base_g and abs(e) <= 0.5 * math.pi):
+        a += law.brake_feedforward * (brake if ys > 0.0 else -brake)
+    lim = law.integral_limit_m_s2
+    trim = memory
+    if (law.integral_gain_1_s3 > 0.0 and abs(ys) < 0.5 * law.d_b_m
+            and abs(err.v_ys_m_s) < 0.15):
+        trim = min(max(memory - law.integral_gain_1_s3 * ys * dt, -lim), lim)
+    if not law.wind_aware:
+        return a, trim, q1
+    gain = max(math.cos(e), math.cos(law.capture_angle_rad)) / max(math.cos(nose), 0.3)
+    a *= max(gain, 1.0 / max(math.cos(crab), 0.3))
+    if wind >= va > 0.0:  # excess wind: the nose into the wind (where it comes from)
+        into = _wrap_ref(math.atan2(-w[1], -w[0]) - math.atan2(air[1], air[0]))
+        return 0.5 * va * into, 0.0, q1
+    return a, trim, q1
+
+
+def _lqr_laws():
+    yield LqrLaw()
+    yield LqrLaw(wind_aware=False)
+    yield LqrLaw(feedforward=False, brake_feedforward=0.0)
+    rng = random.Random(31)
+    for _ in range(30):
+        yield LqrLaw(d_b_m=rng.uniform(3.0, 30.0), r0=rng.choice([0.01, 0.1, 1.0, 10.0, 50.0]),
+                     q2=rng.uniform(0.1, 4.0), q1_max=rng.uniform(1.2, 6.0),
+                     capture_angle_rad=math.radians(rng.uniform(20.0, 60.0)),
+                     capture_accel_m_s2=rng.uniform(0.5, 6.0),
+                     accel_limit_m_s2=rng.uniform(1.0, 12.0), feedforward=rng.random() < 0.7,
+                     integral_gain_1_s3=rng.choice([0.0, 0.05, 2.0]),
+                     integral_limit_m_s2=rng.uniform(0.2, 1.5),
+                     wind_aware=rng.random() < 0.7,
+                     far_capture_angle_rad=math.radians(rng.uniform(50.0, 85.0)),
+                     brake_feedforward=rng.choice([0.0, 0.5, 1.0]))
+
+
+def _lqr_errors(n: int, seed: int):
+    rng = random.Random(seed)
+    for _ in range(n):
+        ys = rng.choice([rng.uniform(-400, 400), rng.uniform(-60, 60), rng.uniform(-6, 6),
+                         rng.uniform(-1, 1), 0.0])
+        vg = rng.choice([rng.uniform(5.0, 35.0), rng.uniform(0.0, 3.0), 20.0])
+        e = rng.choice([rng.uniform(-math.pi, math.pi), rng.uniform(-0.005, 0.005),
+                        rng.uniform(-1.2, 1.2), math.pi - rng.uniform(0.0, 1.0)])
+        w = rng.choice([0.0, rng.uniform(0.0, 12.0), rng.uniform(15.0, 40.0)])
+        wd = rng.uniform(-math.pi, math.pi)
+        kappa = rng.choice([0.0, 0.0, 1.0 / rng.uniform(20, 400), -1.0 / rng.uniform(20, 400)])
+        yield PathError(ys, vg * math.sin(e), rng.uniform(-math.pi, math.pi), e, kappa, vg,
+                        0.0, 0.0, 0, w * math.cos(wd), w * math.sin(wd))
+
+
+@pytest.mark.parametrize("law", list(_lqr_laws()), ids=lambda law: "")
+def test_lqr_matches_the_reference_everywhere(law) -> None:
+    rng = random.Random(7)
+    for err in _lqr_errors(300, 41):
+        memory = rng.choice([0.0, rng.uniform(-1.0, 1.0)])
+        a, trim, q1 = lqr_reference(law, err, memory, 0.1)
+        got = law.step(err, memory, 0.1)
+        assert got.accel_m_s2 == pytest.approx(a, rel=1e-9, abs=1e-9), err
+        assert got.memory == pytest.approx(trim, rel=1e-12, abs=1e-12), err
+        assert got.q1 == pytest.approx(q1, rel=1e-12), err
+
+
+def test_track_mission_turn_arcs_at_their_thresholds() -> None:
+    a, b = SQUARE.segments
+    c = corner(a, b, 100.0)
+    t, r = c.tangent_m, c.radius_m
+    assert t == pytest.approx(100.0) and r == pytest.approx(100.0)
+    lead = 10.0 * TURN_LEAD_S  # 10 m/s north on leg 0
+    # the curvature comes in exactly one lead before the tangent point ...
+    err = track_mission(SQUARE, 0, (1000.0 - t) - lead, 3.0, 10.0, 0.0, 100.0)
+    assert (err.curvature_1_m, err.start_dist_m) == (pytest.approx(1.0 / r),
+                                                     pytest.approx(math.hypot(900.0 - lead, 3.0)))
+    # ... and the arc itself at the tangent point: 3 m right of it is r - 3 from the centre
+    err = track_mission(SQUARE, 0, 1000.0 - t, 3.0, 10.0, 0.0, 100.0)
+    assert err.start_dist_m == pytest.approx(r - 3.0) and err.leg_index == 0
+    # leaving the arc on leg 1 (east at 20 m/s): the arc up to its tangent point, its
+    # curvature dropped one lead before it; 3 m north of leg 1 is r + 3 from the centre
+    lead = 20.0 * TURN_LEAD_S
+    err = track_mission(SQUARE, 1, 1003.0, t, 0.0, 20.0, 100.0)
+    assert (err.curvature_1_m, err.start_dist_m) == (0.0, pytest.approx(r + 3.0, abs=1e-9))
+    err = track_mission(SQUARE, 1, 1003.0, t - lead, 0.0, 20.0, 100.0)
+    assert err.curvature_1_m == pytest.approx(1.0 / r)
+    # a fillet under a metre is a fillet: 5 m before the waypoint (lead 12 m) its curvature
+    err = track_mission(SQUARE, 0, 995.0, 0.0, 20.0, 0.0, 0.5)
+    assert err.curvature_1_m == pytest.approx(1.0 / corner(a, b, 0.5).radius_m)
+    assert err.curvature_1_m == pytest.approx(2.0)
+    # no switch distance unless one is given: 0.5 m before the waypoint still leg 0
+    assert track_mission(SQUARE, 0, 999.5, 0.0, 20.0, 0.0).leg_index == 0
+    assert track_mission(SQUARE, 0, 999.5, 0.0, 20.0, 0.0, 0.0, 1.0).leg_index == 1
+
+
+def test_the_first_leg_of_a_closed_mission_has_no_entry_arc() -> None:
+    # a closed square: the last leg ends where the first begins, but the first leg is
+    # entered from wherever the vehicle is, not along an arc from the last
+    sq = Mission((Line(0.0, 0.0, 1000.0, 0.0), Line(1000.0, 0.0, 1000.0, 1000.0),
+                  Line(1000.0, 1000.0, 0.0, 1000.0), Line(0.0, 1000.0, 0.0, 0.0)))
+    err = track_mission(sq, 0, 50.0, 3.0, 20.0, 0.0, 100.0)
+    assert (err.leg_index, err.curvature_1_m, err.ys_m) == (0, 0.0, 3.0)
+    assert err.start_dist_m == pytest.approx(math.hypot(50.0, 3.0))
+
+
+def test_thresholds_that_are_exact_ties() -> None:
+    # a turn of exactly 1 deg is a corner (only turns under 1 deg are not)
+    a = Line(0.0, 0.0, 1000.0, 0.0)
+    one = math.radians(1.0)
+    b = Line(1000.0, 0.0, 1000.0 + 52.0 * math.cos(one), 52.0 * math.sin(one))
+    c = corner(a, b, 50.0)
+    assert c is not None and c.angle_rad == one
+    # a fillet shrunk by exactly 1e-6 m is not reported (the tolerance), a bit more is
+    a, b = Line(0.0, 0.0, 100.0, 0.0), Line(100.0, 0.0, 100.0, 20.0)
+    r = corner(a, b, 1000.0).radius_m  # half the 20 m leg over tan(45 deg): 10 m
+    assert r == pytest.approx(10.0)
+    lim = math.radians(35.0)
+    assert mission_feasibility(Mission((a, b)), 30.0, 0.0, lim, r + 1e-6) == ()
+    assert len(mission_feasibility(Mission((a, b)), 30.0, 0.0, lim, r + 1e-5)) == 1
+    # NPFG's excess-wind direction 1e-9 m/s long is still a direction (no airspeed: a zero
+    # air reference); only a shorter one falls back to -wind
+    y = 7.071067811865476e-10  # sqrt(2) y is 1e-9 in floating point
+    assert npfg_air_reference(1.0, 0.0, 0.0, -y, 0.0, y) == pytest.approx((0.0, 0.0), abs=1e-15)
+    z = 7.0e-10
+    assert npfg_air_reference(1.0, 0.0, 0.0, -z, 0.0, z) == pytest.approx((0.0, z), abs=1e-15)
+
+
+# L1Law against ArduPilot's AP_L1_Control (update_waypoint, update_loiter) written here in its
+# own vector form: positions and the ground velocity vector, a % b = a.n b.e - a.e b.n, its
+# crosstrack error positive to the left. The product works from the PathError instead.
+
+
+def _xv(a, b) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def l1_waypoint_reference(law: L1Law, p1, p2, pos, vel, integ: float, dt: float):
+    """(lateral acceleration, integrator) of update_waypoint, without its indecision and
+    'passed B' branches (left out on purpose: see L1Law)."""
+    v = np.array(vel, dtype=float)
+    gs = float(np.linalg.norm(v))
+    if gs < 0.1:  # ArduPilot: a small ground speed vector along the course
+        v = v / gs * 0.1 if gs > 0.0 else np.array([0.1, 0.0])
+        gs = 0.1
+    k_l1 = 4.0 * law.damping ** 2
+    l1 = max(law.damping * law.period_s * gs / math.pi, 0.1)
+    ab = np.subtract(p2, p1)
+    ab = ab / np.linalg.norm(ab)
+    a_air = np.subtract(pos, p1)
+    wp_a = float(np.linalg.norm(a_air))
+    along = float(a_air @ ab)
+    if wp_a > l1 and along / max(wp_a, 1.0) < -0.7071:
+        u = a_air / wp_a
+        nu = math.atan2(_xv(v, -u), float(v @ -u))
+    else:
+        nu2 = math.atan2(_xv(v, ab), float(v @ ab))
+        nu1 = math.asin(min(max(_xv(a_air, ab) / l1, -0.7071), 0.7071))
+        if law.xtrack_i_gain <= 0.0:
+            integ = 0.0
+        elif abs(nu1) < math.radians(5.0):
+            integ = min(max(integ + nu1 * law.xtrack_i_gain * dt, -0.1), 0.1)
+        nu = nu1 + integ + nu2
+    nu = min(max(nu, -0.5 * math.pi), 0.5 * math.pi)
+    return k_l1 * gs * gs / l1 * math.sin(nu), integ
+
+
+def l1_loiter_reference(law: L1Law, centre, radius: float, clockwise: bool, pos, vel):
+    v = np.array(vel, dtype=float)
+    gs = max(float(np.linalg.norm(v)), 0.1)
+    direction = 1.0 if clockwise else -1.0
+    omega = 2.0 * math.pi / law.period_s
+    kx, kv = omega * omega, 2.0 * law.damping * omega
+    k_l1 = 4.0 * law.damping ** 2
+    l1 = law.damping * law.period_s * max(gs, 1.0) / math.pi
+    a_air = np.subtract(pos, centre)
+    u = a_air / np.linalg.norm(a_air)
+    xtrack_vel_cap = _xv(u, v)
+    ltrack_vel_cap = -float(v @ u)
+    nu = min(max(math.atan2(xtrack_vel_cap, ltrack_vel_cap), -0.5 * math.pi), 0.5 * math.pi)
+    cap = k_l1 * gs * gs / l1 * math.sin(nu)
+    xtrack_err = float(np.linalg.norm(a_air)) - radius
+    pd = xtrack_err * kx - ltrack_vel_cap * kv
+    vel_tangent = xtrack_vel_cap * direction
+    if ltrack_vel_cap < 0.0 and vel_tangent < 0.0:  # flying the wrong way round
+        pd = max(pd, 0.0)
+    circ = direction * (pd + vel_tangent ** 2 / max(0.5 * radius, radius + xtrack_err))
+    return cap if xtrack_err > 0.0 and direction * cap < direction * circ else circ
+
+
+L1_LAWS = [L1Law(), L1Law(period_s=8.0, damping=0.9, xtrack_i_gain=0.3),
+           L1Law(xtrack_i_gain=0.0), L1Law(period_s=1.0, damping=0.1)]
+
+
+@pytest.mark.parametrize("law", L1_LAWS, ids=lambda law: f"{law.period_s}-{law.damping}")
+def test_l1_matches_ardupilots_update_waypoint(law) -> None:
+    rng = random.Random(17)
+    for _ in range(500):
+        p1 = (rng.uniform(-500, 500), rng.uniform(-500, 500))
+        h = rng.uniform(-math.pi, math.pi)
+        length = rng.uniform(50.0, 800.0)
+        p2 = (p1[0] + length * math.cos(h), p1[1] + length * math.sin(h))
+        scale = rng.choice([3.0, 30.0, 300.0])
+        pos = (p1[0] + rng.uniform(-scale, scale), p1[1] + rng.uniform(-scale, scale))
+        if rng.random() < 0.2:  # near the leg: where the integrator builds
+            s = rng.uniform(0.0, length)
+            off = rng.uniform(-4.0, 4.0)
+            pos = (p1[0] + s * math.cos(h) - off * math.sin(h),
+                   p1[1] + s * math.sin(h) + off * math.cos(h))
+        speed = rng.choice([rng.uniform(1.0, 35.0), rng.uniform(0.1, 1.0), 20.0])
+        c = h + rng.choice([rng.uniform(-math.pi, math.pi), rng.uniform(-0.2, 0.2)])
+        vel = (speed * math.cos(c), speed * math.sin(c))
+        integ = rng.choice([0.0, rng.uniform(-0.1, 0.1), 0.099, -0.099])
+        err = line_error(Line(*p1, *p2), *pos, *vel)
+        want, want_i = l1_waypoint_reference(law, p1, p2, pos, vel, integ, 0.1)
+        got = law.step(err, integ, 0.1)
+        assert got.accel_m_s2 == pytest.approx(want, rel=1e-9, abs=1e-9), (p1, p2, pos, vel)
+        assert got.memory == pytest.approx(want_i, rel=1e-9, abs=1e-12)
+        assert math.isnan(got.q1)
+
+
+@pytest.mark.parametrize("law", L1_LAWS, ids=lambda law: f"{law.period_s}-{law.damping}")
+def test_l1_matches_ardupilots_update_loiter(law) -> None:
+    rng = random.Random(19)
+    for _ in range(500):
+        centre = (rng.uniform(-500, 500), rng.uniform(-500, 500))
+        radius = rng.uniform(30.0, 400.0)
+        cw = rng.random() < 0.5
+        b = rng.uniform(-math.pi, math.pi)
+        d = rng.choice([rng.uniform(2.0, 3.0 * radius), radius + rng.uniform(-5.0, 5.0)])
+        pos = (centre[0] + d * math.cos(b), centre[1] + d * math.sin(b))
+        speed = rng.choice([rng.uniform(1.0, 35.0), 20.0])
+        c = rng.uniform(-math.pi, math.pi)
+        vel = (speed * math.cos(c), speed * math.sin(c))
+        err = orbit_error(Orbit(*centre, radius, cw), *pos, *vel)
+        want = l1_loiter_reference(law, centre, radius, cw, pos, vel)
+        got = law.step(err, 0.05, 0.1)
+        assert got.accel_m_s2 == pytest.approx(want, rel=1e-9, abs=1e-9), (centre, pos, vel)
+        assert got.memory == 0.0 and math.isnan(got.q1)  # no integrator on a loiter
+
+
+def test_l1_at_its_thresholds() -> None:
+    law = L1Law()
+    k_l1 = 4.0 * 0.75 ** 2
+    l1 = 0.75 * 17.0 * 20.0 / math.pi  # at 20 m/s
+    # exactly L1 from the leg start, behind it: still the waypoint law (the integrator builds
+    # there, 2.9 deg off the leg), not the fly-to-the-start branch (which keeps it)
+    ys = 0.05 * l1
+    err = PathError(ys, 0.0, 0.0, 0.0, 0.0, 20.0, -math.sqrt(l1 * l1 - ys * ys), l1, 0)
+    nu1 = math.asin(-0.05)
+    integ = 0.02 + nu1 * 0.02 * 0.1
+    got = law.step(err, 0.02, 0.1)
+    assert got.memory == pytest.approx(integ, rel=1e-12)
+    assert got.accel_m_s2 == pytest.approx(k_l1 * 400.0 / l1 * math.sin(nu1 + integ))
+    # along / distance exactly -0.7071 (135 deg): still the waypoint law, nu1 at its 45 deg
+    # limit plus the integrator
+    err = PathError(7071.0, 0.0, 0.0, 0.0, 0.0, 20.0, -7071.0, 10000.0, 0)
+    got = law.step(err, 0.05, 0.1)
+    assert got.accel_m_s2 == pytest.approx(k_l1 * 400.0 / l1 * math.sin(math.asin(-0.7071)
+                                                                      + 0.05))
+    # 1.5 m from the start at 0.1 m/s (L1 0.41 m), along -1.2 m: behind by more than 135 deg
+    err = line_error(Line(0.0, 0.0, 100.0, 0.0), -1.2, 0.9, 0.1, 0.0)
+    got = law.step(err, 0.05, 0.1)
+    want, want_i = l1_waypoint_reference(law, (0.0, 0.0), (100.0, 0.0), (-1.2, 0.9), (0.1, 0.0),
+                                         0.05, 0.1)
+    assert want_i == 0.05 and want == pytest.approx(
+        k_l1 * 0.01 / (0.75 * 17.0 * 0.1 / math.pi) * -0.6)
+    assert (got.accel_m_s2, got.memory) == (pytest.approx(want), 0.05)
+    # nu1 exactly 5 deg: the integrator does not build (only within 5 deg); just inside, it does
+    ys = -7.074346311339056  # -L1 sin(5 deg), to the last bit
+    assert math.asin(-ys / l1) == math.radians(5.0)
+    assert law.step(PathError(ys, 0.0, 0.0, 0.0, 0.0, 20.0, 100.0, 100.2, 0), 0.02,
+                    0.1).memory == 0.02
+    assert law.step(PathError(ys + 0.01, 0.0, 0.0, 0.0, 0.0, 20.0, 100.0, 100.2, 0), 0.02,
+                    0.1).memory > 0.02
+    # the integrator stops at 0.1 rad
+    assert law.step(PathError(-1.0, 0.0, 0.0, 0.0, 0.0, 20.0, 100.0, 100.0, 0), 0.0999,
+                    1.0).memory == 0.1
+    # on a clockwise loiter circle exactly (north of the centre), flying it the wrong way
+    # (west): the circle law, which turns right (the capture law would turn left)
+    err = orbit_error(Orbit(0.0, 0.0, 100.0, True), 100.0, 0.0, 0.0, -20.0)
+    assert err.start_dist_m == 100.0
+    want = l1_loiter_reference(law, (0.0, 0.0), 100.0, True, (100.0, 0.0), (0.0, -20.0))
+    assert want == pytest.approx(400.0 / 100.0)  # V^2 / R, no radial error or speed
+    assert law.step(err, 0.0, 0.1).accel_m_s2 == pytest.approx(want)
+
+
+def test_feedforward_frame_and_crab_thresholds() -> None:
+    k = 0.01  # a clockwise orbit of 100 m
+    # without the frame (the default) the path's own curvature: kappa V^2 cos(e)
+    err = PathError(60.0, 0.0, 0.0, 0.3, k, 20.0, 0.0, 40.0, 0)
+    assert curvature_feedforward(err) == pytest.approx(k * 400.0 * math.cos(0.3))
+    # with it kappa / (1 - kappa ys), held within [0.5, 2] kappa: 60 m inside (1 - 0.6 =
+    # 0.4) is held at 2 kappa, 150 m outside (2.5) at kappa / 2, 30 m outside (1.3) not held
+    for ys, f in ((60.0, 0.5), (-150.0, 2.0), (-30.0, 1.3)):
+        err = PathError(ys, 0.0, 0.0, 0.3, k, 20.0, 0.0, 100.0 - ys, 0)
+        assert curvature_feedforward(err, True) == pytest.approx(k / f * 400.0 * math.cos(0.3))
+    # a crab needs both speeds above 1e-6 m/s: 1e-6 m/s over the ground has none ...
+    err = PathError(0.0, 0.0, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0, 0.0, 3.0)
+    assert air_data(err).crab_rad == 0.0
+    # ... nor has an airspeed of exactly 1e-6 m/s (2 m/s north in a 2 m/s north wind, 1e-6
+    # m/s of it from the east)
+    err = PathError(0.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0, 2.0, 1e-6)
+    assert air_data(err).airspeed_m_s == 1e-6 and air_data(err).crab_rad == 0.0
