@@ -21,6 +21,7 @@ from companion.core.laws import (
     PaperLqrLaw,
     air_data,
     bearing_feasibility,
+    bounded_feedback,
     curvature_feedforward,
     into_wind_accel,
     npfg_air_reference,
@@ -649,8 +650,10 @@ def test_guidance_update_switches_l1_at_its_turn_distance() -> None:
 
 
 def _wrap_ref(a: float) -> float:
+    """a wrapped to [-pi, pi) (laws._wrap's range: its docstring says (-pi, pi], but pi
+    itself comes back as -pi; only the sign of an exact half turn, a tie, depends on it)."""
     a = math.fmod(a + math.pi, 2.0 * math.pi)
-    return (a + 2.0 * math.pi if a <= 0.0 else a) - math.pi
+    return (a + 2.0 * math.pi if a < 0.0 else a) - math.pi
 
 
 def _round_right(ys, e, gamma, r, drift) -> bool:
@@ -1028,3 +1031,145 @@ def test_feedforward_frame_and_crab_thresholds() -> None:
     # m/s of it from the east)
     err = PathError(0.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0, 2.0, 1e-6)
     assert air_data(err).airspeed_m_s == 1e-6 and air_data(err).crab_rad == 0.0
+
+
+def _pd_reference(err: PathError, k_y: float, k_v: float, capture: float, a_cap: float):
+    """a = -(k_y ys_eff + k_v V_ys) of a PD law fed by bounded_feedback without wind, turn
+    radius or approach speed (its docstring): the approach bounded by min(c |ys|, V_g sin
+    capture, sqrt(2 a |ys|)), c = k_y / k_v, when both gains are positive; beyond 90 deg of
+    course error the full turn k_v (V_g + c |ys_eff|) the short way to the capture course."""
+    ys, e, vg = err.ys_m, err.course_error_rad, err.ground_speed_m_s
+    vs = vg * math.sin(capture)
+    ys_eff = ys
+    pos = k_y > 0.0 and k_v > 0.0
+    if pos:
+        c = k_y / k_v
+        vs = min(math.sqrt(2.0 * a_cap * abs(ys)), vs)
+        if vs < c * abs(ys):
+            ys_eff = vs / c if ys >= 0.0 else -vs / c
+    v_ys = err.v_ys_m_s
+    if abs(e) > 0.5 * math.pi:
+        gamma = math.asin(max(min(vs / vg, 1.0), -1.0)) if vg > 0.0 else capture
+        target = -gamma if ys >= 0.0 else gamma
+        hold = vg + (k_y / k_v * abs(ys_eff) if k_v > 0.0 else 0.0)
+        v_ys = -hold if _wrap_ref(target - e) > 0.0 else hold
+    return -(k_y * ys_eff + k_v * v_ys)
+
+
+def _pd_laws():
+    yield LinearLaw()
+    yield PaperLqrLaw()
+    yield LinearLaw(damping=0.0)
+    yield LinearLaw(k_y=0.0)
+    yield PaperLqrLaw(d_b_m=0.0)
+    rng = random.Random(23)
+    for _ in range(8):
+        yield LinearLaw(k_y=rng.uniform(0.01, 1.0), damping=rng.uniform(0.3, 2.0),
+                        capture_angle_rad=math.radians(rng.uniform(20.0, 70.0)),
+                        capture_accel_m_s2=rng.uniform(0.5, 6.0))
+        yield PaperLqrLaw(d_b_m=rng.uniform(3.0, 30.0), r0=rng.choice([0.1, 1.0, 10.0]),
+                          q2=rng.uniform(0.1, 3.0), q1_max=rng.uniform(1.5, 12.0),
+                          capture_angle_rad=math.radians(rng.uniform(20.0, 70.0)),
+                          capture_accel_m_s2=rng.uniform(0.5, 6.0))
+
+
+@pytest.mark.parametrize("law", list(_pd_laws()), ids=lambda law: law.name)
+def test_linear_and_paper_laws_match_the_reference(law) -> None:
+    for err in _lqr_errors(300, 43):
+        if isinstance(law, LinearLaw):
+            k_y = law.k_y
+            k_v = 2.0 * law.damping * math.sqrt(k_y)
+            q1 = math.nan
+        else:  # eq. 17 with the signed ys, held at q1_max where undefined; eq. 15 as printed
+            gap = law.d_b_m - err.ys_m
+            q1 = law.q1_max if gap <= law.d_b_m / law.q1_max else law.d_b_m / gap
+            k_y = q1 / law.r0
+            k_v = math.sqrt(law.q2 ** 2 + 2.0 * law.r0 * q1) / law.r0
+        want = _pd_reference(err, k_y, k_v, law.capture_angle_rad, law.capture_accel_m_s2)
+        got = law.step(err, 0.3, 0.1)
+        assert got.accel_m_s2 == pytest.approx(want, rel=1e-9, abs=1e-9), err
+        assert got.memory == 0.0
+        assert got.q1 == pytest.approx(q1, rel=1e-12, nan_ok=True)
+
+
+def _edge_errors():
+    """Hand-built errors at the laws' thresholds (each exact in floating point)."""
+    h = 0.5 * math.pi
+    yield PathError(40.0, -30.0, 0.0, -h, 0.0, 30.0, 0.0, 0.0, 0)  # square to it, closing
+    yield PathError(-40.0, 30.0, 0.0, h, 0.0, 30.0, 0.0, 0.0, 0)
+    yield PathError(40.0, 30.0, 0.0, h, 0.0, 30.0, 0.0, 0.0, 0)  # square to it, going away
+    yield PathError(5.0, 0.1, 0.0, 0.005, 0.0, 20.0, 0.0, 0.0, 0)  # half the band exactly
+    yield PathError(-2.0, 0.15, 0.0, 0.0075, 0.0, 20.0, 0.0, 0.0, 0)  # V_ys at 0.15 exactly
+    yield PathError(-2.0, -0.15, 0.0, -0.0075, 0.0, 20.0, 0.0, 0.0, 0)
+    yield PathError(2.0, 0.0, 0.0, 0.0, 0.0, 20.0, 0.0, 0.0, 0, 10.0, 0.0)  # wind = airspeed
+    yield PathError(2.0, 0.0, 0.0, 0.0, 0.0, 10.0, 0.0, 0.0, 0, 10.0, 0.0)  # no airspeed
+    yield PathError(2.0, 0.0, 0.0, 0.0, 0.0, 10.0, 0.0, 0.0, 0, 9.5, 0.0)  # airspeed 0.5 m/s
+    yield PathError(0.0, 0.0, 0.0, 2.5, 0.0, 0.0, 0.0, 0.0, 0)  # turning round, no speed
+    yield PathError(0.0, 12.0, 0.0, 2.5, 0.0, 20.0, 0.0, 0.0, 0)  # turning round on the path
+    for ys in (0.5, -0.5, 1.0, -0.8, 0.2):  # closing fast right by the path
+        yield PathError(ys, -20.0 * math.sin(1.2) * math.copysign(1.0, ys), 0.0,
+                        -1.2 * math.copysign(1.0, ys), 0.0, 20.0, 0.0, 0.0, 0)
+    rng = random.Random(5)
+    for _ in range(300):  # slow, in light wind, near the path, turning round
+        vg, w, wd = rng.uniform(0.0, 3.0), rng.uniform(0.0, 2.5), rng.uniform(-math.pi, math.pi)
+        e = rng.uniform(0.5 * math.pi, math.pi) * rng.choice([1.0, -1.0])
+        yield PathError(rng.uniform(-3.0, 3.0), vg * math.sin(e), rng.uniform(-math.pi, math.pi),
+                        e, 0.0, vg, 0.0, 0.0, 0, w * math.cos(wd), w * math.sin(wd))
+
+
+EDGE_LQR = [LqrLaw(), LqrLaw(wind_aware=False), LqrLaw(feedforward=False),
+            LqrLaw(r0=0.01, q2=0.1, capture_accel_m_s2=0.5, wind_aware=False),
+            LqrLaw(r0=0.01, q2=0.1, capture_accel_m_s2=0.5),
+            LqrLaw(integral_gain_1_s3=0.0)]
+
+
+@pytest.mark.parametrize("law", EDGE_LQR, ids=lambda law: "")
+def test_lqr_at_its_thresholds(law) -> None:
+    for err in _edge_errors():
+        for memory in (0.0, 0.3, 1.0):  # 1.0: beyond the trim's limit, as handed back
+            a, trim, q1 = lqr_reference(law, err, memory, 0.1)
+            got = law.step(err, memory, 0.1)
+            assert got.accel_m_s2 == pytest.approx(a, rel=1e-9, abs=1e-9), (err, memory)
+            assert got.memory == pytest.approx(trim, rel=1e-12, abs=1e-12), (err, memory)
+    # closed forms: wind exactly at the airspeed (10 m/s north over 20 m/s north): the nose
+    # into the wind (south), 0.5 V_a pi, no trim
+    got = LqrLaw().step(PathError(2.0, 0.0, 0.0, 0.0, 0.0, 20.0, 0.0, 0.0, 0, 10.0, 0.0), 0.3,
+                        0.1)
+    assert (abs(got.accel_m_s2), got.memory) == (pytest.approx(0.5 * 10.0 * math.pi), 0.0)
+    assert got.q1 == pytest.approx(10.0 / 8.0)
+
+
+@pytest.mark.parametrize("law", [LinearLaw(), PaperLqrLaw(), LinearLaw(damping=0.0)],
+                         ids=lambda law: law.name)
+def test_linear_and_paper_laws_at_their_thresholds(law) -> None:
+    for err in _edge_errors():
+        if isinstance(law, LinearLaw):
+            k_y, k_v = law.k_y, 2.0 * law.damping * math.sqrt(law.k_y)
+        else:
+            gap = law.d_b_m - err.ys_m
+            q1 = law.q1_max if gap <= law.d_b_m / law.q1_max else law.d_b_m / gap
+            k_y, k_v = q1 / law.r0, math.sqrt(law.q2 ** 2 + 2.0 * law.r0 * q1) / law.r0
+        want = _pd_reference(err, k_y, k_v, law.capture_angle_rad, law.capture_accel_m_s2)
+        assert law.step(err, 0.0, 0.1).accel_m_s2 == pytest.approx(want, rel=1e-9, abs=1e-9)
+
+
+def test_bounded_feedback_called_directly() -> None:
+    # (ys, V_ys) handed back: without damping gain, turning round holds V_ys at -/+V_g
+    err = PathError(30.0, 10.0, 0.0, 2.5, 0.0, 20.0, 0.0, 0.0, 0)
+    ys, v_ys = bounded_feedback(err, 0.2, 0.0, math.radians(45.0), 3.4)
+    assert ys == 30.0 and abs(v_ys) == 20.0
+    # an approach speed above the ground speed: the capture course is square to the path
+    # (asin of at most 1); 2.5 rad off the path course (30 m right) turns right, the short
+    # way to -90 deg
+    ys, v_ys = bounded_feedback(err, 0.2, 0.6, math.radians(45.0), 30.0, approach_m_s=25.0)
+    assert v_ys == pytest.approx(-(20.0 + 0.2 / 0.6 * abs(ys)))
+    # with a turn radius and no drift given, none: the same as a drift of 0
+    for r in (5.0, 22.0, 40.0, 200.0):  # 22 m at 2 rad: the centre 0.9 m inside r
+        for e in (2.0, -2.0, 3.0, -2.9):
+            err = PathError(30.0, 20.0 * math.sin(e), 0.0, e, 0.0, 20.0, 0.0, 0.0, 0)
+            assert bounded_feedback(err, 0.2, 0.6, 0.7, 3.4, turn_radius_m=r) == \
+                bounded_feedback(err, 0.2, 0.6, 0.7, 3.4, turn_radius_m=r, drift_m_rad=0.0)
+            right = _round_right(30.0, e, math.asin(min(20.0 * math.sin(0.7), 20.0) / 20.0),
+                                 r, 0.0)
+            v_ys = bounded_feedback(err, 0.2, 0.6, 0.7, 3.4, turn_radius_m=r)[1]
+            assert (v_ys < 0.0) == right, (r, e)
