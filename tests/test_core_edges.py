@@ -164,8 +164,12 @@ def test_the_direct_to_point_and_the_centre_at_their_thresholds() -> None:
     # 1e-6 m/s is not moving: no course error
     err = line_error(Line(0.0, 0.0, 100.0, 0.0), 10.0, 0.0, 0.0, 1e-6)
     assert err.course_error_rad == 0.0
-    err = orbit_error(Orbit(0.0, 0.0, 100.0, True), 50.0, 0.0, 0.0, 1e-6)
+    err = orbit_error(Orbit(0.0, 0.0, 100.0, True), 50.0, 0.0, 1e-6, 0.0)  # (radially)
     assert err.course_error_rad == 0.0
+    # a point has no along-track distance, whether the vehicle is at it or not
+    for n, e in ((30.0, 40.0), (5.0, 5.0), (-12.5, 7.0)):
+        err = line_error(Line(5.0, 5.0, 5.0, 5.0), n, e, 12.0, -5.0)
+        assert (err.along_track_m, err.ys_m) == (0.0, 0.0)
     # 1e-6 m from an orbit's centre still counts as at it (off it beyond 1e-6 m): the radial
     # is the velocity's (east, tangent south), not north (tangent east)
     err = orbit_error(Orbit(0.0, 0.0, 100.0, True), 1e-6, 0.0, 0.0, 20.0)

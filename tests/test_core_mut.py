@@ -24,6 +24,7 @@ from companion.core.laws import (
     bounded_feedback,
     curvature_feedforward,
     into_wind_accel,
+    lqr_gains,
     npfg_air_reference,
     npfg_bearing,
 )
@@ -716,7 +717,7 @@ def lqr_reference(law: LqrLaw, err: PathError, memory: float, dt: float):
     # bounded_feedback
     vs = vg * math.sin(law.capture_angle_rad) if approach is None else approach
     vs = min(math.sqrt(2.0 * brake * abs(ys)), vs)
-    ys_eff = math.copysign(vs / c, 1.0 if ys >= 0.0 else -1.0) if vs < c * abs(ys) else ys
+    ys_eff = (vs / c if ys >= 0.0 else -vs / c) if vs < c * abs(ys) else ys  # sign(ys) Vs / c
     v_ys = err.v_ys_m_s
     if abs(nose) > 0.5 * math.pi:
         if law.wind_aware:
@@ -1105,6 +1106,10 @@ def _edge_errors():
     yield PathError(2.0, 0.0, 0.0, 0.0, 0.0, 10.0, 0.0, 0.0, 0, 10.0, 0.0)  # no airspeed
     yield PathError(2.0, 0.0, 0.0, 0.0, 0.0, 10.0, 0.0, 0.0, 0, 9.5, 0.0)  # airspeed 0.5 m/s
     yield PathError(0.0, 0.0, 0.0, 2.5, 0.0, 0.0, 0.0, 0.0, 0)  # turning round, no speed
+    # no airspeed at all in a cross wind blowing away from the path (10 m/s east over a
+    # northbound path, flying with it): a negative approach speed, on the path itself
+    yield PathError(0.0, 10.0, 0.0, h, 0.0, 10.0, 0.0, 0.0, 0, 10.0 * math.cos(h),
+                    10.0 * math.sin(h))
     yield PathError(0.0, 12.0, 0.0, 2.5, 0.0, 20.0, 0.0, 0.0, 0)  # turning round on the path
     for ys in (0.5, -0.5, 1.0, -0.8, 0.2):  # closing fast right by the path
         yield PathError(ys, -20.0 * math.sin(1.2) * math.copysign(1.0, ys), 0.0,
@@ -1173,3 +1178,49 @@ def test_bounded_feedback_called_directly() -> None:
                                  r, 0.0)
             v_ys = bounded_feedback(err, 0.2, 0.6, 0.7, 3.4, turn_radius_m=r)[1]
             assert (v_ys < 0.0) == right, (r, e)
+
+
+def test_turning_round_and_braking_at_exact_ties() -> None:
+    # bounded_feedback with a 50 m turn radius, no drift, 2 rad off the path course (sin 0.9:
+    # not closing): the toward-turn's centre |ys| + 50 cos(2) from the path; exactly r is
+    # near (turn toward the path: right, V_ys held at -hold), exactly 2 r is not (the short
+    # way, to -gamma: left)
+    c2 = 50.0 * math.cos(2.0)
+    for ys, right in ((70.80734182735712, True), (120.80734182735712, False)):
+        assert ys + c2 == (50.0 if right else 100.0)
+        err = PathError(ys, 20.0 * math.sin(2.0), 0.0, 2.0, 0.0, 20.0, 0.0, 0.0, 0)
+        v_ys = bounded_feedback(err, 0.2, 0.6, 0.7, 3.4, turn_radius_m=50.0)[1]
+        assert (v_ys < 0.0) is right
+    # on the path (ys = 0 counts as right of it) 2.5 rad off, turning round: the short way
+    # to -gamma is right; without a damping gain V_ys is held at -V_g
+    err = PathError(0.0, 20.0 * math.sin(2.5), 0.0, 2.5, 0.0, 20.0, 0.0, 0.0, 0)
+    assert bounded_feedback(err, 0.2, 0.0, math.radians(45.0), 3.4)[1] == -20.0
+    # the braking feed-forward needs the braking curve strictly below the capture speed and
+    # the law's own line: at either tie it is off (lqr without wind: a = the PD demand)
+    law = LqrLaw(wind_aware=False)
+    k_y, k_v = lqr_gains(2.0, 2.0, 10.0)
+    cap = 30.0 * math.sin(math.radians(45.0))
+    for mag, hair in ((66.17647058823528, -1e-9), (28.303488089144977, 1e-9)):
+        v_brake = math.sqrt(2.0 * 3.4 * mag)
+        assert v_brake == cap or v_brake == k_y / k_v * mag
+        err = PathError(mag, 30.0 * math.sin(-1.2), 0.0, -1.2, 0.0, 30.0, 0.0, 0.0, 0)
+        a, _, _ = lqr_reference(law, err, 0.0, 0.1)
+        assert law.step(err, 0.0, 0.1).accel_m_s2 == pytest.approx(a, rel=1e-12)
+        # a hair inside the curve's range (nearer the path, farther out) it is on: + 3.4
+        err = err._replace(ys_m=mag * (1.0 + hair))
+        assert law.step(err, 0.0, 0.1).accel_m_s2 == pytest.approx(a + 3.4, abs=1e-6)
+    # and closing exactly at the 45 deg capture speed is not faster than it, in a batch
+    # beside a run that does close faster
+    base = 30.0 * math.sin(math.radians(45.0))
+    errs = [PathError(40.0, -base, 0.0, -0.25 * math.pi, 0.0, 30.0, 0.0, 0.0, 0),
+            PathError(40.0, 30.0 * math.sin(-1.2), 0.0, -1.2, 0.0, 30.0, 0.0, 0.0, 0)]
+    cols = PathError(*[np.array([getattr(e, f) for e in errs], dtype=float)
+                       for f in PathError._fields])
+    for law in (LqrLaw(), LqrLaw(wind_aware=False)):
+        out = law.step(cols, np.zeros(2), 0.1, NUMPY)
+        for i, e in enumerate(errs):
+            a, _, _ = lqr_reference(law, e, 0.0, 0.1)
+            assert float(out.accel_m_s2[i]) == pytest.approx(a, rel=1e-9), (law, i)
+    # L1's turn distance below 1.1 m/s: zeta T V_g / pi down to 0.1 m/s
+    assert L1Law().switch_distance_m(0.5) == pytest.approx(0.75 * 17.0 * 0.5 / math.pi)
+    assert L1Law().switch_distance_m(0.0) == pytest.approx(0.75 * 17.0 * 0.1 / math.pi)
