@@ -154,10 +154,11 @@ def _say_opening(status: StatusLine, latch: PilotLatch, tlog: TlogWriter | None)
 
 
 def _make_link(cfg: RunConfig, shell: _Shell, speedup: float) -> Link:
-    datagrams = cfg.endpoint.kind in ("udpin", "udpout")
-    return make_link(cfg.endpoint, shell.on_datagram if datagrams else shell.on_bytes,
-                     pin_silence_s=cfg.session.link_timeout_s / speedup,
-                     on_event=shell.announce, on_reset=shell.session.reset_parser)
+    if cfg.endpoint.kind in ("udpin", "udpout"):
+        return make_link(cfg.endpoint, shell.on_datagram, on_idle=shell.on_idle,
+                         pin_silence_s=cfg.session.link_timeout_s / speedup)
+    return make_link(cfg.endpoint, shell.on_bytes, on_event=shell.announce,
+                     on_reset=shell.session.reset_parser)
 
 
 def _started(cfg: RunConfig, link: Link, bound: list[int] | None,
@@ -200,23 +201,40 @@ class _Shell:
         self.resources = [resource_sample(0.0)]
         self.next_sample_s = 60.0
         self._handle: asyncio.TimerHandle | None = None
+        self._burst = False  # datagrams handled since the last _after
         self._deadline = math.nan
 
     def on_bytes(self, data: bytes) -> bool:
-        return self._received(data, self.session.receive)
+        """Bytes from a stream (TCP, serial): their events, then the timers (:meth:`_after`);
+        True when they carried frames from the autopilot."""
+        before = self.session.stats.rx_packets
+        now = self._received(data, self.session.receive)
+        self._after(now)
+        return self.session.stats.rx_packets > before
 
     def on_datagram(self, data: bytes) -> bool:
-        return self._received(data, self.session.receive_datagram)
-
-    def _received(self, data: bytes, receive: Callable[[bytes, float], list[Event]]) -> bool:
-        """True when the bytes carried frames from the autopilot (the UDP link pins it)."""
-        now = self.clock.now()
+        """One UDP datagram: its events, and a fix's setpoint out at once; the timers run once
+        after the burst it came in (:meth:`on_idle`). True when it carried frames from the
+        autopilot (the link pins it)."""
         before = self.session.stats.rx_packets
+        now = self._received(data, self.session.receive_datagram)
+        self._flush(now)
+        self._burst = True
+        return self.session.stats.rx_packets > before
+
+    def on_idle(self) -> None:
+        """After the datagrams of one wake-up: what :meth:`_after` does after any input, once
+        for all of them, as for the frames of one TCP read."""
+        if self._burst:
+            self._burst = False
+            self._after(self.clock.now())
+
+    def _received(self, data: bytes, receive: Callable[[bytes, float], list[Event]]) -> float:
+        now = self.clock.now()
         events = receive(data, now)
         self._record_rx(now)
         self.core.handle(events, now)
-        self._after(now)
-        return self.session.stats.rx_packets > before
+        return now
 
     def _record_rx(self, now: float) -> None:
         if self.tlog is not None and self.session.rx_raw:
@@ -254,11 +272,19 @@ class _Shell:
         self._arm(now)
 
     def _flush(self, now: float) -> None:
-        for frame in self.session.outgoing():
-            if self.tlog is not None:
-                self.tlog.write(self.clock.epoch(now), frame)
-            if self.link is not None:
-                self.link.send(frame)
+        """The frames queued since the last flush, in one write (UDP: one datagram, as
+        ArduPilot, PX4 and pymavlink parse every frame of a datagram; a stream: the same
+        bytes in one call): one system call and one wake-up of the peer, not one a frame.
+        The tlog keeps one record a frame."""
+        frames = self.session.outgoing()
+        if not frames:
+            return
+        if self.tlog is not None:
+            t = self.clock.epoch(now)
+            for frame in frames:
+                self.tlog.write(t, frame)
+        if self.link is not None:
+            self.link.send(frames[0] if len(frames) == 1 else b"".join(frames))
 
     def _arm(self, now: float) -> None:
         due = [self.session.get_timer(), self.core.get_timer(), self.next_sample_s,

@@ -65,17 +65,6 @@ def parse_endpoint(text: str) -> Endpoint:
     return Endpoint(kind, host or "127.0.0.1", int(port))
 
 
-class _UdpProtocol(asyncio.DatagramProtocol):
-    def __init__(self, owner: UdpLink) -> None:
-        self.owner = owner
-
-    def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.owner._received(data, addr)
-
-    def error_received(self, exc: Exception) -> None:  # e.g. ICMP port unreachable
-        self.owner.errors += 1
-
-
 def _bind_error(ep: Endpoint, exc: OSError) -> Exception:
     """A one-line error for a socket that cannot be opened: a bad address is bad input (exit 2),
     a busy port a failure (exit 1)."""
@@ -111,21 +100,37 @@ def _udp_socket(ep: Endpoint) -> socket.socket:
     raise error
 
 
+# datagrams read per wake-up at most before the loop runs anything else (a flood must not
+# starve the timers); the reader stays ready, so the rest come on the next turn
+MAX_BATCH = 32
+MAX_DATAGRAM = 65535
+
+
 class UdpLink:
     """udpin: until the autopilot is found, replies go to whoever sent last. Once ``on_data``
     says a datagram carried the autopilot's frames (returns True), its address is pinned:
     replies go only there, and datagrams from any other address are ignored (counted in
     ``ignored``) until the pinned one has been silent for ``pin_silence_s`` (wall seconds:
     the link-loss time). With ``fan_out`` (the mock serving a companion and a GCS) every
-    sender gets every frame and nothing is pinned."""
+    sender gets every frame and nothing is pinned.
+
+    The socket is read by the loop's own reader callback, not through a datagram transport
+    and protocol: on each wake-up every datagram already there is read (``on_data`` once for
+    each, in order), then ``on_idle`` runs once: the shell runs its timers and re-arms once
+    for a burst, not once a datagram. Sending is one non-blocking ``sendto``; a datagram the
+    kernel cannot take at once is dropped and counted in ``errors`` (UDP may drop anyway,
+    and a late setpoint is no better than a lost one), as are ICMP errors (port
+    unreachable)."""
 
     def __init__(self, ep: Endpoint, on_data: OnData, fan_out: bool = False,
-                 pin_silence_s: float = 3.0) -> None:
+                 pin_silence_s: float = 3.0, on_idle: Callable[[], None] | None = None) -> None:
         self.ep = ep
         self.on_data = on_data
+        self.on_idle = on_idle
         self.fan_out = fan_out
         self.pin_silence_s = pin_silence_s
-        self.transport: asyncio.DatagramTransport | None = None
+        self.sock: socket.socket | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
         self.peers: list[Any] = []
         self.pinned: Any = None
         self._pinned_rx = -math.inf
@@ -140,13 +145,31 @@ class UdpLink:
             raise _bind_error(self.ep, exc) from None
         if self.ep.kind != "udpin":
             self.peers = [(self.ep.host, self.ep.port)]
-        t, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(self), sock=sock)
-        self.transport = t
+        self.sock, self._loop = sock, loop
+        loop.add_reader(sock.fileno(), self._readable)
 
     @property
     def local_port(self) -> int:
-        assert self.transport is not None
-        return int(self.transport.get_extra_info("sockname")[1])
+        assert self.sock is not None
+        return int(self.sock.getsockname()[1])
+
+    def _readable(self) -> None:
+        """The reader callback: the datagrams that are there (up to MAX_BATCH), then
+        ``on_idle``."""
+        sock = self.sock
+        if sock is None:
+            return
+        for _ in range(MAX_BATCH):
+            try:
+                data, addr = sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # an ICMP error (port unreachable) reported on this socket
+                self.errors += 1
+                break
+            self._received(data, addr)
+        if self.on_idle is not None:
+            self.on_idle()
 
     def _received(self, data: bytes, addr: Any) -> None:
         if self.ep.kind != "udpin":
@@ -170,21 +193,34 @@ class UdpLink:
             self.pinned, self._pinned_rx = addr, now
 
     def send(self, frame: bytes) -> None:
-        if self.transport is None:
+        if self.sock is None:
             return
         if self.ep.kind == "udpout":
-            self.transport.sendto(frame)
+            self._sendto(frame, None)
         elif self.fan_out:
             for p in self.peers:
-                self.transport.sendto(frame, p)
+                self._sendto(frame, p)
         elif self.pinned is not None and time.monotonic() - self._pinned_rx < self.pin_silence_s:
-            self.transport.sendto(frame, self.pinned)
+            self._sendto(frame, self.pinned)
         elif self.peers:
-            self.transport.sendto(frame, self.peers[-1])
+            self._sendto(frame, self.peers[-1])
+
+    def _sendto(self, frame: bytes, addr: Any) -> None:
+        assert self.sock is not None
+        try:
+            if addr is None:
+                self.sock.send(frame)  # udpout: the socket is connected
+            else:
+                self.sock.sendto(frame, addr)
+        except OSError:  # the buffer full (dropped), or an ICMP error from an earlier one
+            self.errors += 1
 
     async def close(self) -> None:
-        if self.transport is not None:
-            self.transport.close()
+        if self.sock is not None:
+            if self._loop is not None:
+                self._loop.remove_reader(self.sock.fileno())
+            self.sock.close()
+            self.sock = None
 
 
 class TcpClientLink:
@@ -349,11 +385,14 @@ Link = UdpLink | TcpClientLink | TcpServerLink | SerialLink
 
 def make_link(ep: Endpoint, on_data: OnData, fan_out: bool = False,
               pin_silence_s: float = 3.0, on_event: OnEvent | None = None,
-              on_reset: Callable[[], None] | None = None) -> Link:
-    """pin_silence_s: UDP, how long the pinned autopilot may be silent (wall s); on_event,
-    on_reset: TCP client, announcements and the parser reset on a new connection."""
+              on_reset: Callable[[], None] | None = None,
+              on_idle: Callable[[], None] | None = None) -> Link:
+    """pin_silence_s: UDP, how long the pinned autopilot may be silent (wall s); on_idle: UDP,
+    run once after each burst of datagrams (see :class:`UdpLink`); on_event, on_reset: TCP
+    client, announcements and the parser reset on a new connection."""
     if ep.kind in ("udpin", "udpout"):
-        return UdpLink(ep, on_data, fan_out=fan_out, pin_silence_s=pin_silence_s)
+        return UdpLink(ep, on_data, fan_out=fan_out, pin_silence_s=pin_silence_s,
+                       on_idle=on_idle)
     if ep.kind == "tcp":
         return TcpClientLink(ep, on_data, on_event=on_event, on_reset=on_reset)
     if ep.kind == "tcpin":
