@@ -179,7 +179,9 @@ def next_timer_s(core: CompanionCore) -> float | None:
     if core.paths.waiting_for_home:
         t.append(core.paths.next_home_request_s)
     if core.commanding:
-        t += [core.stream.last_s + 1.25 * period + 1e-6, core.live.next_s]
+        t.append(core.stream.last_s + 1.25 * period + 1e-6)
+        if not fixes_tick_often(core):
+            t.append(core.live.next_s)
     prestream = core.flavour is not None and core.flavour.needs_prestream
     if (core.engage.streaming(prestream)
             or core.failsafes.wings_level_until_s > core.stream.last_s):
@@ -187,3 +189,12 @@ def next_timer_s(core: CompanionCore) -> float | None:
     last = core._last_tick_s
     future = [x for x in t if last is not None and x > last and math.isfinite(x)]
     return min(future) if future else None
+
+
+def fixes_tick_often(core: CompanionCore) -> bool:
+    """Fixes come at least every 1.25 setpoint periods (the last two): each brings a tick,
+    so the live values need no wake-up of their own; they go with the first tick after they
+    fall due, at most 1.25 setpoint periods late (50 ms at 25 Hz), at their rate (LiveValues
+    keeps its schedule). With slower fixes they keep their own timer, to the instant."""
+    times = core.fixes.times
+    return len(times) >= 2 and times[-1] - times[-2] <= 1.25 * core.stream.period_s

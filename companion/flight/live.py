@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 from companion.core.guidance import GuidanceResult
-from companion.mavlink import wire
 from companion.mavlink.session import MavlinkSession
 
 
@@ -35,4 +34,4 @@ class LiveValues:
                   ("BANK_DEG", math.degrees(r.bank_cmd_rad)), ("LEG", float(leg))]
         for name, v in values:
             if math.isfinite(v):
-                self.session.send(wire.named_value_float(now_s, name, v))
+                self.session.send_named_value_float(now_s, name, v)

@@ -15,6 +15,7 @@ MISSION_ITEM x/y deg; POSITION_TARGET_GLOBAL_INT lat_int/lon_int degE7, alt m.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -216,19 +217,21 @@ class Invalid:
 
 
 def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
-    """ZYX (yaw, pitch, roll) Euler angles (rad) -> quaternion [w, x, y, z], MAVLink's order
-    (pymavlink.quaternion, the same rotation ArduPilot's Quaternion::from_euler builds).
+    """ZYX (yaw, pitch, roll) Euler angles (rad) -> quaternion [w, x, y, z], MAVLink's order:
+    pymavlink's formula (``QuaternionBase._euler_to_q``, the same rotation ArduPilot's
+    Quaternion::from_euler builds), in the same operations on the same libm, so the same to
+    the bit, without numpy's scalar calls (a tenth of a setpoint's cost on a cold cache).
     Non-finite angles give non-finite components; :func:`check_attitude_setpoint` refuses
     those before anything is encoded."""
     if not (math.isfinite(roll) and math.isfinite(pitch) and math.isfinite(yaw)):
         return [math.nan] * 4
-    return [float(v) for v in _EULER_TO_Q(None, (roll, pitch, yaw))]
-
-
-# pymavlink's own formula, called without building a QuaternionBase: the constructor's probe of
-# its argument's shape (a numpy array built and dropped) costs more than the formula itself,
-# once per setpoint; the result is the same to the bit
-_EULER_TO_Q = QuaternionBase._euler_to_q
+    c_phi, s_phi = math.cos(roll / 2), math.sin(roll / 2)
+    c_theta, s_theta = math.cos(pitch / 2), math.sin(pitch / 2)
+    c_psi, s_psi = math.cos(yaw / 2), math.sin(yaw / 2)
+    return [c_phi * c_theta * c_psi + s_phi * s_theta * s_psi,
+            s_phi * c_theta * c_psi - c_phi * s_theta * s_psi,
+            c_phi * s_theta * c_psi + s_phi * c_theta * s_psi,
+            c_phi * c_theta * s_psi - s_phi * s_theta * c_psi]
 
 
 def quaternion_to_euler(q: Any) -> tuple[float, float, float]:
@@ -875,6 +878,48 @@ def parse_frame(data: bytes) -> _Fields | None:
     if len(payload) < size:
         payload += bytes(size - len(payload))
     return _Fields(msgid, names, unpacker.unpack_from(payload), name, (data[5], data[6]), data)
+
+
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_SET_ATTITUDE_TARGET = M.MAVLink_set_attitude_target_message
+_NAMED_VALUE_FLOAT = M.MAVLink_named_value_float_message
+
+
+def pack_frame(mav: Any, cls: Any, payload: bytes) -> bytes:
+    """The unsigned MAVLink 2 frame pymavlink's ``mav.send`` would write for a message of
+    ``cls`` with this packed ``payload`` (trailing zeros truncated, as MAVLink 2 wants;
+    ``mav``'s ids and sequence number, which advances as ``send`` advances it), to the byte,
+    without building the message object. Never for a signing codec: signed frames take
+    pymavlink's own path."""
+    assert not mav.signing.sign_outgoing
+    n = len(payload)
+    while n > 1 and payload[n - 1] == 0:
+        n -= 1
+    msgid = cls.id
+    frame = _HEADER_V2.pack(0xFD, n, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                            msgid & 0xFFFF, msgid >> 16) + payload[:n]
+    frame += _crc16(frame[1:] + bytes((cls.crc_extra,))).to_bytes(2, "little")
+    mav.seq = (mav.seq + 1) % 256
+    mav.total_packets_sent += 1
+    mav.total_bytes_sent += len(frame)
+    return frame
+
+
+def set_attitude_target_frame(mav: Any, time_boot_ms: int, target_system: int,
+                              target_component: int, type_mask: int, q: list[float],
+                              thrust: float) -> bytes:
+    """SET_ATTITUDE_TARGET (body rates 0), packed as pymavlink packs it (see
+    :func:`pack_frame`)."""
+    return pack_frame(mav, _SET_ATTITUDE_TARGET, _SET_ATTITUDE_TARGET.unpacker.pack(
+        time_boot_ms, q[0], q[1], q[2], q[3], 0.0, 0.0, 0.0, thrust, target_system,
+        target_component, type_mask))
+
+
+def named_value_float_frame(mav: Any, time_boot_s: float, name: str, value: float) -> bytes:
+    """NAMED_VALUE_FLOAT as :func:`named_value_float` builds it, packed (see
+    :func:`pack_frame`)."""
+    return pack_frame(mav, _NAMED_VALUE_FLOAT, _NAMED_VALUE_FLOAT.unpacker.pack(
+        ms(time_boot_s), value, name.encode()[:10]))
 
 
 def _simple_layouts() -> dict[int, Any]:
