@@ -541,24 +541,18 @@ class MavlinkSession:
         if why is not None:
             self.stats.setpoints_refused[why] = self.stats.setpoints_refused.get(why, 0) + 1
             return why
+        args = (wire.ms(now_s), self.target_sysid, self.target_compid, type_mask, q)
         if self.config.signing_key is None:  # packed without the message object
-            self._outbox.write(wire.set_attitude_target_frame(
-                self.mav, wire.ms(now_s), self.target_sysid, self.target_compid, type_mask, q,
-                thrust))
-            self.stats.tx_packets += 1
+            _queue_packed(self, wire.set_attitude_target_frame(self.mav, *args, thrust))
         else:
-            self.send(M.MAVLink_set_attitude_target_message(
-                wire.ms(now_s), self.target_sysid, self.target_compid, type_mask, q,
-                0.0, 0.0, 0.0, thrust))
+            self.send(M.MAVLink_set_attitude_target_message(*args, 0.0, 0.0, 0.0, thrust))
         return None
 
     def send_named_value_float(self, now_s: float, name: str, value: float) -> None:
         """NAMED_VALUE_FLOAT (:func:`wire.named_value_float`), to whoever listens."""
-        if self.config.signing_key is None:
-            self._outbox.write(wire.named_value_float_frame(self.mav, now_s, name, value))
-            self.stats.tx_packets += 1
-        else:
-            self.send(wire.named_value_float(now_s, name, value))
+        if self.config.signing_key is not None:
+            return self.send(wire.named_value_float(now_s, name, value))
+        _queue_packed(self, wire.named_value_float_frame(self.mav, now_s, name, value))
 
     def outgoing(self) -> list[bytes]:
         """The frames queued since the last call, one MAVLink packet each."""
@@ -617,6 +611,13 @@ class MavlinkSession:
     @property
     def params_pending(self) -> bool:
         return self._params is not None
+
+
+def _queue_packed(s: MavlinkSession, frame: bytes) -> None:
+    """A frame packed by :func:`wire.pack_frame` (unsigned links only), queued as send
+    queues one."""
+    s._outbox.write(frame)
+    s.stats.tx_packets += 1
 
 
 def _unsigned(s: MavlinkSession, msg: Any, now_s: float, events: list[Event]) -> bool:
