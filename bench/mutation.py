@@ -220,22 +220,27 @@ def run_group(name: str, children: int, base: Path, sample: int = 0,
         if not left:
             break
         verdict.update(run_stage(work, modules, stage_tests, children, fresh=fresh,
-                                 names=left))
+                                 names=left, fresh_stats=retest))
     return verdict
 
 
 def run_stage(work: Path, modules: list[str], tests: list[str], children: int,
               sample: int = 0, fresh: bool = False, names: list[str] | None = None,
-              retest: bool = False) -> dict[str, str]:
+              retest: bool = False, fresh_stats: bool = False) -> dict[str, str]:
     """One mutmut run in ``work``: every mutant (mutmut's cache keeps verdicts), ``sample``
     of them, or exactly ``names`` (re-tested whatever the cache says); ``retest``: every
-    mutant not yet generated or tested, then the cached survivors again."""
+    mutant not yet generated or tested, then the cached survivors again. ``retest`` and
+    ``fresh_stats`` also drop mutmut's map of which tests reach which function: mutmut 3.8
+    keeps it for the tests it knows, so a function new since the map (or a test newly
+    reaching an old one) would meet none of them and survive untested."""
     # mutmut mutates a file only when its copy under mutants/ is stale: a module that joins
     # the list would stay unmutated (copied plain before), so a new list starts over
     listed = work / "mutated-modules.json"
     if fresh or not listed.exists() or json.loads(listed.read_text()) != modules:
         shutil.rmtree(work / "mutants", ignore_errors=True)
     work.mkdir(parents=True, exist_ok=True)
+    if retest or fresh_stats:
+        (work / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)
     listed.write_text(json.dumps(modules))
     sync_tree(work)
     configure(work, modules, tests)
