@@ -1,7 +1,13 @@
 """``sitl-mock --replay LOG.tlog [--speed X]``: serve a recorded vehicle over UDP with its
 original timing (scaled by X), so a companion or a ground station (MAVProxy) can connect to a
 recorded flight as to a live one. The vehicle's own frames are sent byte for byte; what the
-clients send is read and dropped (a recording cannot answer)."""
+clients send is read and dropped (a recording cannot answer).
+
+A companion judges each message's age by the recorded time_boot against its own clock: at
+--speed 1 it sees the ages the recording saw (the log keeps arrival times); faster, the
+autopilot's clock seems to run fast, which it follows; slower than 1, that clock runs slow
+beyond the drift it allows (companion.mavlink.session.BootClock), so the fixes soon read as
+stale and it never steers on them."""
 
 from __future__ import annotations
 

@@ -87,6 +87,8 @@ from companion.mavlink.session import (
     OtherControllerSeen,
     ParamsRead,
     StatusText,
+    TelemetryOnTime,
+    TelemetryStale,
 )
 from companion.mavlink.wire import (
     Attitude,
@@ -594,6 +596,20 @@ def test_the_tracker_counts_fixes_announces_rejections_and_reports_dt() -> None:
     assert tr.take(gfix(), (9000.0, 0.0), 2.0) == pytest.approx(0.6)
     assert counters.fixes == 4
     assert tr.times.maxlen == 64
+
+
+def test_the_tracker_judges_freshness_by_the_fixs_stamp() -> None:
+    said, counters = Said(), CompanionCounters()
+    tr = FixTracker(CompanionConfig(stale_after_s=0.5, failsafe=FS), counters, said)
+    assert tr.stale_at_s == -math.inf
+    # arrived at 1.0 s, stamped 0.25 s before: stale 0.5 s after the stamp, at 1.25 s
+    assert tr.take(gfix(), (0.0, 0.0), 1.0, age_s=0.25) == 0.0
+    assert tr.last_fix_s == 1.0 and tr.stale_at_s == 1.25
+    assert tr.fresh(1.25) and not tr.fresh(1.2501)
+    assert tr.take(gfix(), (1.0, 0.0), 1.5) == 0.5  # the interval is the arrivals'
+    assert tr.stale_at_s == 2.0  # age 0: the arrival
+    assert tr.take(gfix(ve=80.0), (1.0, 0.0), 1.75, age_s=0.0) is None  # refused
+    assert tr.stale_at_s == 2.0
 
 
 # -- mode requests -----------------------------------------------------------------------------
@@ -1745,6 +1761,11 @@ def test_link_event_texts() -> None:
         "COMMAND_LONG to the autopilot")
     assert link_event_text(OtherControllerGone(200, 191)) == (
         "the other controller sysid 200 compid 191 went quiet")
+    assert link_event_text(TelemetryStale("ATTITUDE", 1.46, 0.5)) == (
+        "telemetry 1.5 s old by the autopilot's clock (ATTITUDE, limit 0.5 s): not steering "
+        "on it")
+    assert link_event_text(TelemetryOnTime(28)) == (
+        "telemetry on time again (28 stale messages dropped)")
     assert link_event_text(MissionDownloadFailed("x")) is None
 
 

@@ -866,6 +866,25 @@ def test_timer_wakes_for_wings_level_and_for_the_stale_instant() -> None:
     assert 24 <= r.core.counters.wings_level_setpoints <= 26
 
 
+def test_core_freshness_is_the_fixs_stamp_not_its_arrival() -> None:
+    # old code: stale 0.5 s after the fix arrived (t0 + 0.85 here), however old its stamp
+    r = Rig(stale_after_s=0.5)
+    r.start()
+    r.run_timed(0.5, fix_hz=25.0)
+    t0 = r.core.fixes.last_fix_s
+    r.run_timed(0.35)  # a stall; then one fix, stamped 0.3 s before it arrives (on time)
+    lat, lon, _ = F.to_geodetic(20.0 * r.t, r.east_m, 0)
+    fixes = r.core.counters.fixes
+    r.feed(M.MAVLink_global_position_int_message(round((t0 + 0.05) * 1000), round(lat * 1e7),
+                                                 round(lon * 1e7), 100000, 100000, 2000, 0, 0,
+                                                 65535))
+    assert r.core.counters.fixes == fixes + 1 and r.core.commanding
+    r.run_timed(1.0)  # no more fixes: only the timers wake it
+    stop = [t for t, n in r.notices if n == "stopped commanding: telemetry stale"]
+    # 0.5 s after its stamp; less the boot clock's drift allowance, 1e-3 s/s since the anchor
+    assert stop == [pytest.approx(t0 + 0.05 + 0.5, abs=1e-3)]
+
+
 def test_timer_runs_the_px4_prestream_and_the_ask_without_fixes() -> None:
     r = Rig("px4", engage=True, stale_after_s=5.0)
     r.mode = (4 << 16) | (3 << 24)  # AUTO_LOITER

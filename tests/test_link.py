@@ -1,3 +1,4 @@
+import math
 import random
 
 import pytest
@@ -295,6 +296,58 @@ def test_an_autopilot_reboot_is_announced() -> None:
     assert isinstance(s.receive(gpi(ap, 2.1), 1.1)[0], TelemetryUpdated)
 
 
+@pytest.mark.parametrize("ppm, drift", [(100.0, 1e-3), (-100.0, 1e-3), (-100.0, 0.0)])
+def test_100_ppm_of_clock_drift_over_two_hours_never_reads_as_stale(ppm, drift) -> None:
+    rng = random.Random(11)
+    s = MavlinkSession(SessionConfig(heartbeat_period_s=1e4, link_timeout_s=1e4,
+                                     boot_clock_drift=drift))
+    ap = autopilot()
+    s.receive(hb(ap), 0.0)
+    ages = []
+    for k in range(2 * 3600 * 2):  # 2 Hz for 2 simulated hours
+        t_send = 0.5 * k
+        boot = 50.0 + t_send * (1.0 + ppm * 1e-6)  # the autopilot's clock, off by ppm
+        ev = s.receive(gpi(ap, boot), t_send + 0.05 * rng.random())  # + 0..50 ms
+        ages += [e.age_s for e in ev if isinstance(e, TelemetryUpdated)] or [math.inf]
+    assert s.stats.clock_jumps == 0 and s.stats.reboots == 0
+    if drift == 0.0:  # no allowance (the control): a clock 100 ppm slow is 0.5 s behind
+        first = next(k for k, a in enumerate(ages) if a > 0.5) * 0.5  # after ~5000 s
+        assert 0.45 / 1e-4 <= first <= 0.5 / 1e-4 and s.stats.stale > 0
+        return
+    assert s.stats.stale == 0
+    assert 0.045 <= max(ages) <= 0.05 + 1e-3  # the jitter, no more
+
+
+def test_a_tlog_of_a_stall_replays_to_the_same_stale_verdicts(tmp_path) -> None:
+    # the tlog keeps each frame's arrival time: played back through a session at those times
+    # (as sitl-mock --replay does at --speed 1), every frame gets the verdict and the age it
+    # got live. Read back by pymavlink's own tlog reader.
+    from pymavlink import mavutil
+
+    from companion.mavlink.tlog import TlogWriter
+
+    rng = random.Random(5)
+    epoch0 = 1.7e9
+    live, ap = MavlinkSession(), autopilot()
+    live_ages: list[float] = []
+    with TlogWriter(tmp_path / "stall.tlog") as w:
+        for k in range(-1, 100):
+            if k < 0:
+                f, t = hb(ap), 0.0
+            else:  # 4 s of fixes; those stamped 1.0..2.36 s arrive together at 2.4 s
+                f = gpi(ap, 100.0 + 0.04 * k)
+                t = 2.4 if 25 <= k < 60 else 0.04 * k + 0.01 * rng.random()
+            w.write(epoch0 + t, f)
+            live_ages += [e.age_s for e in live.receive(f, t) if isinstance(e, TelemetryUpdated)]
+    log = mavutil.mavlink_connection(str(w.path))
+    replayed, ages = MavlinkSession(), []
+    while (m := log.recv_msg()) is not None:
+        ev = replayed.receive(m.get_msgbuf(), m._timestamp - epoch0)
+        ages += [e.age_s for e in ev if isinstance(e, TelemetryUpdated)]
+    assert replayed.stats.stale == live.stats.stale > 20 and replayed.stats.reboots == 0
+    assert ages == pytest.approx(live_ages, abs=2e-6) and len(ages) == 100 - live.stats.stale
+
+
 def test_get_timer_names_the_next_deadline() -> None:
     s = MavlinkSession()
     assert s.get_timer() == 0.0
@@ -313,13 +366,20 @@ def test_get_timer_names_the_next_deadline() -> None:
     assert any(isinstance(e, LinkLost) for e in s.handle_timer(s.get_timer()))
 
 
-def test_a_stalled_burst_of_late_fixes_is_neither_a_reboot_nor_dropped() -> None:
+def test_a_stalled_burst_of_late_fixes_is_not_a_reboot_and_its_stale_ones_are_dropped() -> None:
+    # old code: all 50 handed on as fresh (judged by arrival); those more than 3 s late would
+    # have been a "reboot". Now: judged by the autopilot's clock, the fixes stamped more than
+    # max_age_s (0.5 s) before their arrival are dropped, and nothing is a reboot
     s = MavlinkSession()
     ap = autopilot()
     s.receive(hb(ap), 0.0)
-    got = 0
+    got = []
+    late = []
     for k in range(50):  # 2 s of fixes; those of 0.4..1.9 s arrive together at 2.0 s
         boot = 100.0 + 0.04 * k
         t = 2.0 if 10 <= k < 48 else 0.04 * k
-        got += sum(isinstance(e, TelemetryUpdated) for e in s.receive(gpi(ap, boot), t))
-    assert got == 50 and s.stats.reboots == 0 and s.stats.clock_jumps == 0
+        late.append(t - 0.04 * k)
+        got += [k for e in s.receive(gpi(ap, boot), t) if isinstance(e, TelemetryUpdated)]
+    on_time = [k for k in range(50) if late[k] <= 0.5 + 1e-9]
+    assert got == on_time and len(got) == 22  # 0..9, 38..49
+    assert s.stats.stale == 50 - 22 and s.stats.reboots == 0 and s.stats.clock_jumps == 0

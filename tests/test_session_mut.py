@@ -19,6 +19,7 @@ from test_session_gaps import parsed
 
 from companion.mavlink import wire
 from companion.mavlink.session import (
+    AutopilotRebooted,
     BootClock,
     CancelReason,
     CommandAcked,
@@ -34,6 +35,8 @@ from companion.mavlink.session import (
     ParamsRead,
     SessionConfig,
     StatusText,
+    TelemetryOnTime,
+    TelemetryStale,
     TelemetryUpdated,
 )
 from companion.mavlink.wire import M
@@ -558,43 +561,186 @@ def test_duplicates_and_reboots_are_each_counted() -> None:
 
 
 def test_boot_clock_verdicts() -> None:
-    c = BootClock(tolerance_s=1.0)  # late_s 3.0 by default
+    c = BootClock(tolerance_s=1.0, max_age_s=0.5, drift_per_s=0.0)
     assert math.isnan(c.expected_s)
     assert c.check(0, 100.0, 0.0) == "ok"
     assert c.check(0, 100.0, 0.0) == "out of order"  # the same time_boot again
     assert c.check(0, 99.0, 0.0) == "out of order"  # 1.0 s back: within the tolerance
-    assert c.check(0, 100.5, 0.5) == "ok" and c.expected_s == 100.5
-    assert c.check(0, 101.5, 0.5) == "ok"  # ahead by exactly the tolerance
-    c = BootClock(1.0)
+    assert c.check(0, 100.5, 0.5) == "ok" and c.expected_s == 100.5 and c.age_s == 0.0
+    assert c.check(0, 101.5, 0.5) == "ok"  # ahead by exactly the tolerance: re-anchored
+    assert c.age_s == 0.0 and c.check(0, 101.5 + 2 ** -20, 0.5) == "ok"
+    c = BootClock(1.0, 0.5, 0.0)
     c.check(0, 100.0, 0.0)
     assert c.check(0, 98.0, 0.0) == "reboot"  # 2 s back, arriving at once: a restart
-    c = BootClock(1.0)
+    assert c.age_s == 0.0 and c.check(0, 98.25, 0.25) == "ok"  # on the new clock
+    c = BootClock(1.0, 0.5, 0.0)
     c.check(0, 100.0, 0.0)
-    assert c.check(0, 101.0, 4.0) == "ok"  # 3.0 s late: still a delay
-    c = BootClock(1.0)
-    c.check(0, 100.0, 0.0)
-    assert c.check(0, 101.0, 4.5) == "reboot"  # 3.5 s late: too late for a delay
-    assert c.expected_s == 104.5
+    assert c.check(0, 100.5, 1.0) == "ok" and c.age_s == 0.5  # at the limit: still on time
+    assert c.check(0, 100.75, 1.5) == "stale" and c.age_s == 0.75  # beyond it
+    # 3.5 s late: stale, and not a reboot (old code: "reboot" past a fixed late_s of 3 s,
+    # re-anchored on the late message, which made the rest of the burst look on time)
+    assert c.check(0, 101.0, 4.5) == "stale" and c.age_s == 3.5 and c.expected_s == 104.5
+    assert c.check(0, 101.25, 4.5) == "stale"  # the burst goes on: still stale
+    assert c.check(0, 104.5, 4.5) == "ok" and c.age_s == 0.0  # the anchor never moved
 
 
-@pytest.mark.parametrize("boot_s, now_s", [
-    (99.0, 2.0),  # 3 s behind the old offset: the most a delay may be
-    (104.0, 3.0),  # 1 s ahead of it: the most a clock may run ahead
+def test_boot_clock_a_kind_of_its_own_and_a_reboot_after_silence() -> None:
+    c = BootClock(1.0, 0.5, 0.0)
+    c.check(0, 100.0, 0.0)
+    assert c.check(1, 99.5, 0.0) == "ok"  # another kind a little behind: its own stamp
+    assert c.check(1, 99.5, 0.0) == "out of order"  # now it has a last of its own
+    assert c.check(2, 98.75, 0.0) == "reboot"  # a new kind 1.25 s behind the newest
+    c = BootClock(1.0, 0.5, 0.0)
+    c.check(0, 1.0, 0.0)  # an autopilot just booted
+    assert c.check(0, 0.75, 0.5) == "out of order"  # 0.25 s back at once: reordered
+    assert c.check(0, 1.0, 2.0) == "out of order"  # the same stamp after 2 s: a duplicate
+    assert c.check(0, 0.75, 3.5) == "reboot"  # back after 1.5 s of silence: restarted
+    c = BootClock(1.0, 0.5, 0.0)
+    c.check(0, 1.0, 0.0)
+    assert c.check(0, 0.75, 1.0) == "out of order"  # silent exactly the tolerance: not yet
+
+
+@pytest.mark.parametrize("boot_s, now_s, verdict", [
+    (101.5, 2.0, "jump"),  # 0.5 s behind the old clock: on time on it
+    (104.0, 3.0, "jump"),  # 1 s ahead of it: the most a clock may run ahead
+    (101.25, 2.0, "stale"),  # 0.75 s behind it: the old clock, and stale on it
+    (100.0, 2.0, "out of order"),  # a stamp the old clock has seen: a duplicate
+    (99.0, 2.0, "out of order"),  # 1 s behind the last stamp on the old clock
+    (98.75, 2.0, "reboot"),  # further back: a restart
+    (104.25, 3.0, "reboot"),  # too far ahead of the old clock: not it
 ])
-def test_boot_clock_back_to_the_old_offset_after_a_jump_at_its_bounds(boot_s, now_s) -> None:
-    c = BootClock(1.0)
+def test_boot_clock_back_to_the_old_offset_after_a_jump(boot_s, now_s, verdict) -> None:
+    c = BootClock(1.0, 0.5, 0.0)
     c.check(0, 100.0, 0.0)
     assert c.check(0, 110.0, 1.0) == "jump"  # one frame 9 s ahead
-    assert c.check(0, boot_s, now_s) == "jump"  # fits the old clock: the outlier forgotten
+    assert c.check(0, boot_s, now_s) == verdict
 
 
 def test_boot_clock_keeps_the_least_delayed_offset_after_an_outlier() -> None:
-    c = BootClock(1.0)
+    c = BootClock(1.0, 0.5, 0.0)
     c.check(0, 100.0, 0.0)
     c.check(0, 110.0, 1.0)  # an outlier ahead
-    assert c.check(0, 100.0, 2.0) == "jump"  # back on the old clock, this one 2 s delayed
-    assert c.check(0, 103.0, 3.0) == "ok"  # on time: the old offset, not the delayed one
-    assert c.expected_s == 103.0
+    assert c.check(0, 101.5, 2.0) == "jump"  # back on the old clock, this one 0.5 s delayed
+    assert c.check(0, 103.0, 3.0) == "ok" and c.age_s == 0.0  # the old offset, not the
+    assert c.expected_s == 103.0  # delayed one
+    assert c.check(0, 110.5, 4.0) == "jump"  # a second outlier: the restored clock is kept
+    assert c.check(1, 104.0, 4.0) == "jump"  # a kind the old clock had not seen: restored
+
+
+def test_boot_clock_edges_of_the_reboot_rules() -> None:
+    c = BootClock(1.0, 0.5, 0.0)
+    c.check(0, 100.0, 0.0)
+    assert c.check(1, 99.0, 0.0) == "stale"  # a new kind the tolerance behind: no reboot yet
+    c = BootClock(1.0, 0.5, 0.0)
+    c.check(0, 1.0, 5.0)  # first heard at 5 s: the silence counts from there
+    assert c.check(0, 0.75, 5.5) == "out of order"
+    c = BootClock(1.0, 0.5, 0.0)
+    c.check(0, 100.0, 0.0)
+    assert c.check(0, 98.0, 0.25) == "reboot"  # re-anchored: heard at 0.25 s
+    assert c.check(0, 97.75, 1.0) == "out of order"  # 0.75 s later: no silence
+    c = BootClock(1.0, 0.5, 0.0)
+    for k in range(9):  # heard every 0.25 s for 2 s: the silence counts from the last one
+        c.check(0, 100.0 + 0.25 * k, 0.25 * k)
+    assert c.check(0, 101.75, 2.25) == "out of order"
+
+
+def test_boot_clock_the_old_clock_slides_too() -> None:
+    c = BootClock(1.0, 0.5, drift_per_s=2 ** -10)
+    c.check(0, 100.0, 0.0)
+    assert c.check(0, 612.0, 1.0) == "jump"  # far ahead of the clock
+    # 512 s on, the old clock expects 100 + 512 - 0.5 = 611.5: 0.25 s behind that is on time
+    assert c.check(0, 611.25, 512.0) == "jump" and c.age_s == 0.25
+    c = BootClock(1.0, 0.5, drift_per_s=2 ** -10)
+    c.check(0, 100.0, 0.0)
+    c.check(0, 620.0, 1.0)
+    # 1.25 s ahead of the slid old clock (0.75 s of the unslid one): not it, a restart
+    assert c.check(0, 612.75, 512.0) == "reboot"
+
+
+def test_boot_clock_follows_a_slow_autopilot_clock_at_drift_per_s() -> None:
+    c = BootClock(1.0, 0.5, drift_per_s=2 ** -10)
+    c.check(0, 100.0, 0.0)
+    # no message less delayed for 512 s: the expected time_boot slid back 2**-10 * 512 = 0.5 s
+    assert c.check(0, 611.25, 512.0) == "ok" and c.age_s == 0.25 and c.expected_s == 611.5
+    assert c.check(1, 610.875, 512.0) == "stale" and c.age_s == 0.625
+    assert c.check(0, 611.75, 512.0) == "ok" and c.age_s == 0.0  # less delayed: the anchor
+    assert c.check(0, 612.0, 512.5) == "ok" and c.age_s == 0.25 - 2 ** -11  # slid from it
+
+
+def fix_frame(ap: M.MAVLink, boot_s: float) -> bytes:
+    return frame(ap, wire.global_position_int(boot_s, -35.0, 149.0, 600.0, 100.0, 20.0, 0.0,
+                                              0.0, 0.0))
+
+
+def test_a_stale_run_is_said_once_dropped_counted_and_ends_when_every_kind_is_on_time() -> None:
+    s, ap = session(**QUIET)
+    assert s.receive(fix_frame(ap, 100.0), 0.0)[0].age_s == 0.0
+    s.receive(frame(ap, wire.attitude(100.0, 0.1, 0.0, 0.0)), 0.0)
+    # a 1.5 s stall, then the backlog: a fix and an attitude 1.5 s late, then more
+    ev = s.receive(fix_frame(ap, 100.25), 1.75)
+    assert ev == [TelemetryStale("GLOBAL_POSITION_INT", ev[0].age_s, 0.5)]
+    assert ev[0].age_s == pytest.approx(1.5, abs=2e-3)  # minus 1e-3 s/s of drift allowance
+    assert s.receive(frame(ap, wire.attitude(100.25, 0.1, 0.0, 0.0)), 1.75) == []  # said once
+    assert s.receive(fix_frame(ap, 100.5), 1.75) == []
+    ev = s.receive(fix_frame(ap, 101.5), 1.75)  # the fixes on time again, not the attitude
+    assert [type(e) for e in ev] == [TelemetryUpdated]
+    assert ev[0].age_s == pytest.approx(0.25, abs=2e-3)
+    ev = s.receive(frame(ap, wire.attitude(101.75, 0.1, 0.0, 0.0)), 1.75)
+    assert ev[0] == TelemetryOnTime(3) and isinstance(ev[1], TelemetryUpdated)
+    assert s.stats.stale == 3 and s.stats.reboots == 0 and s.stats.rx_packets == 1 + 4
+    ev = s.receive(fix_frame(ap, 101.75), 3.0)  # a second run: said again
+    assert isinstance(ev[0], TelemetryStale) and ev[0].age_s == pytest.approx(1.25, abs=2e-3)
+    assert s.receive(fix_frame(ap, 103.0), 3.0)[0] == TelemetryOnTime(1)  # its own count
+
+
+def test_a_reboot_ends_a_stale_run_and_is_still_a_reboot() -> None:
+    s, ap = session(**QUIET)
+    s.receive(fix_frame(ap, 500.0), 0.0)
+    assert isinstance(s.receive(fix_frame(ap, 500.25), 1.0)[0], TelemetryStale)
+    ev = s.receive(fix_frame(ap, 0.5), 20.0)  # time_boot back to ~0: restarted
+    assert [type(e) for e in ev] == [AutopilotRebooted, TelemetryOnTime, TelemetryUpdated]
+    assert ev[0] == AutopilotRebooted(0.5, pytest.approx(520.0, abs=0.05)) and ev[1].dropped == 1
+    assert ev[2].age_s == 0.0 and s.stats.reboots == 1
+
+
+def test_a_jump_ends_a_stale_run() -> None:
+    s, ap = session(**QUIET)
+    s.receive(fix_frame(ap, 100.0), 0.0)
+    assert isinstance(s.receive(fix_frame(ap, 100.25), 1.0)[0], TelemetryStale)
+    ev = s.receive(fix_frame(ap, 110.0), 1.0)
+    assert [type(e) for e in ev] == [TelemetryOnTime, TelemetryUpdated]
+    assert s.stats.clock_jumps == 1 and s.stats.stale == 1
+
+
+def test_a_3_5_s_backlog_is_stale_not_a_reboot() -> None:
+    # old code: behind the expected by more than late_s (3 s): an AutopilotRebooted, the
+    # clock re-anchored on the backlog, and the burst after it handed on as fresh
+    s, ap = session(**QUIET)
+    for k in range(5):
+        s.receive(fix_frame(ap, 100.0 + 0.25 * k), 0.25 * k)
+    # a 3.75 s stall: the fixes stamped at 1.25 .. 5.0 s all arrive at 5.0 s
+    events = [e for k in range(5, 21) for e in s.receive(fix_frame(ap, 100.0 + 0.25 * k), 5.0)]
+    # fix k stamped at 0.25 k, arriving at 5.0: on time only when 5.0 - 0.25 k <= 0.5
+    on_time = [k for k in range(5, 21) if 5.0 - 0.25 * k <= 0.5]
+    assert sum(isinstance(e, TelemetryUpdated) for e in events) == len(on_time) == 3
+    assert not any(isinstance(e, AutopilotRebooted) for e in events)
+    assert s.stats.reboots == 0 and s.stats.clock_jumps == 0 and s.stats.stale == 13
+
+
+def test_a_clock_slower_than_the_drift_allowance_reads_as_stale_when_the_closed_form_says() -> None:
+    # 2000 ppm slow against the 1000 ppm allowance: age = (2e-3 - 1e-3) t + delay, stale once
+    # that passes 0.5 s: between t = 450 s (the largest delay, 50 ms) and 500 s
+    import random
+
+    rng = random.Random(12)
+    s, ap = session(**QUIET)
+    first = None
+    for k in range(600 * 4):
+        t_send = 0.25 * k
+        s.receive(fix_frame(ap, 50.0 + t_send * (1.0 - 2e-3)), t_send + 0.05 * rng.random())
+        if s.stats.stale and first is None:
+            first = t_send
+    assert first is not None and 450.0 <= first <= 500.0
 
 
 # ---- the signing gate --------------------------------------------------------------------

@@ -209,6 +209,8 @@ async def run_demo(out_dir: str, *, speedup: float = DEFAULT_SPEEDUP,
                        "foreign_frames": outcome.session.stats.foreign_frames,
                        "forged_frames": outcome.session.stats.forged_frames,
                        "unsigned_refused": outcome.session.stats.unsigned_refused,
+                       "stale": outcome.session.stats.stale,
+                       "stale_stops": outcome.core.counters.stale_events,
                        "faults": faults}
     if proxy is not None:
         up, down = await proxy  # its listening side faces the companion

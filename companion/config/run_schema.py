@@ -9,7 +9,8 @@ Sections and keys (units in the names; degrees only here):
 [companion]   setpoint_rate_hz (25), stale_after_s (0.5), engage (false),
               cruise_airspeed_m_s (25), cruise_alt_m (-1 = hold the altitude at engage),
               default_loiter_radius_m (80), prestream_s (1.0), link_timeout_s (3.0),
-              read_autopilot_params (true), live_values_hz (5; NAMED_VALUE_FLOAT, 0 = off)
+              read_autopilot_params (true), live_values_hz (5; NAMED_VALUE_FLOAT, 0 = off),
+              max_telemetry_age_s (0.5: older by the autopilot's own clock = stale)
               Left unset, cruise_airspeed_m_s, default_loiter_radius_m and
               guidance.bank_limit_deg are taken from the autopilot's parameters at start
               (companion.flight.autopilot_params); set, they are checked against them
@@ -56,6 +57,16 @@ COMPANION_SCHEMA: Schema = {
     "default_loiter_radius_m": Field("float", 80.0, 10.0, 10000.0),
     "prestream_s": Field("float", 1.0, 0.2, 10.0),
     "link_timeout_s": Field("float", 3.0, 0.5, 60.0),
+    # A time-stamped message (GLOBAL_POSITION_INT, ATTITUDE, POSITION_TARGET_GLOBAL_INT) whose
+    # time_boot is further behind the autopilot's clock than this is stale: never steered on
+    # (companion.mavlink.session.BootClock). 0.5 s: the same bound as stale_after_s (no data
+    # older than it in a setpoint), 12.5 m of travel at 25 m/s, and a phase lag of
+    # 360 deg * 0.5 / 17 = 11 deg at the L1 period (NAVL1_PERIOD 17 s); below PX4's offboard
+    # loss (COM_OF_LOSS_T 1 s) and ArduPlane's GUIDED_TIMEOUT (3 s), so the companion stops
+    # before the autopilot's own timeout acts; well above a radio's jitter (the age counts
+    # only the delay beyond that of the least delayed message).
+    "max_telemetry_age_s": Field("float", 0.5, 0.05, 5.0,
+                                 doc="telemetry older than this by the autopilot's clock: stale"),
     "read_autopilot_params": Field("bool", True),
     "live_values_hz": Field("float", 5.0, 0.0, 50.0),
     "geodesy": Field("str", "wgs84", choices=GEODESY_MODELS,

@@ -2,7 +2,8 @@
 commands out through the session, announcements in ``notices``.
 
 It flies only while the autopilot is in its guided mode (ArduPlane GUIDED, PX4 OFFBOARD), is
-armed, the link is up and the last position fix is younger than ``stale_after_s``; it stops at
+armed, the link is up and the last position fix is younger than ``stale_after_s`` (by the
+autopilot's stamp: :class:`~companion.flight.plausibility.FixTracker`); it stops at
 once when any of these goes and resumes when they return. The parts, each in its own module:
 when to ask for the guided mode (:mod:`~companion.flight.engage`), what to do when things go
 wrong (:mod:`~companion.flight.failsafes`), which fixes to believe
@@ -128,9 +129,9 @@ class CompanionCore:
             dispatch(self, ev, now_s)
         self._update_commanding(now_s)
 
-    def _on_telemetry(self, rec: Any, now_s: float) -> None:
+    def _on_telemetry(self, rec: Any, now_s: float, age_s: float = 0.0) -> None:
         if isinstance(rec, wire.GlobalPosition):
-            self._on_fix(rec, now_s)
+            self._on_fix(rec, now_s, age_s)
         elif isinstance(rec, wire.MissionCurrent):
             self.airborne.on_mission_current(rec)
             self.paths.on_mission_current(rec, now_s)
@@ -144,9 +145,9 @@ class CompanionCore:
         else:
             self.vehicle.update(rec)
 
-    def _on_fix(self, fix: wire.GlobalPosition, now_s: float) -> None:
+    def _on_fix(self, fix: wire.GlobalPosition, now_s: float, age_s: float = 0.0) -> None:
         ne = self.paths.ne_of(fix)
-        dt = self.fixes.take(fix, ne, now_s)
+        dt = self.fixes.take(fix, ne, now_s, age_s)
         if dt is None:
             return
         self.vehicle.rel_alt_m = fix.relative_alt_m

@@ -27,6 +27,8 @@ from companion.mavlink.session import (
     OtherControllerSeen,
     ParamsRead,
     StatusText,
+    TelemetryOnTime,
+    TelemetryStale,
     TelemetryUpdated,
 )
 from companion.mavlink.wire import M
@@ -52,6 +54,11 @@ def link_event_text(ev: Event) -> str | None:
         ids = " (our own sysid/compid!)" if ev.same_ids else ""
         return (f"another controller, sysid {ev.sysid} compid {ev.compid}{ids}, is sending "
                 f"{ev.msg_type} to the autopilot")
+    if isinstance(ev, TelemetryStale):
+        return (f"telemetry {ev.age_s:.1f} s old by the autopilot's clock ({ev.msg_type}, "
+                f"limit {ev.max_age_s:.1f} s): not steering on it")
+    if isinstance(ev, TelemetryOnTime):
+        return f"telemetry on time again ({ev.dropped} stale messages dropped)"
     if isinstance(ev, OtherControllerGone):
         return f"the other controller sysid {ev.sysid} compid {ev.compid} went quiet"
     return None
@@ -158,7 +165,7 @@ def follow_autopilot(core: CompanionCore, rec: wire.MissionCurrent) -> None:
 
 
 HANDLERS: dict[type, Callable[[Any, Any, float], None]] = {
-    TelemetryUpdated: lambda core, ev, now_s: core._on_telemetry(ev.record, now_s),
+    TelemetryUpdated: lambda core, ev, now_s: core._on_telemetry(ev.record, now_s, ev.age_s),
     HeartbeatReceived: on_heartbeat,
     AutopilotFound: on_autopilot,
     ParamsRead: on_params,
@@ -175,7 +182,7 @@ def next_timer_s(core: CompanionCore) -> float | None:
     period = core.stream.period_s
     t = [core._refused_until, *core.engage.deadlines()]
     if core.fixes.last_fix_s is not None:
-        t.append(core.fixes.last_fix_s + core.cfg.stale_after_s + 1e-6)
+        t.append(core.fixes.stale_at_s + 1e-6)  # by the fix's stamp, not its arrival
     if core.paths.waiting_for_home:
         t.append(core.paths.next_home_request_s)
     if core.commanding:

@@ -81,7 +81,10 @@ class FixGate:
 
 
 class FixTracker:
-    """The fixes believed so far: when the last arrived (session time, s) and how often."""
+    """The fixes believed so far: when the last arrived (session time, s), when the autopilot
+    stamped it (arrival - its boot-clock age, session time, s) and how often. Freshness is
+    the stamp's: no setpoint is built on data older than ``stale_after_s`` by the autopilot's
+    own clock, however recently it arrived."""
 
     def __init__(self, cfg: CompanionConfig, counters: CompanionCounters,
                  notify: Callable[..., None]) -> None:
@@ -90,12 +93,14 @@ class FixTracker:
         self.notify = notify
         self.gate = FixGate(cfg.failsafe)
         self.last_fix_s: float | None = None
+        self.last_stamp_s = -math.inf
         self.times: deque[float] = deque(maxlen=64)
 
     def take(self, fix: wire.GlobalPosition, ne: tuple[float, float] | None,
-             now_s: float) -> float | None:
+             now_s: float, age_s: float = 0.0) -> float | None:
         """For a believed new fix the time since the last one (s, 0 for the first), else
-        None; rejections are counted and the first of a run announced."""
+        None; rejections are counted and the first of a run announced. age_s: how long
+        before now the autopilot stamped it (TelemetryUpdated.age_s)."""
         verdict = self.gate.check(fix, ne, now_s)
         if verdict.rejection is not None:
             self.counters.rejected_fixes += 1
@@ -104,13 +109,19 @@ class FixTracker:
             if verdict.reanchored:
                 self.notify("position re-anchored after a sustained jump")
             return None
-        # duplicates and fixes overtaken on the link never get here: the session's boot
-        # clock drops them, and re-anchors on time_boot jumps and reboots
+        # duplicates, fixes overtaken on the link and stale ones never get here: the boot
+        # clock (session) drops them, and re-anchors on time_boot jumps and reboots
         self.counters.fixes += 1
         self.times.append(now_s)
         dt = 0.0 if self.last_fix_s is None else now_s - self.last_fix_s
         self.last_fix_s = now_s
+        self.last_stamp_s = now_s - age_s
         return dt
 
+    @property
+    def stale_at_s(self) -> float:
+        """The session time the last fix goes stale (-inf before the first)."""
+        return self.last_stamp_s + self.stale_after_s
+
     def fresh(self, now_s: float) -> bool:
-        return self.last_fix_s is not None and now_s - self.last_fix_s <= self.stale_after_s
+        return now_s <= self.stale_at_s

@@ -5,8 +5,10 @@ queues the bytes to send. No sockets, no clock reads, no sleeping (the h11 / aio
 
 It owns the MAVLink 2 codec (pymavlink's, robust parsing), sequence numbers, the 1 Hz
 heartbeat, command retries, the mission download state machine, the link-loss timer and the
-autopilot's boot clock. Flight, replay and the tests drive the same object; the asyncio shells
-in :mod:`companion.shells.transport` only move bytes.
+autopilot's boot clock (:class:`BootClock`: a time-stamped message is judged by the autopilot's
+own clock; one older than ``max_age_s`` is stale and never handed on, a reboot is time_boot
+going back). Flight, replay and the tests drive the same object; the asyncio shells in
+:mod:`companion.shells.transport` only move bytes.
 
 Who may talk to us: the target autopilot is pinned (configured sysid/compid, or the first
 autopilot-type HEARTBEAT: a vehicle type, not a GCS, onboard computer, camera, gimbal...,
@@ -68,10 +70,13 @@ class HeartbeatReceived:
 class TelemetryUpdated:
     """record: a validated wire record (GlobalPosition, Attitude, VfrHud, NavOutput,
     MissionCurrent, PositionTarget, SysStatus, ExtendedSysState, HomePosition); t_s: the
-    session time it arrived."""
+    session time it arrived; age_s: for a time-stamped record (TIMED_MSG_IDS), how long before
+    its arrival the autopilot stamped it beyond the least delayed message (:class:`BootClock`;
+    at most the session's ``max_age_s``: older ones are never handed on), 0 for the others."""
 
     record: Any
     t_s: float
+    age_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -172,10 +177,28 @@ class AutopilotRebooted:
     expected_time_boot_s: float
 
 
+@dataclass(frozen=True, slots=True)
+class TelemetryStale:
+    """A time-stamped message came older than ``max_age_s`` by the autopilot's clock (a
+    backlogged radio, a stalled link or process delivering old messages): it and every stale
+    one after it are dropped, counted in ``stats.stale``; said once, at the first of a run."""
+
+    msg_type: str
+    age_s: float
+    max_age_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class TelemetryOnTime:
+    """Every kind that went stale is on time again; ``dropped``: stale messages in between."""
+
+    dropped: int
+
+
 Event = (AutopilotFound | HeartbeatReceived | TelemetryUpdated | CommandAcked | CommandTimedOut
          | CommandCancelled | MissionDownloaded | MissionDownloadFailed | LinkLost
          | LinkRestored | StatusText | OtherControllerSeen | OtherControllerGone
-         | AutopilotRebooted | ParamsRead)
+         | AutopilotRebooted | ParamsRead | TelemetryStale | TelemetryOnTime)
 
 
 # ---- configuration and counters ------------------------------------------------------------
@@ -195,6 +218,8 @@ class SessionConfig:
     param_timeout_s: float = 3.0  # read_params: the deadline for all answers
     param_retry_s: float = 0.5  # re-request the missing ones this often until then
     boot_clock_tolerance_s: float = 1.0  # time_boot off the expected by more: a jump
+    max_age_s: float = default(COMPANION_SCHEMA, "max_telemetry_age_s")  # older: stale
+    boot_clock_drift: float = 1e-3  # s/s the autopilot's clock may run slow (BootClock)
     signing_key: bytes | None = None  # MAVLink 2 signing: sign everything we send
     require_signing: bool = True  # with a key: refuse unsigned frames (forged ones always)
     signing_unix_time_s: float = 0.0  # the signing clock's start, handed in by the shell
@@ -215,6 +240,7 @@ class LinkStats:
     dropped: dict[str, int] = field(default_factory=dict)  # invalid fields, by reason
     out_of_order: int = 0  # time_boot at or before the last of its kind (a duplicate)
     clock_jumps: int = 0  # time_boot off the expected: re-anchored
+    stale: int = 0  # time_boot older than max_age_s by the autopilot's clock: dropped
     reboots: int = 0
     setpoints_refused: dict[str, int] = field(default_factory=dict)  # by reason
     other_controller_frames: int = 0
@@ -242,52 +268,107 @@ class _ParamRead:
 
 class BootClock:
     """The autopilot's time_boot against session time, as an offset (time_boot - now) taken
-    from the least delayed message: a message may arrive late (link delay, a stalled
-    process), never early. Early by more than ``tolerance_s`` is a jump: re-anchored, not
-    thrown away (a single frame 9 s ahead costs one re-anchor, and the next real one, which
-    fits the old offset, restores it, instead of silencing the companion for 9 s). Behind the
-    last of its kind by more than the tolerance, or behind the expected by more than
-    ``late_s`` (too late for any delay), and not fitting the old offset: a reboot. At or
-    just behind the last of its kind: a duplicate or a reordering, dropped."""
+    from the least delayed message: a message may arrive late (link delay, a backlogged
+    radio, a stalled process), never early. Verdicts, per message:
 
-    def __init__(self, tolerance_s: float, late_s: float = 3.0) -> None:
+    - behind the last of its kind by more than ``tolerance_s`` (a kind not seen yet: behind
+      the newest of any kind), or behind it at all after more than ``tolerance_s`` without
+      any time-stamped message (an autopilot that restarted and is heard again at about the
+      uptime last heard): time_boot went back, a **reboot**, re-anchored; unless it fits the
+      clock from before a jump ahead, which is then restored (the jump was an outlier);
+    - at or just behind the last of its kind: a duplicate or a reordering, **out of order**;
+    - early by more than ``tolerance_s``: a **jump**, re-anchored, not thrown away (a single
+      frame 9 s ahead costs one re-anchor, and the next real one, which fits the old clock,
+      restores it, instead of silencing the companion for 9 s);
+    - later than the expected time_boot (now + offset) by more than ``max_age_s``: **stale**,
+      never used for guidance, and not a reboot: a stall followed by a burst of old messages
+      is only late, however late (the old rule, behind by more than a fixed ``late_s`` of 3 s
+      = a reboot, re-anchored the clock on the delayed burst and steered on fixes up to 3 s
+      old as if fresh);
+    - else **ok**.
+
+    What the age (``age_s``: expected - time_boot, >= 0) measures: the message's delay beyond
+    that of the least delayed recent message, by the autopilot's own clock. ArduPilot stamps
+    GLOBAL_POSITION_INT and ATTITUDE when it packs them for sending (GCS_Common.cpp
+    ``send_global_position_int``/``send_attitude``: ``AP_HAL::millis()``), so the age is the
+    time spent in its output buffer, the radio and our input beyond the best case; PX4
+    stamps them with the estimate's own time (mavlink streams GLOBAL_POSITION_INT.hpp,
+    ``gpos.timestamp / 1000``; ATTITUDE.hpp ``att.timestamp``), so there it also counts the
+    estimate's wait for its stream slot; POSITION_TARGET_GLOBAL_INT is stamped when sent by
+    both. The least delayed message's own delay (a link's fixed latency) is not counted.
+
+    The two clocks drift (crystals, ~100 ppm; a SITL behind real time): the offset is the
+    least delayed message's, and may slide back at ``drift_per_s`` (s per s, 1e-3 by default:
+    10 times a crystal's drift) between them, so a slower autopilot clock is followed, never
+    read as stale, while a stall of S s lowers it by only drift_per_s * S (1.5 ms after 1.5 s).
+    A faster autopilot clock is followed by the max itself. A queue that grows slower than
+    drift_per_s goes unseen: at 1 ms/s it takes 500 s to reach 0.5 s."""
+
+    def __init__(self, tolerance_s: float, max_age_s: float = 0.5,
+                 drift_per_s: float = 1e-3) -> None:
         self.tolerance_s = tolerance_s
-        self.late_s = late_s  # how late a message may be and still fit an offset
-        self._offset: float | None = None
-        self._previous: float | None = None
+        self.max_age_s = max_age_s
+        self.drift_per_s = drift_per_s
+        self._offset: float | None = None  # time_boot - now of the least delayed message
+        self._offset_t_s = 0.0  # the session time it was taken
+        self._heard_s = 0.0  # the session time of the last message checked
+        self._previous: tuple[float, float, dict[int, float]] | None = None  # before a jump
         self._last: dict[int, float] = {}
         self.expected_s = math.nan  # the time_boot expected for the last message checked
+        self.age_s = 0.0  # the age of the last message checked (0 on a re-anchor)
 
     def check(self, kind: int, boot_s: float, now_s: float) -> str:
-        """"ok", "out of order" (drop it), "jump" (re-anchored) or "reboot" (re-anchored)."""
+        """"ok", "stale" (drop it from guidance), "out of order" (drop it), "jump" or
+        "reboot" (both re-anchored); ``age_s`` and ``expected_s`` describe this message."""
         off = boot_s - now_s
         if self._offset is None:
-            self._offset, self._last = off, {kind: boot_s}
+            self._anchor(kind, boot_s, now_s)
             return "ok"
-        self.expected_s = now_s + self._offset
+        expected = self._offset - self.drift_per_s * (now_s - self._offset_t_s)
+        self.expected_s = now_s + expected
+        silent = now_s - self._heard_s > self.tolerance_s
+        self._heard_s = now_s
         last = self._last.get(kind)
-        back = last is not None and boot_s <= last
-        far_back = last is not None and last - boot_s > self.tolerance_s
-        if far_back or self._offset - off > self.late_s:
-            # behind its predecessor, or too far behind to be a delayed message
-            verdict = "jump" if self._fits(self._previous, off) else "reboot"
-            if verdict == "jump":  # the old clock again: the jump ahead was an outlier
-                self._offset, self._previous = self._previous, None
-            else:
-                self._offset, self._previous = off, None
-            self._last = {kind: boot_s}
-            return verdict
-        if back:
+        if last is None:  # a kind not seen since the anchor: only a reboot is checked
+            if max(self._last.values()) - boot_s > self.tolerance_s:
+                return self._went_back(kind, boot_s, now_s)
+        elif boot_s <= last:
+            if last - boot_s > self.tolerance_s or (silent and boot_s < last):
+                return self._went_back(kind, boot_s, now_s)
             return "out of order"
-        if off - self._offset > self.tolerance_s:
-            self._previous, self._offset, self._last = self._offset, off, {kind: boot_s}
+        age = expected - off
+        if age < -self.tolerance_s:  # early: the clock jumped ahead
+            self._previous = (self._offset, self._offset_t_s, self._last)
+            self._anchor(kind, boot_s, now_s)
             return "jump"
-        self._offset = max(self._offset, off)
         self._last[kind] = boot_s
+        if age > self.max_age_s:
+            self.age_s = age
+            return "stale"
+        if age < 0.0:  # the least delayed yet: the new anchor
+            self._offset, self._offset_t_s, age = off, now_s, 0.0
+        self.age_s = age
         return "ok"
 
-    def _fits(self, offset: float | None, off: float) -> bool:
-        return offset is not None and -self.late_s <= off - offset <= self.tolerance_s
+    def _anchor(self, kind: int, boot_s: float, now_s: float) -> None:
+        self._offset, self._offset_t_s, self._last = boot_s - now_s, now_s, {kind: boot_s}
+        self._heard_s, self.age_s = now_s, 0.0
+
+    def _went_back(self, kind: int, boot_s: float, now_s: float) -> str:
+        """time_boot behind its predecessor by more than the tolerance: the clock from
+        before a jump ahead again (restored, then judged on it), else a reboot."""
+        prev, self._previous = self._previous, None
+        if prev is not None:
+            p_offset, p_t_s, p_last = prev
+            p_expected = p_offset - self.drift_per_s * (now_s - p_t_s)
+            ref = p_last.get(kind, max(p_last.values()))
+            if boot_s - now_s - p_expected <= self.tolerance_s and \
+                    ref - boot_s <= self.tolerance_s:
+                self._offset, self._offset_t_s, self._last = prev
+                verdict = self.check(kind, boot_s, now_s)
+                return "jump" if verdict == "ok" else verdict
+        self._anchor(kind, boot_s, now_s)
+        return "reboot"
 
 
 class _MissionDownload:
@@ -377,7 +458,10 @@ class MavlinkSession:
         self.target_compid = self.config.target_compid
         self.flavour: Flavour | None = None
         self.heartbeat: wire.Heartbeat | None = None
-        self.boot_clock = BootClock(self.config.boot_clock_tolerance_s)
+        self.boot_clock = BootClock(self.config.boot_clock_tolerance_s, self.config.max_age_s,
+                                    self.config.boot_clock_drift)
+        self._stale_kinds: set[int] = set()  # kinds stale since their last on-time message
+        self._stale_dropped = 0
         self.other_controllers: dict[tuple[int, int], float] = {}  # (sysid, compid): last seen
         self._last_target_hb_s: float | None = None
         self._link_up = False
@@ -466,7 +550,8 @@ class MavlinkSession:
                     and self._mission is not None:
                 self._mission.on_item(msg, rec, now_s)
             return
-        if msg_id in TIMED_MSG_IDS and not _on_time(self, msg_id, rec.time_boot_s, now_s, events):
+        if msg_id in TIMED_MSG_IDS:
+            _timed(self, msg_id, rec, now_s, events)
             return
         self.stats.rx_packets += 1
         _dispatch(self, msg, rec, now_s, events)
@@ -655,18 +740,43 @@ def _from_target(s: MavlinkSession, msg: Any, msg_id: int) -> bool:
     return src_comp == s.target_compid
 
 
-def _on_time(s: MavlinkSession, msg_id: int, boot_s: float, now_s: float,
-             events: list[Event]) -> bool:
-    verdict = s.boot_clock.check(msg_id, boot_s, now_s)
-    if verdict == "out of order":
+def _timed(s: MavlinkSession, msg_id: int, rec: Any, now_s: float,
+           events: list[Event]) -> None:
+    """A time-stamped record: the boot clock's verdict, then handed on with its age, unless
+    stale or out of order."""
+    verdict = s.boot_clock.check(msg_id, rec.time_boot_s, now_s)
+    if verdict == "ok":
+        if s._stale_kinds:
+            _on_time_again(s, msg_id, events)
+    elif verdict == "stale":
+        s.stats.stale += 1
+        s._stale_dropped += 1
+        if not s._stale_kinds:  # the first of a run: said once
+            events.append(TelemetryStale(M.mavlink_map[msg_id].msgname, s.boot_clock.age_s,
+                                         s.boot_clock.max_age_s))
+        s._stale_kinds.add(msg_id)
+        return
+    elif verdict == "out of order":
         s.stats.out_of_order += 1
-        return False
-    if verdict == "jump":
-        s.stats.clock_jumps += 1
-    elif verdict == "reboot":
-        s.stats.reboots += 1
-        events.append(AutopilotRebooted(boot_s, s.boot_clock.expected_s))
-    return True
+        return
+    else:
+        if verdict == "jump":
+            s.stats.clock_jumps += 1
+        else:
+            s.stats.reboots += 1
+            events.append(AutopilotRebooted(rec.time_boot_s, s.boot_clock.expected_s))
+        if s._stale_kinds:
+            _on_time_again(s, msg_id, events)
+    s.stats.rx_packets += 1
+    events.append(TelemetryUpdated(rec, now_s, s.boot_clock.age_s))
+
+
+def _on_time_again(s: MavlinkSession, msg_id: int, events: list[Event]) -> None:
+    """A kind is on time again; when the last stale kind is, the run of stale ones ends."""
+    s._stale_kinds.discard(msg_id)
+    if not s._stale_kinds:
+        events.append(TelemetryOnTime(s._stale_dropped))
+        s._stale_dropped = 0
 
 
 def _other_controller(s: MavlinkSession, msg: Any, now_s: float, events: list[Event]) -> None:

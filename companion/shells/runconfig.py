@@ -72,7 +72,8 @@ def parse_run_config(raw: dict[str, Any], origin: str, ov: dict[str, Any]) -> Ru
     con = t.connection
     session = SessionConfig(own_sysid=con["sysid"], own_compid=con["compid"],
                             target_sysid=con["target_sysid"], target_compid=con["target_compid"],
-                            link_timeout_s=t.companion["link_timeout_s"], signing_key=key,
+                            link_timeout_s=t.companion["link_timeout_s"],
+                            max_age_s=t.companion["max_telemetry_age_s"], signing_key=key,
                             require_signing=t.signing["require"], signing_unix_time_s=time.time())
     return RunConfig(endpoint, session, companion, t.log["tlog"], t.log["record"], origin, raw,
                      state_file=t.engage["state_file"], handback=bool(ov.get("handback")))
