@@ -316,6 +316,14 @@ class BootClock:
         self._last: dict[int, float] = {}
         self.expected_s = math.nan  # the time_boot expected for the last message checked
         self.age_s = 0.0  # the age of the last message checked (0 on a re-anchor)
+        # the session's run of stale messages: the kinds stale since their last on-time
+        # message, and how many were dropped (said at its start and its end)
+        self.stale_kinds: set[int] = set()
+        self.stale_dropped = 0
+
+    @classmethod
+    def of(cls, cfg: SessionConfig) -> BootClock:
+        return cls(cfg.boot_clock_tolerance_s, cfg.max_age_s, cfg.boot_clock_drift)
 
     def check(self, kind: int, boot_s: float, now_s: float) -> str:
         """"ok", "stale" (drop it from guidance), "out of order" (drop it), "jump" or
@@ -458,10 +466,7 @@ class MavlinkSession:
         self.target_compid = self.config.target_compid
         self.flavour: Flavour | None = None
         self.heartbeat: wire.Heartbeat | None = None
-        self.boot_clock = BootClock(self.config.boot_clock_tolerance_s, self.config.max_age_s,
-                                    self.config.boot_clock_drift)
-        self._stale_kinds: set[int] = set()  # kinds stale since their last on-time message
-        self._stale_dropped = 0
+        self.boot_clock = BootClock.of(self.config)
         self.other_controllers: dict[tuple[int, int], float] = {}  # (sysid, compid): last seen
         self._last_target_hb_s: float | None = None
         self._link_up = False
@@ -744,17 +749,17 @@ def _timed(s: MavlinkSession, msg_id: int, rec: Any, now_s: float,
            events: list[Event]) -> None:
     """A time-stamped record: the boot clock's verdict, then handed on with its age, unless
     stale or out of order."""
-    verdict = s.boot_clock.check(msg_id, rec.time_boot_s, now_s)
+    c = s.boot_clock
+    verdict = c.check(msg_id, rec.time_boot_s, now_s)
     if verdict == "ok":
-        if s._stale_kinds:
+        if c.stale_kinds:
             _on_time_again(s, msg_id, events)
     elif verdict == "stale":
         s.stats.stale += 1
-        s._stale_dropped += 1
-        if not s._stale_kinds:  # the first of a run: said once
-            events.append(TelemetryStale(M.mavlink_map[msg_id].msgname, s.boot_clock.age_s,
-                                         s.boot_clock.max_age_s))
-        s._stale_kinds.add(msg_id)
+        c.stale_dropped += 1
+        if not c.stale_kinds:  # the first of a run: said once
+            events.append(TelemetryStale(M.mavlink_map[msg_id].msgname, c.age_s, c.max_age_s))
+        c.stale_kinds.add(msg_id)
         return
     elif verdict == "out of order":
         s.stats.out_of_order += 1
@@ -764,19 +769,20 @@ def _timed(s: MavlinkSession, msg_id: int, rec: Any, now_s: float,
             s.stats.clock_jumps += 1
         else:
             s.stats.reboots += 1
-            events.append(AutopilotRebooted(rec.time_boot_s, s.boot_clock.expected_s))
-        if s._stale_kinds:
+            events.append(AutopilotRebooted(rec.time_boot_s, c.expected_s))
+        if c.stale_kinds:
             _on_time_again(s, msg_id, events)
     s.stats.rx_packets += 1
-    events.append(TelemetryUpdated(rec, now_s, s.boot_clock.age_s))
+    events.append(TelemetryUpdated(rec, now_s, c.age_s))
 
 
 def _on_time_again(s: MavlinkSession, msg_id: int, events: list[Event]) -> None:
     """A kind is on time again; when the last stale kind is, the run of stale ones ends."""
-    s._stale_kinds.discard(msg_id)
-    if not s._stale_kinds:
-        events.append(TelemetryOnTime(s._stale_dropped))
-        s._stale_dropped = 0
+    c = s.boot_clock
+    c.stale_kinds.discard(msg_id)
+    if not c.stale_kinds:
+        events.append(TelemetryOnTime(c.stale_dropped))
+        c.stale_dropped = 0
 
 
 def _other_controller(s: MavlinkSession, msg: Any, now_s: float, events: list[Event]) -> None:
