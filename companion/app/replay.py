@@ -101,16 +101,18 @@ def build_timeline(scan: Scan, sysid: int, compid: int, flavour: Flavour | None)
     sp = np.nonzero(scan.msgid == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET)[0]
     tl.companion_setpoints = sum(
         1 for j in sp[:50].tolist() if wire.attitude_target_system(scan.payload(j)) in (0, sysid))
-    t_s = (scan.t_us[idx] - t0) * 1e-6
-    mids = scan.msgid[idx]
+    # Python lists, not numpy scalars, in the loop over every message: a third of its time
+    t_s = ((scan.t_us[idx] - t0) * 1e-6).tolist()
+    off = scan.payload_off[idx].tolist()
+    end = (scan.payload_off[idx] + scan.payload_len[idx]).tolist()
+    buf = scan.buf
     last_mode = None
-    for k, i in enumerate(idx.tolist()):
-        mid = int(mids[k])
-        t = float(t_s[k])
-        if mid == M.MAVLINK_MSG_ID_GPS_RAW_INT:
-            tl.gps_fix.append((t, wire.gps_fix_type(scan.payload(i))))
+    gps_raw, decode = M.MAVLINK_MSG_ID_GPS_RAW_INT, wire.decode_payload
+    for mid, t, o, e in zip(scan.msgid[idx].tolist(), t_s, off, end, strict=True):
+        if mid == gps_raw:
+            tl.gps_fix.append((t, wire.gps_fix_type(buf[o:e])))
             continue
-        rec = wire.decode_payload(mid, scan.payload(i))
+        rec = decode(mid, buf[o:e])
         if isinstance(rec, wire.Invalid):  # failed the validation boundary: never used
             continue
         last_mode = _file_record(tl, mid, t, rec, flavour, last_mode)

@@ -5,7 +5,11 @@ Two models, chosen by ``LocalFrame.model`` (the config key ``[companion] geodesy
 
 ``wgs84``      (default, the real world) a topocentric (east, north, up) frame tangent to the
                WGS-84 ellipsoid at the reference point, re-ordered to NED: north_m, east_m,
-               down_m. Exact; what a GNSS position means.
+               down_m. Exact; what a GNSS position means. Geodetic -> local is closed form
+               (geodetic -> ECEF, then the rotation about the anchor's ECEF point: PROJ's
+               ``cart`` and ``topocentric`` steps, whose results it matches to 1e-9 m;
+               tests/test_geo_wgs84.py); local -> geodetic is PROJ's pipeline (pyproj),
+               imported on the first use, as only the demo and the mock need it.
 ``spherical``  ArduPilot's own flat-earth arithmetic (libraries/AP_Common/Location.cpp,
                get_distance_NE and offset): north = dlat x R pi/180, east = dlon x R pi/180 x
                cos(mid latitude), R = 6378100 m (RADIUS_OF_EARTH in AP_Math/definitions.h).
@@ -23,13 +27,27 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
-from pyproj import Transformer
 
 GEODESY_MODELS = ("wgs84", "spherical")
+WGS84_A_M = 6378137.0  # semi-major axis
+WGS84_F = 1.0 / 298.257223563  # flattening
+_WGS84_E2 = WGS84_F * (2.0 - WGS84_F)  # first eccentricity squared
 ARDUPILOT_EARTH_RADIUS_M = 6378100.0
 _M_PER_DEG = ARDUPILOT_EARTH_RADIUS_M * math.pi / 180.0
+
+
+def _ecef(lat_deg: Any, lon_deg: Any, h_m: Any) -> tuple[Any, Any, Any]:
+    """Geodetic (deg, deg, m above the ellipsoid) -> WGS-84 ECEF (m): N = a / sqrt(1 -
+    e^2 sin^2 lat), X = (N + h) cos lat cos lon, Y = (N + h) cos lat sin lon,
+    Z = (N (1 - e^2) + h) sin lat (PROJ's cart). Floats or arrays."""
+    p, lam = np.radians(lat_deg), np.radians(lon_deg)
+    sp, cp = np.sin(p), np.cos(p)
+    n = WGS84_A_M / np.sqrt(1.0 - _WGS84_E2 * sp * sp)
+    r = (n + h_m) * cp
+    return r * np.cos(lam), r * np.sin(lam), (n * (1.0 - _WGS84_E2) + h_m) * sp
 
 
 def _lon_scale(lat_deg: float | np.ndarray) -> float | np.ndarray:
@@ -46,7 +64,9 @@ class LocalFrame:
     lon0_deg: float
     alt0_m: float = 0.0
     model: str = "wgs84"
-    _fwd: Transformer | None = field(init=False, repr=False, compare=False)
+    # the anchor's ECEF point (m) and the ECEF -> ENU rotation's sines and cosines (wgs84)
+    _enu: tuple[float, ...] | None = field(init=False, repr=False, compare=False)
+    _inv: Any = field(init=False, repr=False, compare=False)  # pyproj Transformer, on first use
 
     def __post_init__(self) -> None:
         # plain floats: a numpy scalar's repr under numpy 2 is "np.float64(47.4)", which PROJ
@@ -55,36 +75,58 @@ class LocalFrame:
             object.__setattr__(self, name, float(getattr(self, name)))
         if self.model not in GEODESY_MODELS:
             raise ValueError(f"geodesy model {self.model!r}: one of {', '.join(GEODESY_MODELS)}")
-        fwd = None
+        enu = None
         if self.model == "wgs84":
-            pipeline = (
-                "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad "
-                "+step +proj=cart +ellps=WGS84 "
-                f"+step +proj=topocentric +ellps=WGS84 +lat_0={self.lat0_deg!r} "
-                f"+lon_0={self.lon0_deg!r} +h_0={self.alt0_m!r}"
-            )
-            fwd = Transformer.from_pipeline(pipeline)
-        object.__setattr__(self, "_fwd", fwd)
+            x0, y0, z0 = (float(v) for v in _ecef(self.lat0_deg, self.lon0_deg, self.alt0_m))
+            p, lam = math.radians(self.lat0_deg), math.radians(self.lon0_deg)
+            enu = (x0, y0, z0, math.sin(p), math.cos(p), math.sin(lam), math.cos(lam))
+        object.__setattr__(self, "_enu", enu)
+        object.__setattr__(self, "_inv", None)
+
+    def _wgs84_to_ned(self, lat: Any, lon: Any, alt: Any) -> tuple[Any, Any, Any]:
+        """ECEF -> topocentric ENU: the rotation about the anchor (PROJ's topocentric)."""
+        assert self._enu is not None
+        x0, y0, z0, sp, cp, sl, cl = self._enu
+        x, y, z = _ecef(lat, lon, alt)
+        dx, dy, dz = x - x0, y - y0, z - z0
+        east = -sl * dx + cl * dy
+        t = cl * dx + sl * dy
+        north = -sp * t + cp * dz
+        up = cp * t + sp * dz
+        return north, east, -up
 
     def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """Geodetic (deg, deg, m) -> (north_m, east_m, down_m)."""
-        if self._fwd is None:
+        if self._enu is None:
             n, e, d = self._sph_to_ned(lat_deg, lon_deg, alt_m)
-            return float(n), float(e), float(d)
-        e, n, u = self._fwd.transform(lon_deg, lat_deg, alt_m)
-        return float(n), float(e), float(-u)
+        else:
+            n, e, d = self._wgs84_to_ned(lat_deg, lon_deg, alt_m)
+        return float(n), float(e), float(d)
 
     def to_geodetic(
         self, north_m: float, east_m: float, down_m: float = 0.0
     ) -> tuple[float, float, float]:
         """(north_m, east_m, down_m) -> geodetic (lat_deg, lon_deg, alt_m)."""
-        if self._fwd is None:
+        if self._enu is None:
             # ArduPilot's Location::offset: the longitude scaled at the mid latitude
             dlat = north_m / _M_PER_DEG
             dlon = east_m / (_M_PER_DEG * float(_lon_scale(self.lat0_deg + 0.5 * dlat)))
             return self.lat0_deg + dlat, self._wrap_lon(self.lon0_deg + dlon), self.alt0_m - down_m
-        lon, lat, alt = self._fwd.transform(east_m, north_m, -down_m, direction="INVERSE")
+        lon, lat, alt = self._pipeline().transform(east_m, north_m, -down_m,
+                                                   direction="INVERSE")
         return float(lat), float(lon), float(alt)
+
+    def _pipeline(self) -> Any:
+        """PROJ's geodetic -> topocentric pipeline for this anchor (built on first use)."""
+        if self._inv is None:
+            from pyproj import Transformer
+
+            object.__setattr__(self, "_inv", Transformer.from_pipeline(
+                "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad "
+                "+step +proj=cart +ellps=WGS84 "
+                f"+step +proj=topocentric +ellps=WGS84 +lat_0={self.lat0_deg!r} "
+                f"+lon_0={self.lon0_deg!r} +h_0={self.alt0_m!r}"))
+        return self._inv
 
     def to_ned_arrays(
         self, lat_deg: np.ndarray, lon_deg: np.ndarray, alt_m: np.ndarray
@@ -93,11 +135,11 @@ class LocalFrame:
         lat = np.asarray(lat_deg, float)
         lon = np.asarray(lon_deg, float)
         alt = np.asarray(alt_m, float)
-        if self._fwd is None:
+        if self._enu is None:
             n, e, d = self._sph_to_ned(lat, lon, alt)
-            return np.asarray(n), np.asarray(e), np.asarray(d)
-        e, n, u = self._fwd.transform(lon, lat, alt)
-        return np.asarray(n), np.asarray(e), -np.asarray(u)
+        else:
+            n, e, d = self._wgs84_to_ned(lat, lon, alt)
+        return np.asarray(n), np.asarray(e), np.asarray(d)
 
     def _sph_to_ned(self, lat: float | np.ndarray, lon: float | np.ndarray,
                     alt: float | np.ndarray) -> tuple:

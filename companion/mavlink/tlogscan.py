@@ -148,26 +148,51 @@ def _walk(buf: bytes) -> tuple[list[int], bool]:
     return starts, True
 
 
+def _x25_tables() -> tuple[np.ndarray, np.ndarray]:
+    """X.25 (CRC-16/MCRF4XX, MAVLink's) lookup tables: one byte, and two bytes at once.
+    pymavlink's per-byte ``accumulate`` is the reflected polynomial 0x8408, so one byte is
+    crc = (crc >> 8) ^ T1[(crc ^ b) & 0xFF]; two bytes w = b0 | b1 << 8 shift all 16 bits of
+    the old crc out, leaving a function of crc ^ w alone: T2."""
+    t1 = np.arange(256, dtype=np.intp)
+    for _ in range(8):
+        t1 = np.where(t1 & 1, (t1 >> 1) ^ 0x8408, t1 >> 1)
+    x = np.arange(65536, dtype=np.intp)
+    lo = t1[x & 0xFF]
+    # uint16: a quarter of the cache an intp table takes, looked up once per byte pair
+    return t1, ((lo >> 8) ^ t1[((x >> 8) ^ lo) & 0xFF]).astype(np.uint16)
+
+
+_X25_T1, _X25_T2 = _x25_tables()
+
+
 def _x25_all(a: np.ndarray, first: np.ndarray, count: np.ndarray,
              extra: np.ndarray) -> np.ndarray:
-    """X.25 CRC of a[first[k] : first[k] + count[k]] + [extra[k]] for every k at once."""
-    order = np.argsort(-count, kind="stable")
-    f, c, ex = first[order], count[order], extra[order]
-    crc = np.full(f.size, 0xFFFF, dtype=np.int32)
-    active = f.size
-    for k in range(int(c[0]) + 1 if c.size else 0):
-        while active and c[active - 1] < k:
-            active -= 1
-        if not active:
-            break
-        sl = slice(0, active)
-        b = np.where(c[sl] == k, ex[sl], a[f[sl] + np.minimum(k, c[sl] - 1)])
-        tmp = (b ^ crc[sl]) & 0xFF
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        crc[sl] = ((crc[sl] >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-    out = np.empty_like(crc)
-    out[order] = crc
-    return out
+    """X.25 CRC of a[first[k] : first[k] + count[k]] + [extra[k]] for every k at once, where
+    a[first[k] + count[k]] is frame k's own (the CRC's low byte, read before): a copy of a
+    with extra written there makes each input contiguous, read two bytes at a time."""
+    a2 = a.copy()
+    a2[first + count] = extra
+    crc = np.full(first.size, 0xFFFF, dtype=np.intp)
+    n = count + 1
+    # a uint16 view per byte parity: each frame's pairs start at one parity
+    views = (a2[: a2.size // 2 * 2].view("<u2"), a2[1: 1 + (a2.size - 1) // 2 * 2].view("<u2"))
+    for par in (0, 1):
+        sel = np.flatnonzero((first & 1) == par)
+        pairs = n[sel] // 2
+        order = sel[np.argsort(-pairs, kind="stable")]
+        pairs = n[order] // 2
+        start = (first[order] - par) // 2
+        c = crc[order]
+        active = order.size
+        for j in range(int(pairs[0]) if pairs.size else 0):
+            while pairs[active - 1] <= j:
+                active -= 1
+            c[:active] = _X25_T2[c[:active] ^ views[par][start[:active] + j]]
+        crc[order] = c
+    odd = np.flatnonzero(n & 1)
+    last = a2[first[odd] + n[odd] - 1]
+    crc[odd] = (crc[odd] >> 8) ^ _X25_T1[(crc[odd] ^ last) & 0xFF]
+    return crc
 
 
 def _scan_fast(buf: bytes, s: np.ndarray) -> Scan:
