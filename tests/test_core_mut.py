@@ -1224,3 +1224,29 @@ def test_turning_round_and_braking_at_exact_ties() -> None:
     # L1's turn distance below 1.1 m/s: zeta T V_g / pi down to 0.1 m/s
     assert L1Law().switch_distance_m(0.5) == pytest.approx(0.75 * 17.0 * 0.5 / math.pi)
     assert L1Law().switch_distance_m(0.0) == pytest.approx(0.75 * 17.0 * 0.1 / math.pi)
+
+
+def test_lqr_closes_at_0999_of_the_square_speed_in_an_adverse_cross_wind() -> None:
+    """_SQUARE_SHARE: 300 m right of a northbound path at 20 m/s airspeed, a 10 m/s wind
+    blowing east (away from the path, w_toward = -10): the 45-deg capture speed V_a sin 45 - 10
+    = 4.1 m/s would barely close, so the approach is 0.999 (V_a + w_toward) = 9.99 m/s, the
+    air heading 88 deg to the path (asin(19.99 / 20)), just short of square (where the braking
+    budget's cos(heading) would be 0). The law settles where V_ys = -approach: its demand is 0
+    closing at 9.99 m/s, and not at the full 10 m/s square to the path would give."""
+    law = LqrLaw()
+    leg = Line(0.0, 0.0, 1000.0, 0.0)
+    for share, zero in ((0.999, True), (1.0, False), (0.998, False)):
+        g_e = -share * 10.0  # closing speed share x (V_a + w_toward), V_a = 20
+        g_n = math.sqrt(400.0 - (g_e - 10.0) ** 2)
+        err = line_error(leg, 500.0, 300.0, g_n, g_e)._replace(wind_e_m_s=10.0)
+        assert air_data(err).airspeed_m_s == pytest.approx(20.0, rel=1e-12)
+        assert air_data(err).wind_toward_m_s == -10.0
+        a = law.step(err, 0.0, 0.1).accel_m_s2
+        if zero:
+            assert a == pytest.approx(0.0, abs=1e-9)
+        else:  # 0.01 m/s off it: k_v x 0.01 x the gain held at cos(45 deg) / 0.3 (both
+            # the ground and the air course are steeper than their floors), + right when
+            # closing too fast, toward the path (left) when too slow
+            k_v = lqr_gains(2.0, 2.0, 10.0)[1]
+            want = k_v * 0.01 * math.cos(math.radians(45.0)) / 0.3
+            assert a == pytest.approx(want if share > 0.999 else -want, rel=1e-6)
