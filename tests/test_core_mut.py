@@ -632,9 +632,7 @@ def test_guidance_update_turns_only_as_the_law_says() -> None:
 def test_guidance_update_switches_l1_at_its_turn_distance() -> None:
     # L1 distance zeta T V_g / pi = 0.75 x 17 x 20 / pi = 81.2 m (under WP_RADIUS 90 m), from
     # the ground speed of both velocity components, fillets ignored
-    l1 = 0.75 * 17.0 * 20.0 / math.pi
     law = L1Law()
-    assert 81.0 < l1 < 82.0
     for n, vn, ve, fillet, leg in ((930.0, 16.0, 12.0, 0.0, 1), (930.0, 16.0, 12.0, 50.0, 1),
                                    (920.0, 20.0, 0.0, 0.0, 1), (920.0, 12.0, 16.0, 0.0, 1),
                                    (917.0, 20.0, 0.0, 0.0, 0), (910.0, 16.0, 12.0, 0.0, 0)):
