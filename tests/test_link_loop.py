@@ -66,9 +66,9 @@ def test_one_fix_9_s_ahead_does_not_silence_the_companion() -> None:
 
 def test_timers_are_always_in_the_future_and_sparse_while_commanding() -> None:
     # issue 11: the shells sleep until a datagram or the earliest deadline. Commanding at
-    # 25 Hz telemetry the setpoints ride on the fixes; the deadlines that come due are the
-    # live values (5 Hz) and the session's heartbeat (1 Hz), never a fixed fast tick (the old
-    # shells woke every 10 ms: 200 times in these 2 s)
+    # 25 Hz telemetry the setpoints and the live values (5 Hz) ride on the fixes (90b4922);
+    # the deadlines that come due are the session's heartbeat (1 Hz) and a rare core timer,
+    # never a fixed fast tick (the old shells woke every 10 ms: 200 times in these 2 s)
     loop = engaged_loop("arduplane")
     loop.run(2.0)
     fired, due = 0, None
@@ -80,7 +80,7 @@ def test_timers_are_always_in_the_future_and_sparse_while_commanding() -> None:
         assert t_core is not None and t_core > loop.t and t_session > loop.t
         due = min(t_core, t_session)
     assert loop.core.commanding
-    assert 2 * (5 + 1) <= fired <= 2 * 2 * (5 + 1)  # measured 13
+    assert 2 <= fired <= 2 * 3  # two heartbeats at least; measured 3 (2 heartbeats, 1 core)
 
 
 def _stall_then_backlog(loop, stall_s: float) -> list[tuple[float, int, int, int, int]]:
