@@ -41,3 +41,31 @@ def jump_log(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("logs") / "jump_mission.tlog"
     jump_mission_log(path)
     return path
+
+
+@pytest.fixture(scope="session", autouse=True)
+def background(request, tmp_path_factory):
+    """The long runs (tests/background.py) that the selected tests need, started now, each
+    into its own directory; their fixtures wait for them."""
+    from background import Background
+
+    wanted: dict = {}
+    for item in request.session.items:
+        declared = getattr(getattr(item, "module", None), "BACKGROUND", {})
+        for name, run in declared.items():
+            if name in item.fixturenames and name not in wanted:
+                wanted[name] = (run, tmp_path_factory.mktemp(f"bg-{name}"))
+    runs = Background()
+    runs.start(wanted, ROOT)
+    yield runs
+    runs.close()
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    """Tests that read a background run (tests/background.py) go last, in their own order,
+    so their runs have had the whole suite's time to finish."""
+    def waits(item) -> bool:
+        declared = getattr(getattr(item, "module", None), "BACKGROUND", {})
+        return any(name in item.fixturenames for name in declared)
+
+    items[:] = [i for i in items if not waits(i)] + [i for i in items if waits(i)]

@@ -3,9 +3,11 @@
 import csv
 import json
 import math
+import sys
 
 import numpy as np
 import pytest
+from background import Run
 from conftest import ROOT
 
 from companion.app import campaign
@@ -15,11 +17,17 @@ from companion.core.errors import InputError
 SMOKE = ROOT / "configs" / "campaigns" / "smoke.toml"
 
 
+# the smoke campaign starts when the session does (tests/background.py), niced, and computes
+# on whatever CPU the rest of the suite leaves idle
+BACKGROUND = {"smoke": Run((sys.executable, "-m", "companion", "campaign", str(SMOKE),
+                            "--out", "{out}", "--quiet", "--jobs", "2"), lane="cpu", nice=10)}
+
+
 @pytest.fixture(scope="module")
-def smoke(tmp_path_factory):
-    out = tmp_path_factory.mktemp("smoke")
-    assert main(["campaign", str(SMOKE), "--out", str(out), "--quiet", "--jobs", "2"]) == 0
-    return out
+def smoke(background):
+    r = background.result("smoke")
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r.out
 
 
 def test_smoke_tables_and_figures(smoke) -> None:

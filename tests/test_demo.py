@@ -1,23 +1,57 @@
 """`companion demo` as the README runs it (shorter output dir), checked on its own outputs."""
 
 import json
-import subprocess
 import sys
 from collections import Counter
 
 import pytest
-from conftest import ROOT
+from background import Run
 from pymavlink import mavutil
+
+DEMO = (sys.executable, "-m", "companion", "demo", "--out", "{out}", "--quiet",
+        "--speedup", "5")
+# the mismatched-keys flight: the mock signs with another key (no such CLI option)
+MISMATCH = ("import asyncio, sys; from companion.app.demo import run_demo; "
+            "asyncio.run(run_demo(sys.argv[1], speedup=5, duration_s=15, "
+            "passphrase='open sesame', mock_passphrase='close sesame', quiet=True))")
+# The flights start when the session does (tests/background.py), in two lanes side by side,
+# and fly while the rest of the suite runs; each test below waits for its own. At 5x (not
+# 10x): the setpoint rate is a figure of the companion, not of the machine's load (at load 10
+# on 2 cores, measured 20.4 and 22.0 Hz at 10x, 24.6 and 23.4 Hz at 5x); the overlap hides
+# the longer flights.
+BACKGROUND = {
+    "demo": Run(DEMO, lane="demo"),
+    "faults_demo": Run((*DEMO, "--duration", "260", "--faults", "0.2"), lane="demo-2"),
+    "signed_demo": Run((*DEMO, "--duration", "40", "--signing-passphrase", "open sesame"),
+                       lane="demo-2"),
+    "mismatched_demo": Run((sys.executable, "-c", MISMATCH, "{out}"), lane="demo-2"),
+}
+
+
+def _flown(background, name: str) -> dict:
+    r = background.result(name)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads((r.out / "metrics.json").read_text())
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo")
-    r = subprocess.run([sys.executable, "-m", "companion", "demo", "--out", str(out),
-                        "--speedup", "10", "--quiet"], cwd=ROOT, capture_output=True,
-                       text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    return out, json.loads((out / "metrics.json").read_text())
+def demo(background):
+    return background.result("demo").out, _flown(background, "demo")
+
+
+@pytest.fixture
+def faults_demo(background):
+    return _flown(background, "faults_demo")
+
+
+@pytest.fixture
+def signed_demo(background):
+    return _flown(background, "signed_demo")
+
+
+@pytest.fixture
+def mismatched_demo(background):
+    return _flown(background, "mismatched_demo")
 
 
 def test_demo_must_reach(demo) -> None:
@@ -63,29 +97,17 @@ def test_demo_tlog_replays_to_the_demos_own_metrics(demo) -> None:
                                                                           abs=0.1)
 
 
-def test_demo_through_20_percent_loss_duplication_and_reordering(tmp_path) -> None:
-    out = tmp_path / "faults"
-    r = subprocess.run([sys.executable, "-m", "companion", "demo", "--out", str(out),
-                        "--speedup", "10", "--duration", "260", "--faults", "0.2", "--quiet"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    m = json.loads((out / "metrics.json").read_text())
+def test_demo_through_20_percent_loss_duplication_and_reordering(faults_demo) -> None:
+    m = faults_demo
     assert m["segments"][-1]["steady_max_abs_ys_m"] <= 2.0
     assert m["setpoints_outside_guided"] == 0
     assert m["link"]["proxy_to_companion"]["dropped"] > 100
     assert m["link"]["proxy_to_companion"]["reordered"] > 100
 
 
-def test_demo_with_signing_and_with_mismatched_keys(tmp_path) -> None:
-    import asyncio
-
-    from companion.app.demo import run_demo
-
-    ok = asyncio.run(run_demo(str(tmp_path / "signed"), speedup=10, duration_s=40,
-                              passphrase="open sesame", quiet=True))
+def test_demo_with_signing_and_with_mismatched_keys(signed_demo, mismatched_demo) -> None:
+    ok = signed_demo
     assert ok["autopilot_found"] and ok["link"]["forged_frames"] == 0
     assert ok["setpoints_outside_guided"] == 0 and ok["setpoint_rate_hz"] > 20
-    bad = asyncio.run(run_demo(str(tmp_path / "mismatch"), speedup=10, duration_s=15,
-                               passphrase="open sesame", mock_passphrase="close sesame",
-                               quiet=True))
+    bad = mismatched_demo
     assert not bad["autopilot_found"] and bad["link"]["forged_frames"] > 0

@@ -1,17 +1,22 @@
 """The issue's "must reach" figures, checked on a real run of `companion reproduce-paper`."""
 
 import json
+import sys
 
 import pytest
+from background import Run
 
-from companion.app.cli import main
+# `companion reproduce-paper` starts when the session does (tests/background.py), niced, and
+# computes on whatever CPU the rest of the suite leaves idle
+BACKGROUND = {"results": Run((sys.executable, "-m", "companion", "reproduce-paper",
+                              "--out", "{out}", "--quiet"), lane="cpu", nice=10)}
 
 
 @pytest.fixture(scope="module")
-def results(tmp_path_factory):
-    out = tmp_path_factory.mktemp("paper")
-    assert main(["reproduce-paper", "--out", str(out), "--quiet"]) == 0
-    return out, json.loads((out / "results.json").read_text())
+def results(background):
+    r = background.result("results")
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r.out, json.loads((r.out / "results.json").read_text())
 
 
 def test_every_scenario_flown_with_every_law(results) -> None:
