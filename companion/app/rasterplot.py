@@ -167,7 +167,10 @@ class Axes:
             for piece in dash_pieces(self.to_px(rx, ry), pattern):
                 if len(piece) == 1:
                     piece = np.vstack([piece, piece])
-                self.draw.line(piece.ravel().tolist(), fill=color, width=width, joint="curve")
+                # round joints (Pillow draws one pie slice per vertex, in Python) where a
+                # corner could show a notch: a dense track's joints are a pixel apart
+                joint = "curve" if width > 2 and len(piece) < 64 else None
+                self.draw.line(piece.ravel().tolist(), fill=color, width=width, joint=joint)
         if label is not None:
             self.legend.append((label, color, lw_pt, ls))
 
