@@ -153,10 +153,10 @@ def _fixes(tl: Any, recs: Cols, ts: Any) -> None:
     lat, lon, alt = pos["Lat"], pos["Lng"], pos["Alt"]
     rel = pos.get("RelHomeAlt", np.full(t.size, np.nan))
     ok = (np.abs(lat) <= 90.0) & (np.abs(lon) <= 180.0) & np.isfinite(alt)  # damaged records
-    for k in np.nonzero(ok)[0].tolist():
-        tl.fixes.append((float(t[k]), wire.GlobalPosition(
-            float(t[k]), float(lat[k]), float(lon[k]), float(alt[k]), float(rel[k]),
-            float(vel[0][k]), float(vel[1][k]), float(vel[2][k]), None)))
+    # columns as Python floats, a record at a time (numpy scalars cost 3x as much)
+    cols = [np.asarray(c, dtype=np.float64)[ok].tolist() for c in (t, lat, lon, alt, rel, *vel)]
+    for tk, la, lo, al, re_, vn, ve, vd in zip(*cols, strict=True):
+        tl.fixes.append((tk, wire.GlobalPosition(tk, la, lo, al, re_, vn, ve, vd, None)))
 
 
 def _nav(tl: Any, recs: Cols, ts: Any) -> None:
@@ -168,13 +168,12 @@ def _nav(tl: Any, recs: Cols, ts: Any) -> None:
     nav_roll = (np.interp(t, ts(ct), ct["NavRoll"]) if ct and len(ct["TimeUS"])
                 else np.full(t.size, np.nan))
     nav_roll, brg, tbrg = np.radians(nav_roll), np.radians(nt["NavBrg"]), np.radians(nt["TBrg"])
-    for k in range(t.size):
-        tk = float(t[k])
-        tl.nav.append((tk, wire.NavOutput(
-            float(nav_roll[k]), math.nan, float(brg[k]), float(tbrg[k]), float(nt["Dist"][k]),
-            float(nt["AltE"][k]), float(nt["XT"][k]))))
-        tl.targets.append((tk, wire.PositionTarget(tk, float(nt["TLat"][k]),
-                                                   float(nt["TLng"][k]), float(nt["TAW"][k]))))
+    cols = [np.asarray(c, dtype=np.float64).tolist() for c in
+            (t, nav_roll, brg, tbrg, nt["Dist"], nt["AltE"], nt["XT"], nt["TLat"], nt["TLng"],
+             nt["TAW"])]
+    for tk, roll, b, tb, dist, alt_e, xt, tlat, tlng, taw in zip(*cols, strict=True):
+        tl.nav.append((tk, wire.NavOutput(roll, math.nan, b, tb, dist, alt_e, xt)))
+        tl.targets.append((tk, wire.PositionTarget(tk, tlat, tlng, taw)))
 
 
 def _modes_and_mission(tl: Any, recs: Cols, t0_us: int) -> None:

@@ -45,7 +45,6 @@ from companion.core.path import (
     Orbit,
     Segment,
     leg_complete,
-    segment_error,
     track_mission,
 )
 from companion.flight.missions import NAV_LOITERS, NAV_POINTS, items_to_mission, read_mission_file
@@ -214,15 +213,16 @@ def _pair_nav(nav: list[tuple[float, wire.NavOutput]], mc: list[tuple[float, int
     ns = _seq_at(mc, nt) if mc else np.full(nt.size, -1)
     hi = np.clip(np.searchsorted(nt, times), 0, nt.size - 1)
     lo = np.clip(hi - 1, 0, nt.size - 1)
-    for k in range(times.size):
-        a, b, t = lo[k], hi[k], times[k]
-        ok_a = (ns[a] == fix_seq[k] or fix_seq[k] < 0) and abs(t - nt[a]) <= max_gap_s
-        ok_b = (ns[b] == fix_seq[k] or fix_seq[k] < 0) and abs(nt[b] - t) <= max_gap_s
-        if ok_a and ok_b and nt[b] > nt[a]:
-            out[k] = nv[a] + (nv[b] - nv[a]) * (t - nt[a]) / (nt[b] - nt[a])
-        elif ok_a or ok_b:
-            out[k] = nv[a] if (ok_a and (not ok_b or t - nt[a] <= nt[b] - t)) else nv[b]
-    return out
+    ta, tb, va, vb = nt[lo], nt[hi], nv[lo], nv[hi]
+    any_seq = fix_seq < 0
+    ok_a = ((ns[lo] == fix_seq) | any_seq) & (np.abs(times - ta) <= max_gap_s)
+    ok_b = ((ns[hi] == fix_seq) | any_seq) & (np.abs(tb - times) <= max_gap_s)
+    both = ok_a & ok_b & (tb > ta)
+    with np.errstate(invalid="ignore", over="ignore"):  # used only where both are kept
+        lerp = va + (vb - va) * (times - ta) / np.where(both, tb - ta, 1.0)
+    nearer_a = ok_a & (~ok_b | (times - ta <= tb - times))
+    out = np.where(ok_a | ok_b, np.where(nearer_a, va, vb), out)
+    return np.where(both, lerp, out)
 
 
 @dataclass
@@ -510,27 +510,32 @@ def _fly_fixes(paths: _ReplayPaths, modes: list[str], law_objs: list[Law], bank:
     guided_leg = 0
     prev_mode = modes[0] if modes else "?"
     bar = Progress(n_fix, "replay", enabled=progress and n_fix > 20000)
+    # Python floats (numpy scalars cost several times as much in this per-fix loop)
+    tt, nn, ee, vnn, vee = (a.tolist() for a in (t_fix, north, east, vn, ve))
     for k in range(n_fix):
-        t, n, e = float(t_fix[k]), float(north[k]), float(east[k])
+        t, n, e, vn_k, ve_k = tt[k], nn[k], ee[k], vnn[k], vee[k]
         if modes[k] != prev_mode:
             if modes[k] in ("AUTO", "AUTO_MISSION"):
                 paths.auto.restart()
             prev_mode = modes[k]
-        seg, seqs[k], guided_leg = _fix_segment(paths, modes[k], t, n, e, float(vn[k]),
-                                                float(ve[k]), guided_leg)
+        seg, seqs[k], guided_leg = _fix_segment(paths, modes[k], t, n, e, vn_k, ve_k,
+                                                guided_leg)
         if seg is None:
             continue
-        err = segment_error(seg, n, e, float(vn[k]), float(ve[k]), int(seqs[k]))
-        ys[k], vys[k] = err.ys_m, err.v_ys_m_s
-        ap_sign[k] = ardupilot_xtrack_sign(err.curvature_1_m)
-        dt = float(t_fix[k] - t_fix[k - 1]) if k else 0.0
+        dt = t - tt[k - 1] if k else 0.0
         one = Mission((seg,))
+        err = None
         for law in law_objs:
             mem, prev = law_state[law.name]
-            res = guidance_update(one, 0, n, e, float(vn[k]), float(ve[k]), law, mem, prev, dt,
-                                  bank)
+            res = guidance_update(one, 0, n, e, vn_k, ve_k, law, mem, prev, dt, bank)
             law_state[law.name] = (res.memory, res.bank_cmd_rad)
             banks[law.name][k] = res.bank_cmd_rad
+            # the laws' own error against the one segment: segment_error's ys, v_ys and
+            # curvature (its leg index is 0, not the seq: not used)
+            err = err or res.error
+        assert err is not None  # law_objs is never empty
+        ys[k], vys[k] = err.ys_m, err.v_ys_m_s
+        ap_sign[k] = ardupilot_xtrack_sign(err.curvature_1_m)
         if k % 5000 == 0:
             bar.update(min(5000, n_fix - k))
     return ys, vys, seqs, ap_sign, banks
@@ -624,16 +629,36 @@ def write_outputs(out: Path, res: ReplayResult, log_path: str, plots: bool = Tru
     out.mkdir(parents=True, exist_ok=True)
     res.metrics["log"] = str(log_path)
     (out / "metrics.json").write_text(json.dumps(res.metrics, indent=2) + "\n")
-    cols = list(res.rows)
     with (out / "replay.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(cols)
-        # a column at a time (Python scalars, formatted as they would be as numpy ones)
-        text = [[v if isinstance(v, str) else f"{v:.7g}" for v in np.asarray(res.rows[c]).tolist()]
-                for c in cols]
-        w.writerows(zip(*text, strict=True))
+        csv.writer(f).writerow(list(res.rows))
+        f.write(csv_body(res.rows))
     if plots:
         _plots(out, res)
+
+
+def _csv_field(s: str) -> str:
+    """A text field as the csv module writes it (excel dialect, minimal quoting)."""
+    if any(ch in s for ch in ',"\r\n'):
+        return '"' + s.replace('"', '""') + '"'
+    return s
+
+
+def csv_body(rows: dict[str, np.ndarray]) -> str:
+    """The rows of replay.csv, as the csv module would write them (excel dialect: "," and
+    CRLF) with numbers as %.7g: one format per row (a column-at-a-time csv.writer spent
+    three quarters of its time in per-value calls)."""
+    values, fmts = [], []
+    for c in rows:
+        a = np.asarray(rows[c])
+        if a.dtype.kind in "fiu":
+            values.append(a.tolist())
+            fmts.append("%.7g")
+        else:
+            values.append([_csv_field(v if isinstance(v, str) else f"{v:.7g}")
+                           for v in a.tolist()])
+            fmts.append("%s")
+    fmt = ",".join(fmts) + "\r\n"
+    return "".join([fmt % r for r in zip(*values, strict=True)])
 
 
 def _plot_args(out: Path, res: ReplayResult) -> tuple[Any, ...]:
