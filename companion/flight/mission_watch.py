@@ -70,6 +70,8 @@ class MissionWatch:
         if not valid_position(lat_deg, lon_deg) or not math.isfinite(alt_m):
             return False
         if self.home is not None:
+            if (lat_deg, lon_deg, alt_m) == self.home:
+                return False  # the same home again (every HOME_POSITION): no frame to build
             moved = LocalFrame(*self.home).to_ned(lat_deg, lon_deg, alt_m)
             if math.hypot(moved[0], moved[1]) <= HOME_MOVED_M:
                 return False  # the path is horizontal: an altitude datum change moves nothing
