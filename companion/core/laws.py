@@ -245,6 +245,30 @@ def into_wind_accel(air: AirData, wind_n_m_s: float, wind_e_m_s: float,
     return gain_1_s * air.airspeed_m_s * _wrap(psi_w - psi, xp)
 
 
+def ground_speed_along(course_rad: float, airspeed_m_s: float, wind_n_m_s: float,
+                       wind_e_m_s: float, xp: Ops = SCALAR) -> tuple[float, float]:
+    """(V_g, cos(crab)) of a vehicle holding the ground course ``course_rad`` at the
+    airspeed in the wind (NED, blowing toward): the wind triangle, V_g = w_t +
+    sqrt(V_a^2 - w_c^2) with w_t, w_c the wind along and across the course, and
+    cos(crab) = sqrt(V_a^2 - w_c^2) / V_a. Where the cross wind reaches the airspeed the root
+    is taken as 0 (the course cannot be held)."""
+    c, s = xp.cos(course_rad), xp.sin(course_rad)
+    w_t = wind_n_m_s * c + wind_e_m_s * s
+    w_c = -wind_n_m_s * s + wind_e_m_s * c
+    along = xp.sqrt(xp.maximum(airspeed_m_s * airspeed_m_s - w_c * w_c, 0.0))
+    return w_t + along, along / xp.maximum(airspeed_m_s, 1e-6)
+
+
+def circle_need_accel(curvature_1_m: float, course_rad: float, airspeed_m_s: float,
+                      wind_n_m_s: float, wind_e_m_s: float, xp: Ops = SCALAR) -> float:
+    """The air-frame lateral acceleration g tan(phi) (m/s^2, >= 0) that holds a ground track
+    of curvature ``curvature_1_m`` on the ground course ``course_rad``: a_ground =
+    |kappa| V_g^2 = g tan(phi) cos(crab) (notes; :func:`ground_speed_along`), the cosine
+    floored at 0.3 as the crab-aware bank does."""
+    vg, cos_crab = ground_speed_along(course_rad, airspeed_m_s, wind_n_m_s, wind_e_m_s, xp)
+    return abs(curvature_1_m) * vg * vg / xp.maximum(cos_crab, 0.3)
+
+
 @dataclass(frozen=True, slots=True)
 class LqrLaw:
     """Adaptive-optimal LQR, correctly derived. d_b_m: allowed error band (m); r0: control
@@ -303,6 +327,8 @@ class LqrLaw:
         q1 = adaptive_q1(err.ys_m, self.d_b_m, self.q1_max, xp)
         k_y, k_v = lqr_gains(q1, self.q2, self.r0, xp)
         ff = curvature_feedforward(err, True, xp) if self.feedforward else 0.0
+        if self.feedforward and air is not None and not xp.all(err.curvature_1_m == 0.0):
+            ff = ff * self._need_lead(err, air, xp)
         brake, approach, air_turn = self._capture(err, air, ff, xp)
         r_turn, drift = self._turn_round(err, air, xp)
         ys, v_ys = bounded_feedback(err, k_y, k_v, self.capture_angle_rad, brake, approach,
@@ -330,12 +356,64 @@ class LqrLaw:
         ratio = xp.maximum(c_gnd, c_cap) / xp.maximum(c_air, 0.3)
         crab = 1.0 / xp.maximum(xp.cos(air.crab_rad), 0.3)
         a = a * xp.maximum(ratio, crab)
+        if self.feedforward and not xp.all(err.curvature_1_m == 0.0):
+            a = self._prebank(err, air, a, xp)
         # excess wind (wind >= airspeed): the nose into the wind, no trim
         excess = (air.wind_m_s >= air.airspeed_m_s) & (air.airspeed_m_s > 0.0)
         if not xp.any(excess):
             return LawOutput(a, trim, q1)
         into = into_wind_accel(air, err.wind_n_m_s, err.wind_e_m_s, xp=xp)
         return LawOutput(xp.where(excess, into, a), xp.where(excess, 0.0, trim), q1)
+
+    def _need_lead(self, err: PathError, air: AirData, xp: Ops = SCALAR) -> float:
+        """How much the circle's need grows over the next NEED_LEAD_S (the bank's lag): the
+        ratio of :func:`circle_need_accel` at the path course reached then to its value
+        here, both from the wind triangle (1 in still air, on legs and where the need is
+        0), applied in full while |V_ys| is 0 and not at all from _LEAD_VYS_M_S. Fed
+        forward, the bank meets a downwind need that rises as the ground speed does,
+        instead of lagging it."""
+        k = err.curvature_1_m
+        va, wn, we = air.airspeed_m_s, err.wind_n_m_s, err.wind_e_m_s
+        chi = err.path_course_rad
+        here = circle_need_accel(k, chi, va, wn, we, xp)
+        ahead = circle_need_accel(k, chi + k * err.ground_speed_m_s * NEED_LEAD_S, va, wn, we,
+                                  xp)
+        ok = here > 1e-9
+        ratio = xp.where(ok, ahead / xp.where(ok, here, 1.0), 1.0)
+        # on the path only, faded out as |V_ys| reaches _LEAD_VYS_M_S: a capture's join
+        # keeps the feed-forward it was tuned with (S3's overshoot)
+        share = xp.maximum(1.0 - abs(err.v_ys_m_s) / _LEAD_VYS_M_S, 0.0)
+        return 1.0 + (ratio - 1.0) * share
+
+    def _prebank(self, err: PathError, air: AirData, a: float, xp: Ops = SCALAR) -> float:
+        """Anticipate a circle's downwind side that needs more than the bank limit: within
+        PREBANK_S of ground travel of the part where :func:`circle_need_accel` exceeds
+        g tan(phi_max) (or in it), fly the limit the circle's way, never less than the law
+        asks. Starting the limited turn early puts the vehicle inside the circle first, so
+        the unavoidable drift out on the downwind side starts from there. At the limit the
+        ground track is a trochoid (a circle of V_a / omega drifting with the wind); flown
+        from the tangent point where the need reaches the limit it strays 66 m outside a
+        150 m orbit at 26 m/s in 12 m/s of wind, started 1.5 s (3.3 s) of flight earlier
+        64 m (61 m) after a 1 m (12 m) dip inside: the dip is an overshoot to the inside, so
+        the lead stays short. Only on the path: within the band d_b and the capture angle
+        of its course (a capture keeps its own law)."""
+        k = err.curvature_1_m
+        va, wn, we = air.airspeed_m_s, err.wind_n_m_s, err.wind_e_m_s
+        chi = err.path_course_rad
+        sweep = k * err.ground_speed_m_s * PREBANK_S  # the path course's change ahead
+        lim = self.accel_limit_m_s2
+        need = xp.maximum(circle_need_accel(k, chi, va, wn, we, xp),
+                          circle_need_accel(k, chi + sweep, va, wn, we, xp))
+        # the downwind course, where the need peaks, inside the window ahead
+        off = _wrap(xp.atan2(we, wn) - chi, xp) * xp.where(k > 0.0, 1.0, -1.0)
+        peak = abs(k) * (va + air.wind_m_s) ** 2
+        need = xp.where((off >= 0.0) & (off <= abs(sweep)) & (air.wind_m_s > 0.0),
+                        xp.maximum(need, peak), need)
+        near = ((abs(err.ys_m) < self.d_b_m) & (abs(err.course_error_rad) < self.capture_angle_rad)
+                & (k != 0.0))
+        on = near & (need > lim)
+        turn = xp.where(k > 0.0, xp.maximum(a, lim), xp.minimum(a, -lim))
+        return xp.where(on, turn, a)
 
     def _turn_round(self, err: PathError, air: AirData | None, xp: Ops = SCALAR
                     ) -> tuple[float, float]:
@@ -411,9 +489,16 @@ class LqrLaw:
         return brake, approach, turn
 
 
+NEED_LEAD_S = 0.3  # s: the circle's need fed forward this far ahead: a first-order roll loop
+# lags a ramp by its time constant plus its delay: 0.3 s, the simulator's default roll loop
+# (the fits to ArduPlane's and PX4's SITL: 0.12 + 0.04 s and 0.2 + 0.05 s, before the
+# telemetry and guidance steps)
+PREBANK_S = 1.5  # s of ground travel ahead of an over-limit downwind side the limit is flown
+# (LqrLaw._prebank: longer leads stray less outside and dip more inside)
 _SQUARE_SHARE = 0.999  # of the closing speed square to the path (V_a + w_toward) a capture may use
 _TURN_SHARE = 0.8  # of g tan(bank limit): the turn that judges which way to turn round
 _BRAKE_SHARE = 0.65  # of g tan(bank limit): braking plus feed-forward stay within it
+_LEAD_VYS_M_S = 0.25  # the need's lead fades out by this |V_ys| (joining, not tracking)
 _TRIM_VYS_M_S = 0.15  # the trim learns only in quasi-steady flight, not while converging
 
 
