@@ -10,6 +10,7 @@ import random
 import numpy as np
 import pytest
 
+from companion.core import laws
 from companion.core.guidance import BankLimits, bank_command, guidance_update
 from companion.core.laws import (
     AirData,
@@ -668,6 +669,52 @@ def _round_right(ys, e, gamma, r, drift) -> bool:
     return short_right if centre >= r else not right
 
 
+def _circle_need_ref(kappa: float, course: float, va: float, w) -> float:
+    """|kappa| V_g^2 / max(cos(crab), 0.3) holding ``course``: V_g the positive root of
+    |V_g t - w| = V_a (circle_need_accel's docstring), 0 where no root is real."""
+    t = np.array([math.cos(course), math.sin(course)])
+    across = _cross(t, w)
+    root = math.sqrt(max(va * va - across * across, 0.0))
+    vg_c = float(t @ w) + root
+    return abs(kappa) * vg_c * vg_c / max(root / max(va, 1e-6), 0.3)
+
+
+def _prebank_ref(law: LqrLaw, err: PathError, a: float, va: float, w) -> float:
+    """LqrLaw._prebank's docstring: within PREBANK_S of travel of a part needing more than
+    the limit (the need at both ends of the window, and the downwind course's if inside it),
+    on the path (|ys| < d_b, |e| < capture angle), the limit the circle's way."""
+    kappa, chi_p = err.curvature_1_m, err.path_course_rad
+    if not law.feedforward or kappa == 0.0:
+        return a
+    sweep = kappa * err.ground_speed_m_s * laws.PREBANK_S
+    need = max(_circle_need_ref(kappa, chi_p, va, w),
+               _circle_need_ref(kappa, chi_p + sweep, va, w))
+    wind = float(np.linalg.norm(w))
+    off = _wrap_ref(math.atan2(w[1], w[0]) - chi_p) * (1.0 if kappa > 0.0 else -1.0)
+    if wind > 0.0 and 0.0 <= off <= abs(sweep):
+        need = max(need, abs(kappa) * (va + wind) ** 2)
+    lim = law.accel_limit_m_s2
+    if (abs(err.ys_m) < law.d_b_m and abs(err.course_error_rad) < law.capture_angle_rad
+            and need > lim):
+        return max(a, lim) if kappa > 0.0 else min(a, -lim)
+    return a
+
+
+def _need_lead_ref(law: LqrLaw, err: PathError) -> float:
+    """LqrLaw._need_lead's docstring: the need NEED_LEAD_S ahead over the need here,
+    faded out by |V_ys| 0.25 m/s; 1 without the wind-aware feed-forward or off circles."""
+    kappa, chi_p, vg = err.curvature_1_m, err.path_course_rad, err.ground_speed_m_s
+    if not (law.feedforward and law.wind_aware and kappa != 0.0):
+        return 1.0
+    chi = chi_p + err.course_error_rad
+    w = np.array([err.wind_n_m_s, err.wind_e_m_s])
+    va = float(np.linalg.norm(vg * np.array([math.cos(chi), math.sin(chi)]) - w))
+    here = _circle_need_ref(kappa, chi_p, va, w)
+    ahead = _circle_need_ref(kappa, chi_p + kappa * vg * laws.NEED_LEAD_S, va, w)
+    ratio = ahead / here if here > 1e-9 else 1.0
+    return 1.0 + (ratio - 1.0) * max(1.0 - abs(err.v_ys_m_s) / 0.25, 0.0)
+
+
 def lqr_reference(law: LqrLaw, err: PathError, memory: float, dt: float):
     ys, e, vg, kappa = err.ys_m, err.course_error_rad, err.ground_speed_m_s, err.curvature_1_m
     chi_p = err.path_course_rad
@@ -679,6 +726,7 @@ def lqr_reference(law: LqrLaw, err: PathError, memory: float, dt: float):
     if law.feedforward and kappa != 0.0 and math.cos(e) > 0.0:
         f = min(max(1.0 - kappa * ys, 0.5), 2.0)
         ff = kappa / f * vg * vg * math.cos(e)
+    ff *= _need_lead_ref(law, err)
     low = 0.25 * law.capture_accel_m_s2
     brake = law.capture_accel_m_s2
     spare = 0.65 * law.accel_limit_m_s2 - abs(ff)
@@ -742,6 +790,7 @@ def lqr_reference(law: LqrLaw, err: PathError, memory: float, dt: float):
         return a, trim, q1
     gain = max(math.cos(e), math.cos(law.capture_angle_rad)) / max(math.cos(nose), 0.3)
     a *= max(gain, 1.0 / max(math.cos(crab), 0.3))
+    a = _prebank_ref(law, err, a, va, w)
     if wind >= va > 0.0:  # excess wind: the nose into the wind (where it comes from)
         into = _wrap_ref(math.atan2(-w[1], -w[0]) - math.atan2(air[1], air[0]))
         return 0.5 * va * into, 0.0, q1
@@ -791,6 +840,29 @@ def test_lqr_matches_the_reference_everywhere(law) -> None:
         assert got.accel_m_s2 == pytest.approx(a, rel=1e-9, abs=1e-9), err
         assert got.memory == pytest.approx(trim, rel=1e-12, abs=1e-12), err
         assert got.q1 == pytest.approx(q1, rel=1e-12), err
+
+
+def _near_limit_errors(n: int, seed: int, limit_m_s2: float):
+    """On or near a windy circle, flying its course, with kappa V_g^2 at 0.6-1.05 of the
+    limit: where the need ahead (or here) crosses it (the early limit, the need's lead)."""
+    rng = random.Random(seed)
+    for _ in range(n):
+        r = rng.uniform(80.0, 400.0)
+        kappa = rng.choice([1.0, -1.0]) / r
+        w, wd = rng.uniform(3.0, 15.0), rng.uniform(-math.pi, math.pi)
+        chi_p = rng.uniform(-math.pi, math.pi)
+        e = rng.choice([0.0, rng.uniform(-0.3, 0.3), rng.uniform(-1.0, 1.0)])
+        vg = math.sqrt(rng.uniform(0.6, 1.05) * limit_m_s2 * r)
+        yield PathError(rng.choice([0.0, rng.uniform(-12.0, 12.0)]),
+                        rng.choice([0.0, rng.uniform(-0.4, 0.4), vg * math.sin(e)]), chi_p, e,
+                        kappa, vg, 0.0, r, 0, w * math.cos(wd), w * math.sin(wd))
+
+
+@pytest.mark.parametrize("law", list(_lqr_laws())[:12], ids=lambda law: "")
+def test_lqr_matches_the_reference_near_an_over_limit_circle(law) -> None:
+    for err in _near_limit_errors(200, 43, law.accel_limit_m_s2):
+        a, _, _ = lqr_reference(law, err, 0.0, 0.1)
+        assert law.step(err, 0.0, 0.1).accel_m_s2 == pytest.approx(a, rel=1e-9, abs=1e-9), err
 
 
 def test_track_mission_turn_arcs_at_their_thresholds() -> None:
