@@ -71,11 +71,6 @@ def quiet_output() -> Iterator[None]:
             os.close(fd)
 
 
-def is_dataflash(head: bytes) -> bool:
-    """A DataFlash log starts with a FMT record: 0xA3 0x95, then message type 128."""
-    return head[:3] == b"\xa3\x95\x80"
-
-
 Cols = dict[str, dict[str, np.ndarray]]
 
 

@@ -47,7 +47,6 @@ from companion.core.path import (
     leg_complete,
     track_mission,
 )
-from companion.flight.missions import NAV_LOITERS, NAV_POINTS, items_to_mission, read_mission_file
 from companion.mavlink import wire
 from companion.mavlink.autopilots import Flavour, ardupilot_xtrack_sign, vehicle_flavour
 from companion.mavlink.tlogscan import Scan, pick_vehicle, scan_tlog
@@ -250,6 +249,13 @@ class _AutoLegs:
         self.point_of_seq: dict[int, tuple[float, float]] = {}
         # None: the log starts mid-mission; False: a mission (re)started in this log
         self.crosstrack_next: bool | None = None
+        # the nav commands (companion.flight.missions: imported only for a log with a mission)
+        self.points: frozenset[int] = frozenset()
+        self.loiters: frozenset[int] = frozenset()
+        if items:
+            from companion.flight.missions import NAV_LOITERS, NAV_POINTS
+
+            self.points, self.loiters = frozenset(NAV_POINTS), frozenset(NAV_LOITERS)
 
     def restart(self) -> None:
         """Entering AUTO: ArduPlane's Mode::enter clears next_wp_crosstrack."""
@@ -271,7 +277,7 @@ class _AutoLegs:
                     break  # repeats forever: the mission never goes past it by itself
                 i += 1
                 continue
-            if it.command in NAV_POINTS or it.command in NAV_LOITERS:
+            if it.command in self.points or it.command in self.loiters:
                 out.add(i)
                 break
             i += 1
@@ -289,7 +295,7 @@ class _AutoLegs:
         self.precise: dict[int, tuple[float, float]] = {}
         for seq, it in self.items.items():
             sel = seq_at_t == seq
-            if sel.sum() < 3 or not (it.command in NAV_POINTS or it.command in NAV_LOITERS):
+            if sel.sum() < 3 or not (it.command in self.points or it.command in self.loiters):
                 continue
             lat = np.median([self.targets[i][1].lat_deg for i in np.nonzero(sel)[0][1:]])
             lon = np.median([self.targets[i][1].lon_deg for i in np.nonzero(sel)[0][1:]])
@@ -305,7 +311,7 @@ class _AutoLegs:
         if seq in precise:
             return precise[seq]
         it = self.items.get(seq)
-        if it is not None and (it.command in NAV_POINTS or it.command in NAV_LOITERS):
+        if it is not None and (it.command in self.points or it.command in self.loiters):
             if it.lat_deg == 0.0 and it.lon_deg == 0.0:
                 return None
             n, e, _ = self.frame.to_ned(it.lat_deg, it.lon_deg, self.frame.alt0_m)
@@ -336,7 +342,7 @@ class _AutoLegs:
                 self.seg = None
                 return None, seq
             it = self.items.get(seq)
-            if it is not None and it.command in NAV_LOITERS:
+            if it is not None and it.command in self.loiters:
                 r = it.param3 if it.param3 != 0 else DEFAULT_LOITER_RADIUS_M
                 self.seg = Orbit(pt[0], pt[1], abs(r), clockwise=r >= 0)
             else:
@@ -370,8 +376,7 @@ def sniff_log(path: str) -> str:
             head = f.read(8)
     except OSError:
         return "tlog"  # the scan reports the file's problem in its own words
-    from companion.app.dataflash import is_dataflash
-    from companion.app.ulog import is_ulog
+    from companion.app.logformat import is_dataflash, is_ulog
 
     return "dataflash" if is_dataflash(head) else ("ulog" if is_ulog(head) else "tlog")
 
@@ -400,7 +405,11 @@ def replay(path: str, *, mission_file: str | None = None, laws: list[str] | None
            bank_limit_deg: float = 35.0) -> ReplayResult:
     # read first: a named file that is missing or bad is an error even when the log holds a
     # mission (which is preferred)
-    file_items = read_mission_file(mission_file) if mission_file else None
+    file_items = None
+    if mission_file:
+        from companion.flight.missions import read_mission_file
+
+        file_items = read_mission_file(mission_file)
     tl, t_end, scan = load_log(path, sysid)
     sid, cid = tl.sysid, tl.compid
     items, path_source = _path_items(tl, file_items)
@@ -477,6 +486,8 @@ def _guided_mission(items: dict[int, Any], frame: LocalFrame) -> Mission | None:
     """The items as a Mission in the local frame, or None (no items, or not convertible)."""
     if not items:
         return None
+    from companion.flight.missions import items_to_mission
+
     try:
         return items_to_mission(list(items.values()), frame, DEFAULT_LOITER_RADIUS_M).mission
     except InputError:

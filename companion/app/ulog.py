@@ -32,7 +32,6 @@ from companion.mavlink import wire
 from companion.mavlink.autopilots import PX4, px4_custom_mode
 from companion.mavlink.wire import M
 
-ULOG_MAGIC = b"ULog\x01\x12\x35"
 TOPICS = ["vehicle_global_position", "vehicle_local_position", "vehicle_attitude",
           "vehicle_attitude_setpoint", "vehicle_status", "mission_result",
           "navigator_mission_item", "position_setpoint_triplet", "npfg_status"]
@@ -40,10 +39,6 @@ TOPICS = ["vehicle_global_position", "vehicle_local_position", "vehicle_attitude
 NAV_STATE_MODES = {0: (1, 0), 1: (2, 0), 2: (3, 0), 3: (4, 4), 4: (4, 3), 5: (4, 5),
                    10: (5, 0), 12: (4, 6), 14: (6, 0), 15: (7, 0), 17: (4, 2), 18: (4, 6),
                    19: (4, 8), 20: (4, 9), 22: (3, 0)}
-
-
-def is_ulog(head: bytes) -> bool:
-    return head[:7] == ULOG_MAGIC
 
 
 def _load(path: str) -> Any:
