@@ -106,11 +106,21 @@ def build_timeline(scan: Scan, sysid: int, compid: int, flavour: Flavour | None)
     buf = scan.buf
     last_mode = None
     gps_raw, decode = M.MAVLINK_MSG_ID_GPS_RAW_INT, wire.decode_payload
+    # HEARTBEAT and MISSION_CURRENT repeat the same bytes for minutes (no time field): each
+    # distinct payload decoded once (a record is immutable, so it can be shared)
+    memo: dict[tuple[int, bytes], Any] = {}
+    repeating = {M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_MISSION_CURRENT}
     for mid, t, o, e in zip(scan.msgid[idx].tolist(), t_s, off, end, strict=True):
         if mid == gps_raw:
             tl.gps_fix.append((t, wire.gps_fix_type(buf[o:e])))
             continue
-        rec = decode(mid, buf[o:e])
+        if mid in repeating:
+            key = (mid, buf[o:e])
+            rec = memo.get(key)
+            if rec is None:
+                rec = memo[key] = decode(mid, key[1])
+        else:
+            rec = decode(mid, buf[o:e])
         if isinstance(rec, wire.Invalid):  # failed the validation boundary: never used
             continue
         last_mode = _file_record(tl, mid, t, rec, flavour, last_mode)
