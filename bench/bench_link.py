@@ -19,6 +19,8 @@ change). Each run then starts the companion from DIR and from this tree in turn 
 so drift in the machine's load hits both alike), with the same mock, mission and config, and
 prints the median and range of each figure for both and the ratio of the medians.
 ``--profile FILE``: run this tree's companion under cProfile (one run; FILE gets the stats).
+``--calls FILE``: run this tree's companion with :mod:`cold_calls` (process CPU time per call
+of the hot path, on the caches a real wake-up finds; one run; FILE gets the table).
 ``--hide MODULE``: every companion started as if MODULE were not installed (what an optional
 package such as fastcrc buys: compare a run with and without it); ``--baseline-hide MODULE``:
 the baseline's only (a package the baseline did not declare, as a fresh install would run it).
@@ -63,6 +65,7 @@ except SystemExit:
 finally:
     prof.dump_stats(out)
 """
+CALLS_PATH: list[str] = []  # --calls: a folder whose sitecustomize is bench/cold_calls.py
 HIDE_PATH: list[str] = []  # --hide: a folder of modules that refuse to import, first on the path
 BASELINE_HIDE_PATH: list[str] = []  # --baseline-hide: the same for the baseline's companion
 WARM_S = 5.0  # connect, read parameters, download the mission, engage: not measured
@@ -88,7 +91,7 @@ def _start_companion(tree: Path, position_hz: float, port: int,
     cfg.write_text(f"[telemetry]\nposition_hz = {position_hz}\n[companion]\nengage = true\n")
     args = ["run", "--config", str(cfg), "--connect", f"udpin:127.0.0.1:{port}", "--no-tlog",
             "--quiet"]
-    hide = HIDE_PATH + (BASELINE_HIDE_PATH if tree != ROOT else [])
+    hide = HIDE_PATH + (BASELINE_HIDE_PATH if tree != ROOT else []) + CALLS_PATH
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([*hide, str(tree)]))
     if profile:  # CPU time, not wall time: time blocked in epoll or preempted is not cost
         return subprocess.Popen([sys.executable, "-c", PROFILE_RUN, profile, *args], cwd=tree,
@@ -215,6 +218,8 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=1, help="runs per rate (of each tree in A/B)")
     ap.add_argument("--baseline", type=Path, help="a checkout to compare with (A/B)")
     ap.add_argument("--profile", help="cProfile this tree's companion into this file")
+    ap.add_argument("--calls", help="time this tree's companion call by call (cold_calls.py) "
+                    "into this file")
     ap.add_argument("--hide", action="append", default=[], metavar="MODULE",
                     help="make MODULE unimportable in every companion (e.g. fastcrc: what an "
                          "optional package buys)")
@@ -228,6 +233,13 @@ def main() -> None:
     if args.baseline is not None:
         for hz in args.hz or [25.0]:
             ab(args.baseline.resolve(), hz, args.seconds, args.runs)
+        return
+    if args.calls:
+        shim = Path(tempfile.mkdtemp())
+        (shim / "sitecustomize.py").write_text((ROOT / "bench" / "cold_calls.py").read_text())
+        CALLS_PATH.append(str(shim))
+        os.environ["BENCH_COLD_CALLS"] = str(Path(args.calls).resolve())
+        print(_line("", one_run(ROOT, (args.hz or [25.0])[0], args.seconds)))
         return
     if args.profile:
         print(_line("", one_run(ROOT, (args.hz or [25.0])[0], args.seconds,
