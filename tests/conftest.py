@@ -1,3 +1,4 @@
+import itertools
 import os
 from pathlib import Path
 
@@ -19,13 +20,24 @@ SCENARIOS = ROOT / "configs" / "scenarios"
 SHARED_TLOGS = ROOT.parent / "shared" / "tlogs"
 
 
+@pytest.fixture(scope="session")
+def _state_base(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("xdg")
+
+
+_TEST_NUMBER = itertools.count()
+
+
 @pytest.fixture(autouse=True)
-def _private_state_dir(tmp_path, monkeypatch) -> None:
-    """The companion's state file (the pilot-took-over latch) goes to the test's tmp_path,
-    never to the user's ~/.local/state."""
-    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "xdg-state"))
-    # and a run without --tlog records into tmp_path, never the user's ~/.local/share
-    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "xdg-data"))
+def _private_state_dir(_state_base, monkeypatch) -> None:
+    """The companion's state file (the pilot-took-over latch) goes to a directory of the
+    test's own under pytest's tmp, never to the user's ~/.local/state. Not made unless used
+    (the companion makes the parents of what it writes): a tmp_path for each of the ~1500
+    tests cost ~5 ms apiece (3.4 s CPU of test_laws' 14.5)."""
+    mine = _state_base / str(next(_TEST_NUMBER))
+    monkeypatch.setenv("XDG_STATE_HOME", str(mine / "xdg-state"))
+    # and a run without --tlog records there, never into the user's ~/.local/share
+    monkeypatch.setenv("XDG_DATA_HOME", str(mine / "xdg-data"))
 
 
 @pytest.fixture
