@@ -802,3 +802,41 @@ def test_unsigned_frames_refused_or_accepted_are_counted_once_each() -> None:
         assert isinstance(lax.receive(f, 0.25 * k)[-1], HeartbeatReceived)
     assert (strict.stats.unsigned_refused, strict.stats.bad_frames) == (2, 0)
     assert (lax.stats.unsigned_accepted, lax.stats.bad_frames) == (2, 0)
+
+
+# ---- the packed frames (no pymavlink message object) and the signed ones ----------------
+
+def test_every_queued_frame_is_counted_packed_or_not() -> None:
+    """stats.tx_packets counts the frames the session queued, one MAVLink packet each,
+    whether packed directly (setpoints, live values on an unsigned link) or by pymavlink."""
+    s, _ = session()
+    s.outgoing()
+    before = s.stats.tx_packets
+    for k in range(3):
+        assert s.send_attitude_target(1.0 + k, 7, 0.1, 0.0, 0.0, 0.5, math.radians(35)) is None
+    s.send_named_value_float(4.0, "ys", 1.5)
+    frames = parsed(s.outgoing())
+    assert [m.get_type() for m in frames] == ["SET_ATTITUDE_TARGET"] * 3 + ["NAMED_VALUE_FLOAT"]
+    assert s.stats.tx_packets - before == len(frames) == 4
+
+
+def test_a_signed_setpoint_carries_the_same_fields_as_a_packed_one() -> None:
+    """With signing the setpoint goes through pymavlink; decoded by pymavlink, every field
+    equals the unsigned (packed) one's: body rates 0 (ignored by the type mask), thrust."""
+    plain, _ = session()
+    # the autopilot found unsigned (require_signing off): only our own frames are signed
+    signed, _ = session(signing_key=KEY, signing_unix_time_s=UNIX_S, require_signing=False)
+    got, signed_flags = [], []
+    for s in (plain, signed):
+        s.outgoing()
+        assert s.send_attitude_target(2.0, 7, 0.2, 0.05, 1.0, 0.6, math.radians(35)) is None
+        out = s.outgoing()
+        (m,) = [m for m in parsed(out) if m.get_type() == "SET_ATTITUDE_TARGET"]
+        got.append(m)
+        signed_flags.append(all(f[0] == 0xFD and f[2] & 1 for f in out))  # MAVLink 2 signed
+    assert signed_flags == [False, True]
+    fields = ("time_boot_ms", "target_system", "target_component", "type_mask", "q",
+              "body_roll_rate", "body_pitch_rate", "body_yaw_rate", "thrust")
+    a, b = ([getattr(m, f) for f in fields] for m in got)
+    assert a == b
+    assert (got[1].body_roll_rate, got[1].body_pitch_rate, got[1].body_yaw_rate) == (0, 0, 0)
