@@ -62,3 +62,16 @@ def test_a_line_is_drawn_where_its_data_is_and_clipped_to_its_axes() -> None:
     assert abs(rows.mean() - 200.0) <= 2.0  # y = 5 is the box's middle row
     assert cols.min() >= 100 and cols.max() <= 300  # nothing outside the box
     assert cols.max() - cols.min() >= 190
+
+
+def test_png_is_read_back_pixel_for_pixel_by_pillow(tmp_path) -> None:
+    from PIL import Image
+
+    rng = np.random.default_rng(9)
+    src = Image.fromarray(rng.integers(0, 256, (37, 53, 3), dtype=np.uint8), "RGB")
+    path = tmp_path / "x.png"
+    path.write_bytes(rp.png_bytes(src))
+    with Image.open(path) as back:
+        back.load()
+        assert back.format == "PNG" and back.mode == "RGB" and back.size == (53, 37)
+        assert np.array_equal(np.asarray(back), np.asarray(src))

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import struct
+import zlib
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -265,9 +267,27 @@ def labels(fig: Image.Image, ax: Axes, xlabel: str, ylabel: str, title: str,
     fig.paste(img, (x, round(0.5 * (t_ + b_) - 0.5 * img.height)), img)
 
 
+def png_bytes(img: Image.Image) -> bytes:
+    """An RGB image as a PNG file (ISO/IEC 15948: signature, IHDR, one IDAT of zlib-deflated
+    rows each with filter type 0, IEND; every chunk with its CRC-32). Written here, not by
+    Pillow's PngImagePlugin: its import and adaptive filtering took 20 ms a figure, this
+    takes 4 ms for a smaller file (line art on white deflates well unfiltered)."""
+    rgb = np.asarray(img.convert("RGB"), dtype=np.uint8)
+    h, w = rgb.shape[:2]
+    rows = np.zeros((h, 1 + 3 * w), dtype=np.uint8)  # a 0 (no filter) before each row
+    rows[:, 1:] = rgb.reshape(h, 3 * w)
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)  # 8-bit RGB, deflate, no interlace
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
+            + chunk(b"IDAT", zlib.compress(rows.tobytes(), 3)) + chunk(b"IEND", b""))
+
+
 def save(fig: Image.Image, path: Path) -> None:
-    # light zlib compression: a quarter of the time of the default for files ~1.5x larger
-    fig.reduce(SUPERSAMPLE).save(path, compress_level=1)
+    path.write_bytes(png_bytes(fig.reduce(SUPERSAMPLE)))
 
 
 def color(k: int) -> Color:
