@@ -24,8 +24,10 @@ interpolated to the fix time (NAV_CONTROLLER_OUTPUT comes in its own stream).
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -649,6 +651,11 @@ def write_outputs(out: Path, res: ReplayResult, log_path: str, plots: bool = Tru
     """metrics.json, replay.csv and the plots (Pillow: :mod:`companion.app.replayplots`)."""
     out.mkdir(parents=True, exist_ok=True)
     res.metrics["log"] = str(log_path)
+    if plots and importlib.util.find_spec("PIL") is None:
+        print("companion: plots skipped: Pillow is not installed "
+              "(python3 -m pip install -e '.[plots]')", file=sys.stderr)
+        plots = False
+        res.metrics["plots"] = []
     (out / "metrics.json").write_text(json.dumps(res.metrics, indent=2) + "\n")
     with (out / "replay.csv").open("w", newline="") as f:
         csv.writer(f).writerow(list(res.rows))
