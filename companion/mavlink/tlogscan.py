@@ -217,8 +217,8 @@ def _scan_fast(buf: bytes, s: np.ndarray) -> Scan:
     stored = a[crc_at].astype(np.int32) | (a[crc_at + 1].astype(np.int32) << 8)
     good = ~known | ((crc == stored) & ((incompat & ~1) == 0))
     bad = int(np.count_nonzero(~good))
-    ts = (a[s[:, None] + np.arange(8)].astype(np.uint64)
-          << np.arange(56, -1, -8, dtype=np.uint64)).sum(axis=1).astype(np.int64)
+    # each record's 8 timestamp bytes, read as one big-endian integer
+    ts = a[s[:, None] + np.arange(8)].view(">u8").ravel().astype(np.int64)
     off, ln, mid = (m + hdr)[good], plen[good], msgid[good]
     sid, cid = sysid[good], compid[good]
     t, fixed, back = repair_times(ts[good], _boot_ms(a, off, ln, mid), sid * 256 + cid)
