@@ -15,10 +15,17 @@ from test_guidance_beyond import fly
 
 from companion.app.campaign import run_metrics
 from companion.config.settings import build_law
-from companion.core import laws
+from companion.core import laws, path
 from companion.core.guidance import BankLimits
 from companion.core.laws import circle_need_accel, ground_speed_along
-from companion.core.path import PathError, orbit_bank_need_rad
+from companion.core.path import (
+    Line,
+    Mission,
+    PathError,
+    corner,
+    orbit_bank_need_rad,
+    track_mission,
+)
 
 G = 9.80665
 LIMIT = math.radians(35.0)
@@ -181,3 +188,22 @@ def test_after_capture_starts_where_the_approach_ends() -> None:
     ys = 1.5 * np.sin(t)
     assert run_metrics(t, ys, np.zeros_like(t), 35.0, 2.0)[
         "max_abs_ys_after_capture_m"] == pytest.approx(1.5, abs=1e-3)
+
+
+def test_a_shrunk_arc_reports_its_curvature_earlier() -> None:
+    """An arc shrunk below the fillet radius (a leg too short for it) needs more than the
+    bank limit: its curvature comes in SHRUNK_TURN_LEAD_S of ground speed before its tangent
+    point (the bank's whole swing to the limit), a full fillet's TURN_LEAD_S before."""
+    a, b, c = Line(0, 0, 1000, 0), Line(1000, 0, 1000, 40), Line(1000, 40, 0, 40)
+    short = Mission((a, b, c))
+    full = Mission((a, Line(1000, 0, 1000, 1000)))
+    v = 20.0
+    for mission, lead_s in ((short, path.SHRUNK_TURN_LEAD_S), (full, path.TURN_LEAD_S)):
+        k = corner(mission.segments[0], mission.segments[1], 100.0)
+        start = 1000.0 - k.tangent_m - v * lead_s
+        before = track_mission(mission, 0, start - 0.05, 0.0, v, 0.0, 100.0)
+        after = track_mission(mission, 0, start + 0.05, 0.0, v, 0.0, 100.0)
+        assert before.curvature_1_m == 0.0
+        assert after.curvature_1_m == pytest.approx(1.0 / k.radius_m)
+    assert corner(a, b, 100.0).radius_m == pytest.approx(20.0)  # shrunk: half the 40 m leg
+    assert path.SHRUNK_TURN_LEAD_S > path.TURN_LEAD_S

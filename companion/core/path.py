@@ -323,7 +323,10 @@ def track_mission(
     fillet_radius_m > 0   the path turns from leg to leg along the fillet arc of
                           :func:`corner`; the error is measured against the arc between its
                           tangent points (an orbit-like error, with the arc's curvature), and
-                          the leg switches at the corner's bisector.
+                          the leg switches at the corner's bisector. The arc's curvature is
+                          reported TURN_LEAD_S of ground speed before its first tangent point
+                          (SHRUNK_TURN_LEAD_S for an arc shrunk below the fillet radius) and
+                          dropped TURN_LEAD_S before its last.
     switch_distance_m > 0 ArduPilot's: the next leg becomes active within the turn distance
                           (the 90-deg value, scaled by the turn angle below 90 deg) of the
                           waypoint; the error is against the legs themselves.
@@ -343,7 +346,11 @@ def track_mission(
         lead = err.ground_speed_m_s * TURN_LEAD_S
         along = err.along_track_m
         end = _corner_at(segs, i, fillet_radius_m)
-        if end is not None and along >= seg.length_m - end.tangent_m - lead:
+        # an arc shrunk below the fillet radius (legs too short) needs more than the bank
+        # limit: its curvature comes in earlier, for the bank's whole swing to the limit
+        lead_in = lead if end is None or end.radius_m >= fillet_radius_m - 1e-6 else (
+            err.ground_speed_m_s * SHRUNK_TURN_LEAD_S)
+        if end is not None and along >= seg.length_m - end.tangent_m - lead_in:
             if along >= seg.length_m - end.tangent_m:
                 return _arc_error(end, north_m, east_m, v_n_m_s, v_e_m_s, i)
             return err._replace(curvature_1_m=_arc_curvature(end))
@@ -359,6 +366,10 @@ TURN_LEAD_S = 0.6
 dropped on exit, so that a law's curvature feed-forward has its bank in place at the tangent
 point: about the roll lag (0.3 s) plus half the time the bank slew (60 deg/s) needs for a
 30 deg turn bank."""
+SHRUNK_TURN_LEAD_S = 0.9
+"""TURN_LEAD_S for an arc shrunk below the fillet radius, which needs more than the bank
+limit: the roll lag (0.3 s) plus the bank slew's whole swing from level to a 35 deg limit at
+60 deg/s (0.58 s), rounded up to 0.9 s."""
 
 
 def _arc_curvature(c: Corner) -> float:

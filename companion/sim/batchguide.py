@@ -23,6 +23,7 @@ import numpy as np
 from companion.core.guidance import BankLimits, bank_command
 from companion.core.laws import Law
 from companion.core.path import (
+    SHRUNK_TURN_LEAD_S,
     TURN_LEAD_S,
     Line,
     PathError,
@@ -82,6 +83,7 @@ class _Missions:
                     if c is not None:
                         for k, v in zip(_CORNER, (1.0, *c[:3], *c[3:]), strict=True):
                             table[k][i, j] = v
+        self.fillet_m = np.asarray(fillet_m, float)
         self.rows = np.arange(r)
         self.any_fillet = bool(np.any(self.fil["valid"] > 0.0))
         self.any_sharp = bool(np.any(self.sharp["valid"] > 0.0))
@@ -164,7 +166,9 @@ def track_batch(m: _Missions, active, n, e, vn, ve, fillet_on: bool, switch_m) -
         end = m.at(m.fil, i)
         begin = m.at(m.fil, np.maximum(i - 1, 0))
         begin_ok = (begin["valid"] > 0.0) & (i > 0)
-        near_end = (end["valid"] > 0.0) & (along >= g["length"] - end["tangent"] - lead)
+        shrunk = end["radius"] < m.fillet_m - 1e-6  # needs more than the limit: earlier
+        lead_in = np.where(shrunk, err.ground_speed_m_s * SHRUNK_TURN_LEAD_S, lead)
+        near_end = (end["valid"] > 0.0) & (along >= g["length"] - end["tangent"] - lead_in)
         on_end = along >= g["length"] - end["tangent"]
         on_begin = begin_ok & (along <= begin["tangent"])
         end_k = np.where(end["angle"] > 0.0, 1.0, -1.0) / np.where(
