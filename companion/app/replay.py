@@ -169,14 +169,17 @@ def usable_fixes(tl: Timeline) -> tuple[list[tuple[float, wire.GlobalPosition]],
     gps_ok = np.array([g[1] >= GPS_FIX_3D for g in tl.gps_fix], dtype=bool)
     kept: list[tuple[float, wire.GlobalPosition]] = []
     dropped = {"no_position": 0, "no_3d_fix": 0}
-    for t, f in tl.fixes:
+    # the latest GPS_RAW_INT at or before each fix, for all fixes at once
+    latest = (np.searchsorted(gps_t, np.array([t for t, _ in tl.fixes]), side="right") - 1
+              ).tolist() if gps_t.size else []
+    for j, (t, f) in enumerate(tl.fixes):
         if (not (math.isfinite(f.lat_deg) and math.isfinite(f.lon_deg))
                 or abs(f.lat_deg) > 90.0 or abs(f.lon_deg) > 180.0
                 or (f.lat_deg == 0.0 and f.lon_deg == 0.0)):
             dropped["no_position"] += 1
             continue
         if gps_t.size:
-            k = int(np.searchsorted(gps_t, t, side="right")) - 1
+            k = latest[j]
             if k >= 0 and not gps_ok[k]:
                 dropped["no_3d_fix"] += 1
                 continue
