@@ -84,7 +84,7 @@ QUICK: dict[str, list[list[str]]] = {
 # text, mutated text, the tests that must now fail on it). --named applies each by hand.
 NAMED: list[tuple[str, str, str, str]] = [
     ("companion/core/laws.py",
-     "direction = 1.0 if err.curvature_1_m > 0.0 else -1.0", "direction = -1.0",
+     "direction = xp.where(kappa > 0.0, 1.0, -1.0)", "direction = -1.0",
      "tests/test_laws_oracle.py"),  # L1 loiter forced counter-clockwise
     ("companion/flight/missions.py",
      "MAX_JUMP_UNROLL if repeat < 0 else repeat", "repeat",
@@ -93,7 +93,8 @@ NAMED: list[tuple[str, str, str, str]] = [
      "return r if r != 0 else -default_m",
      "tests/test_missions_gaps.py"),  # radius-0 loiters made counter-clockwise (the radius
     # is defaulted before the sign is read, so the old `r >= 0` -> `r > 0` is equivalent)
-    ("companion/core/laws.py", "* c if c > 0.0 else 0.0", "* c",
+    ("companion/core/laws.py", "ff = xp.where(c <= 0.0, 0.0, k * err.ground_speed_m_s**2 * c)",
+     "ff = k * err.ground_speed_m_s**2 * c",
      "tests/test_laws_oracle.py"),  # the feed-forward's cos(e) gate removed
     ("companion/flight/plausibility.py",
      "        if reanchor:\n            self.last_ne_t = None",
@@ -101,8 +102,9 @@ NAMED: list[tuple[str, str, str, str]] = [
     ("companion/flight/failsafes.py", "return now_s < self.wings_level_until_s",
      "return self.wings_level_until_s > -math.inf",
      "tests/test_flight_gaps.py"),  # wings level never expiring
-    ("companion/mavlink/session.py", "            if md.expected >= 0:\n                return",
-     "            if False:\n                return",
+    ("companion/mavlink/session.py",
+     "if rec.mission_type != M.MAV_MISSION_TYPE_MISSION or self.expected >= 0:",
+     "if rec.mission_type != M.MAV_MISSION_TYPE_MISSION:",
      "tests/test_session_gaps.py"),  # a duplicate MISSION_COUNT restarts the download
     ("companion/mavlink/session.py", "min(p.msg.confirmation + 1, 255)",
      "p.msg.confirmation", "tests/test_session_gaps.py"),  # confirmation not incremented

@@ -840,3 +840,21 @@ def test_a_signed_setpoint_carries_the_same_fields_as_a_packed_one() -> None:
     a, b = ([getattr(m, f) for f in fields] for m in got)
     assert a == b
     assert (got[1].body_roll_rate, got[1].body_pitch_rate, got[1].body_yaw_rate) == (0, 0, 0)
+
+
+def test_each_frame_received_is_counted_and_telemetry_handed_on() -> None:
+    """stats.rx_packets counts every MAVLink packet taken in; telemetry records other than
+    the protocol's (heartbeat, acks, parameters, mission transfer) each become one
+    TelemetryUpdated carrying the decoded record."""
+    s, ap = session()
+    n0 = s.stats.rx_packets
+    frames = [frame(ap, M.MAVLink_mission_current_message(2, 5)),
+              frame(ap, M.MAVLink_extended_sys_state_message(0, M.MAV_LANDED_STATE_IN_AIR)),
+              frame(ap, M.MAVLink_home_position_message(-353632610, 1491652300, 584000, 0, 0,
+                                                        0, [1, 0, 0, 0], 0, 0, 0))]
+    events = [e for k, f in enumerate(frames) for e in s.receive(f, 1.0 + k)]
+    assert s.stats.rx_packets - n0 == 3
+    assert [type(e.record) for e in events] == [
+        wire.MissionCurrent, wire.ExtendedSysState, wire.HomePosition]
+    assert all(isinstance(e, TelemetryUpdated) for e in events)
+    assert events[0].record.seq == 2 and events[2].record.alt_m == pytest.approx(584.0)
