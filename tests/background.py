@@ -15,7 +15,9 @@ Two kinds of run, kept apart:
   one before it is done, the suite waits, and the run then has the machine.
 
 A run writes only into its own directory from pytest's tmp_path_factory (``{out}`` in its
-command line). Runs still going when the session ends (``-x``, a ``-k`` selection) are killed.
+command line) and, for its per-user state and data (XDG_STATE_HOME, XDG_DATA_HOME), the
+sibling ``<out>-xdg``. Runs still going when the session ends (``-x``, a ``-k`` selection)
+are killed.
 """
 
 from __future__ import annotations
@@ -78,6 +80,13 @@ class Background:
 
     def _run(self, name: str, run: Run, out: Path, cwd: Path) -> Finished:
         argv = [a.replace("{out}", str(out)) for a in run.argv]
+        # the per-user state and data directories of the run's own (the pilot-took-over latch,
+        # a tlog without --tlog): the session fixture starts the runs before any test's
+        # _private_state_dir applies, so they would otherwise read and write the user's
+        # ~/.local/state and ~/.local/share (and the two demo lanes share one latch)
+        xdg = out.with_name(out.name + "-xdg")
+        env = dict(os.environ, XDG_STATE_HOME=str(xdg / "state"),
+                   XDG_DATA_HOME=str(xdg / "data"))
         with self._lock:
             if self._closing:
                 return Finished(None, "", "not started: the session ended", out)
@@ -85,7 +94,7 @@ class Background:
             # mock, reproduce-paper's workers)
             p = subprocess.Popen(argv, cwd=cwd, stdin=subprocess.DEVNULL,
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                 start_new_session=True)
+                                 start_new_session=True, env=env)
             self._procs[name] = p
         if run.nice:
             # nicer than the suite itself (raising a child's niceness needs no privilege);
