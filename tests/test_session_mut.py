@@ -589,7 +589,10 @@ def test_boot_clock_a_kind_of_its_own_and_a_reboot_after_silence() -> None:
     c.check(0, 100.0, 0.0)
     assert c.check(1, 99.5, 0.0) == "ok"  # another kind a little behind: its own stamp
     assert c.check(1, 99.5, 0.0) == "out of order"  # now it has a last of its own
-    assert c.check(2, 98.75, 0.0) == "reboot"  # a new kind 1.25 s behind the newest
+    # a new kind 1.25 s behind the newest, without a silence: late, not a restart (it has
+    # no last of its own to go back from)
+    assert c.check(2, 98.75, 0.0) == "stale" and c.age_s == 1.25
+    assert c.check(3, 98.75, 1.5) == "reboot"  # one 1.5 s later, after that silence, is
     c = BootClock(1.0, 0.5, 0.0)
     c.check(0, 1.0, 0.0)  # an autopilot just booted
     assert c.check(0, 0.75, 0.5) == "out of order"  # 0.25 s back at once: reordered
@@ -598,6 +601,32 @@ def test_boot_clock_a_kind_of_its_own_and_a_reboot_after_silence() -> None:
     c = BootClock(1.0, 0.5, 0.0)
     c.check(0, 1.0, 0.0)
     assert c.check(0, 0.75, 1.0) == "out of order"  # silent exactly the tolerance: not yet
+
+
+@pytest.mark.parametrize("lagging_first", [False, True])
+def test_boot_clock_a_kind_always_2_s_behind_the_others_stays_stale(lagging_first) -> None:
+    # GLOBAL_POSITION_INT 2 s behind ATTITUDE (a kind delayed more than the others, whichever
+    # is heard first). Old code: its first message was read as a reboot (a new kind behind
+    # the newest), re-anchoring the clock on it, the next ATTITUDE jumped back, the next fix
+    # restored the clock before the jump: every message of both kinds "jump" or "reboot",
+    # handed on with age 0 for ever, so fixes 2 s old steered as fresh
+    att, gpi = pm.MAVLINK_MSG_ID_ATTITUDE, pm.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    c = BootClock(1.0, 0.5, 1e-3)
+    verdicts = []
+    if lagging_first:
+        c.check(gpi, 98.0, 0.0)  # the anchor: nothing to judge its delay by yet
+    for k in range(100):  # 25 Hz each, 10 s
+        now = 0.04 * k
+        verdicts.append(("att", c.check(att, 100.0 + now, now), c.age_s))
+        verdicts.append(("gpi", c.check(gpi, 98.02 + now, now + 0.02), c.age_s))
+    settled = verdicts[4:]  # the first two of each kind may settle the clock
+    assert {v for k, v, _ in settled if k == "att"} == {"ok"}
+    assert {v for k, v, _ in settled if k == "gpi"} == {"stale"}
+    # each ATTITUDE re-anchors (the least delayed); a fix 0.02 s later is 2 s behind it,
+    # less the 0.02 s of drift allowance
+    ages = [a for k, _, a in settled if k == "gpi"]
+    assert min(ages) == pytest.approx(2.0 - 1e-3 * 0.02, abs=1e-9)
+    assert max(ages) == pytest.approx(2.0 - 1e-3 * 0.02, abs=1e-9)
 
 
 @pytest.mark.parametrize("boot_s, now_s, verdict", [

@@ -271,15 +271,21 @@ class BootClock:
     from the least delayed message: a message may arrive late (link delay, a backlogged
     radio, a stalled process), never early. Verdicts, per message:
 
-    - behind the last of its kind by more than ``tolerance_s`` (a kind not seen yet: behind
-      the newest of any kind), or behind it at all after more than ``tolerance_s`` without
-      any time-stamped message (an autopilot that restarted and is heard again at about the
-      uptime last heard): time_boot went back, a **reboot**, re-anchored; unless it fits the
-      clock from before a jump ahead, which is then restored (the jump was an outlier);
+    - behind the last of its kind by more than ``tolerance_s``, or behind it at all after
+      more than ``tolerance_s`` without any time-stamped message (an autopilot that restarted
+      and is heard again at about the uptime last heard): time_boot went back, a **reboot**,
+      re-anchored; unless it fits the clock from before a jump ahead, which is then restored
+      (the jump was an outlier). A kind not seen since the anchor has no last of its own: it
+      goes back only after such a silence or to a clock from before a jump; behind the
+      newest of the others without either it is only late (a kind delayed more than the
+      others, judged by its age: read as a reboot it re-anchored the clock on itself and was
+      handed on as fresh, and the others' next message, early on that clock, jumped back, so
+      both went on with age 0 however late it was);
     - at or just behind the last of its kind: a duplicate or a reordering, **out of order**;
     - early by more than ``tolerance_s``: a **jump**, re-anchored, not thrown away (a single
       frame 9 s ahead costs one re-anchor, and the next real one, which fits the old clock,
-      restores it, instead of silencing the companion for 9 s);
+      restores it, instead of silencing the companion for 9 s); a jump that fits the clock the
+      last restore gave up was no outlier: that clock is taken for good (no return);
     - later than the expected time_boot (now + offset) by more than ``max_age_s``: **stale**,
       never used for guidance, and not a reboot: a stall followed by a burst of old messages
       is only late, however late (the old rule, behind by more than a fixed ``late_s`` of 3 s
@@ -313,6 +319,8 @@ class BootClock:
         self._offset_t_s = 0.0  # the session time it was taken
         self._heard_s = 0.0  # the session time of the last message checked
         self._previous: tuple[float, float, dict[int, float]] | None = None  # before a jump
+        self._abandoned: tuple[float, float, dict[int, float]] | None = None  # given up by
+        # the last restore of _previous
         self._last: dict[int, float] = {}
         self.expected_s = math.nan  # the time_boot expected for the last message checked
         self.age_s = 0.0  # the age of the last message checked (0 on a re-anchor)
@@ -338,7 +346,8 @@ class BootClock:
         self._heard_s = now_s
         last = self._last.get(kind)
         if last is None:  # a kind not seen since the anchor: only a reboot is checked
-            if max(self._last.values()) - boot_s > self.tolerance_s:
+            if max(self._last.values()) - boot_s > self.tolerance_s and (
+                    silent or self._previous is not None):
                 return self._went_back(kind, boot_s, now_s)
         elif boot_s <= last:
             if last - boot_s > self.tolerance_s or (silent and boot_s < last):
@@ -346,9 +355,7 @@ class BootClock:
             return "out of order"
         age = expected - off
         if age < -self.tolerance_s:  # early: the clock jumped ahead
-            self._previous = (self._offset, self._offset_t_s, self._last)
-            self._anchor(kind, boot_s, now_s)
-            return "jump"
+            return self._jumped(kind, boot_s, now_s)
         self._last[kind] = boot_s
         if age > self.max_age_s:
             self.age_s = age
@@ -362,6 +369,18 @@ class BootClock:
         self._offset, self._offset_t_s, self._last = boot_s - now_s, now_s, {kind: boot_s}
         self._heard_s, self.age_s = now_s, 0.0
 
+    def _jumped(self, kind: int, boot_s: float, now_s: float) -> str:
+        """Early by more than the tolerance: re-anchored on it, the clock before kept to
+        return to (the jump an outlier); unless it fits the clock the last return gave up:
+        then that one was right (a kind delayed more than the others restored the old one),
+        kept without return."""
+        ab, self._abandoned = self._abandoned, None
+        confirmed = ab is not None and abs(
+            boot_s - now_s - (ab[0] - self.drift_per_s * (now_s - ab[1]))) <= self.tolerance_s
+        self._previous = None if confirmed else (self._offset, self._offset_t_s, self._last)
+        self._anchor(kind, boot_s, now_s)
+        return "jump"
+
     def _went_back(self, kind: int, boot_s: float, now_s: float) -> str:
         """time_boot behind its predecessor by more than the tolerance: the clock from
         before a jump ahead again (restored, then judged on it), else a reboot."""
@@ -372,10 +391,12 @@ class BootClock:
             ref = p_last.get(kind, max(p_last.values()))
             if boot_s - now_s - p_expected <= self.tolerance_s and \
                     ref - boot_s <= self.tolerance_s:
+                self._abandoned = (self._offset, self._offset_t_s, self._last)
                 self._offset, self._offset_t_s, self._last = prev
                 verdict = self.check(kind, boot_s, now_s)
                 return "jump" if verdict == "ok" else verdict
         self._anchor(kind, boot_s, now_s)
+        self._abandoned = None
         return "reboot"
 
 
