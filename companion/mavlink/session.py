@@ -377,9 +377,14 @@ class BootClock:
         ab, self._abandoned = self._abandoned, None
         confirmed = ab is not None and abs(
             boot_s - now_s - (ab[0] - self.drift_per_s * (now_s - ab[1]))) <= self.tolerance_s
-        self._previous = None if confirmed else (self._offset, self._offset_t_s, self._last)
+        self._previous = None if confirmed else self._clock()
         self._anchor(kind, boot_s, now_s)
         return "jump"
+
+    def _clock(self) -> tuple[float, float, dict[int, float]]:
+        """The clock as it stands (offset, when taken, the last of each kind); anchored."""
+        assert self._offset is not None
+        return self._offset, self._offset_t_s, self._last
 
     def _went_back(self, kind: int, boot_s: float, now_s: float) -> str:
         """time_boot behind its predecessor by more than the tolerance: the clock from
@@ -391,7 +396,7 @@ class BootClock:
             ref = p_last.get(kind, max(p_last.values()))
             if boot_s - now_s - p_expected <= self.tolerance_s and \
                     ref - boot_s <= self.tolerance_s:
-                self._abandoned = (self._offset, self._offset_t_s, self._last)
+                self._abandoned = self._clock()
                 self._offset, self._offset_t_s, self._last = prev
                 verdict = self.check(kind, boot_s, now_s)
                 return "jump" if verdict == "ok" else verdict
