@@ -148,7 +148,7 @@ def test_infeasible_orbit_lqr_strays_least() -> None:
     ys = {law: _after_capture(r) for law, r in got.items()}
     assert ys["lqr"] < min(ys["l1"], ys["npfg"]) - 0.3
     assert 60.0 < ys["lqr"] < 65.5
-    assert got["lqr"].metrics["overshoot_m"] < 1.2
+    assert got["lqr"].metrics["overshoot_m"] < 1.1  # measured 0.567
 
 
 def test_windy_orbit_steady_error_with_the_need_fed_forward() -> None:
