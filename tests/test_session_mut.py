@@ -887,3 +887,4 @@ def test_each_frame_received_is_counted_and_telemetry_handed_on() -> None:
         wire.MissionCurrent, wire.ExtendedSysState, wire.HomePosition]
     assert all(isinstance(e, TelemetryUpdated) for e in events)
     assert events[0].record.seq == 2 and events[2].record.alt_m == pytest.approx(584.0)
+    assert [e.t_s for e in events] == [1.0, 2.0, 3.0]  # the session time each came
