@@ -98,6 +98,10 @@ class CompanionCore:
         self.params = ParamsAdoption(config, self._notice)
         self.live = LiveValues(session, config.live_values_hz)
         self._refused_until = -math.inf  # a setpoint failed its check: not commanding until
+        # the shell's: called with the time just after a setpoint is queued, to write the
+        # session's outgoing bytes at once (before the rest of the fix's processing, the
+        # later frames of its datagram and the timers); None: the caller writes them later
+        self.on_setpoint: Callable[[float], None] | None = None
 
     @property
     def mission(self) -> LocalMission | None:
@@ -182,11 +186,13 @@ class CompanionCore:
             self.engage.on_abort(self.flavour.needs_prestream and
                                  self.cfg.failsafe.abort_mode == "none")
         self._update_commanding(now_s)
-        self.trace.append(now_s, ne[0], ne[1], res.error.ys_m, res.error.v_ys_m_s, self.leg,
-                          res.bank_cmd_rad, self.vehicle.bank_rad, self.commanding, self.guided)
+        commanding, guided = self.commanding, self.guided  # as the setpoint was decided
         # A fix sends at once unless the last setpoint is very recent; the timer fills gaps.
-        if self.commanding and self.stream.due(now_s, 0.6):
+        # The setpoint first (``on_setpoint`` writes it), the trace's bookkeeping after it.
+        if commanding and self.stream.due(now_s, 0.6):
             self._send_setpoint(now_s)
+        self.trace.append(now_s, ne[0], ne[1], res.error.ys_m, res.error.v_ys_m_s, self.leg,
+                          res.bank_cmd_rad, self.vehicle.bank_rad, commanding, guided)
 
     # ---- the decision -------------------------------------------------------------------
 
@@ -262,12 +268,14 @@ class CompanionCore:
             return
         sp = self.shaper.shape(0.0 if wings_level else self.result.bank_cmd_rad, self.vehicle,
                                self.flavour, now_s, holding=not prestream)
-        if self.shaper.limited is not None and self.shaper.limited != self._limited_said:
-            self._notice(self.shaper.limited)
-        self._limited_said = self.shaper.limited
         why = self.stream.send(sp, self.flavour, now_s, guided=self.guided,
                                roll_limit_rad=self.cfg.bank.limit_rad, prestream=prestream,
                                wings_level=wings_level)
+        if why is None and self.on_setpoint is not None:
+            self.on_setpoint(now_s)  # out now; what follows does not change it
+        if self.shaper.limited is not None and self.shaper.limited != self._limited_said:
+            self._notice(self.shaper.limited)  # after the setpoint: it only informs
+        self._limited_said = self.shaper.limited
         if why is not None:  # never sent: stop for a while, the stale failsafe acts
             if now_s >= self._refused_until:
                 self._notice(f"setpoint refused ({why}): not sent")

@@ -203,6 +203,7 @@ class _Shell:
         self._handle: asyncio.TimerHandle | None = None
         self._burst = False  # datagrams handled since the last _after
         self._deadline = math.nan
+        core.on_setpoint = self._flush  # a setpoint leaves the moment it is queued
 
     def on_bytes(self, data: bytes) -> bool:
         """Bytes from a stream (TCP, serial): their events, then the timers (:meth:`_after`);
@@ -230,10 +231,14 @@ class _Shell:
             self._after(self.clock.now())
 
     def _received(self, data: bytes, receive: Callable[[bytes, float], list[Event]]) -> float:
+        """The events of ``data`` to the flight logic, in order; a setpoint they cause is
+        written as soon as it is queued (``core.on_setpoint``: :meth:`_flush`), before the
+        rest of them and the tlog's records of the received frames (kept first in the
+        tlog all the same: :meth:`_flush` writes them before any frame sent)."""
         now = self.clock.now()
         events = receive(data, now)
-        self._record_rx(now)
         self.core.handle(events, now)
+        self._record_rx(now)
         return now
 
     def _record_rx(self, now: float) -> None:
@@ -280,6 +285,7 @@ class _Shell:
         if not frames:
             return
         if self.tlog is not None:
+            self._record_rx(now)  # what was received before what it caused to be sent
             t = self.clock.epoch(now)
             for frame in frames:
                 self.tlog.write(t, frame)
