@@ -45,7 +45,7 @@ TARGET = 0.90
 GROUPS: dict[str, tuple[list[str], list[str]]] = {
     "core": (["companion/core/laws.py", "companion/core/guidance.py", "companion/core/path.py"],
              ["tests/test_laws.py", "tests/test_path.py", "tests/test_laws_oracle.py",
-              "tests/test_core_edges.py", "tests/test_core_mut.py"]),
+              "tests/test_core_edges.py", "tests/test_core_mut.py", "tests/test_orbit_need.py"]),
     "session": (["companion/mavlink/session.py"],
                 ["tests/test_link.py", "tests/test_session_gaps.py", "tests/test_params.py",
                  "tests/test_link_loop.py", "tests/test_safety.py",
@@ -69,7 +69,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
 # the closed loops against the mock (seconds a mutant). Every stage's tests are in the group's
 # list, so the verdict is the same as one run of the whole list.
 QUICK: dict[str, list[list[str]]] = {
-    "core": [["tests/test_core_mut.py", "tests/test_core_edges.py", "tests/test_path.py"]],
+    "core": [["tests/test_core_mut.py", "tests/test_core_edges.py", "tests/test_path.py",
+              "tests/test_orbit_need.py"]],
     "session": [["tests/test_session_mut.py", "tests/test_session_gaps.py",
                  "tests/test_link.py"]],
     "flight": [["tests/test_flight_mut.py"] + [
