@@ -24,6 +24,7 @@ from companion.core.laws import (
     bearing_feasibility,
     bounded_feedback,
     curvature_feedforward,
+    ground_speed_along,
     into_wind_accel,
     lqr_gains,
     npfg_air_reference,
@@ -1320,3 +1321,75 @@ def test_lqr_closes_at_0999_of_the_square_speed_in_an_adverse_cross_wind() -> No
             k_v = lqr_gains(2.0, 2.0, 10.0)[1]
             want = k_v * 0.01 * math.cos(math.radians(45.0)) / 0.3
             assert a == pytest.approx(want if share > 0.999 else -want, rel=1e-6)
+def _downwind_window_errors(law: LqrLaw, n: int, seed: int):
+    """On a windy circle (either way round), on or near the path, the path course within a
+    window whose 1.5 s sweep holds the downwind course and whose ends need less than the
+    limit while the downwind point needs a hair more (|kappa| (V_a + W)^2 = 1.0005-1.02 of
+    it): where only the downwind peak decides the early limit."""
+    rng = random.Random(seed)
+    lim = law.accel_limit_m_s2
+    for _ in range(n):
+        va = rng.uniform(15.0, 30.0)
+        w = rng.choice([rng.uniform(0.3, 1.0), rng.uniform(2.0, 12.0)])
+        wd = rng.uniform(-math.pi, math.pi)
+        sign = rng.choice([1.0, -1.0])
+        kappa = sign * rng.uniform(1.0005, 1.02) * lim / (va + w) ** 2
+        vg = va + w * rng.uniform(0.9, 1.0)
+        sweep = abs(kappa) * vg * laws.PREBANK_S
+        # the path course: downwind minus a share of the sweep, the circle's way
+        chi_p = _wrap_ref(wd - sign * rng.uniform(0.0, 1.0) * sweep)
+        e = rng.choice([0.0, rng.uniform(-0.2, 0.2)])
+        ys = rng.choice([0.0, rng.uniform(-9.0, 9.0)])
+        yield PathError(ys, rng.choice([0.0, vg * math.sin(e)]), chi_p, e, kappa, vg, 0.0,
+                        1.0 / abs(kappa), 0, w * math.cos(wd), w * math.sin(wd))
+
+
+@pytest.mark.parametrize("law", [LqrLaw(), LqrLaw(accel_limit_m_s2=4.0, d_b_m=20.0)],
+                         ids=lambda law: "")
+def test_lqr_flies_the_limit_where_only_the_downwind_peak_needs_it(law) -> None:
+    decided = 0
+    for err in _downwind_window_errors(law, 400, 47):
+        a, _, _ = lqr_reference(law, err, 0.0, 0.1)
+        got = law.step(err, 0.0, 0.1).accel_m_s2
+        assert got == pytest.approx(a, rel=1e-9, abs=1e-9), err
+        decided += abs(got) == pytest.approx(law.accel_limit_m_s2, rel=1e-12)
+    assert decided > 40  # the early limit did come from the peak in many of them
+
+
+def test_the_early_limit_at_its_thresholds() -> None:
+    law = LqrLaw()
+    lim = law.accel_limit_m_s2
+    # still air: the need is kappa V_a^2 everywhere; exactly the limit is not more than it
+    va = 25.0
+    assert 0.010992 * va * va == lim  # a 91 m circle at 25 m/s
+    for k, want_limit in ((0.010992, False), (0.0111, True)):
+        err = PathError(6.0, 0.0, 0.0, 0.0, k, va, 0.0, 1.0 / k - 6.0, 0)  # (course 0: exact)
+        a, _, _ = lqr_reference(law, err, 0.0, 0.1)
+        got = law.step(err, 0.0, 0.1).accel_m_s2
+        assert got == pytest.approx(a, rel=1e-9) and (got == lim) is want_limit
+    # on the path means within d_b (10 m) and the capture angle (45 deg), both exclusive
+    for ys, e in ((10.0, 0.0), (-10.0, 0.0), (6.0, math.radians(45.0)),
+                  (6.0, -math.radians(45.0)), (9.99, 0.7)):
+        err = PathError(ys, 0.0, 0.3, e, 0.0111, va, 0.0, 90.0, 0)
+        a, _, _ = lqr_reference(law, err, 0.0, 0.1)
+        assert law.step(err, 0.0, 0.1).accel_m_s2 == pytest.approx(a, rel=1e-9), (ys, e)
+    # a 1 m circle at 2.7 m/s needs 7.3 m/s^2: the limit, though the law (8 m inside,
+    # turning out at 0.6 rad) asks less
+    err = PathError(8.0, 2.7 * math.sin(0.6), 0.0, 0.6, 1.0, 2.7, 0.0, 1.0, 0)
+    a, _, _ = lqr_reference(law, err, 0.0, 0.1)
+    assert law.step(err, 0.0, 0.1).accel_m_s2 == a == lim
+    # and in a 2 m/s wind the need's lead applies on a 1 m circle too (curvature 1 exactly)
+    for e in (0.0, 0.3, -0.3):
+        err = PathError(0.2, 0.0, 0.0, e, 1.0, 3.0, 0.0, 0.8, 0, -2.0, 0.5)
+        a, _, _ = lqr_reference(law, err, 0.0, 0.1)
+        assert law.step(err, 0.0, 0.1).accel_m_s2 == pytest.approx(a, rel=1e-9), e
+
+
+def test_ground_speed_along_at_its_edges() -> None:
+    # a cross wind 0.01 m/s under the airspeed leaves sqrt(V_a^2 - w_c^2) = 0.447 m/s along
+    vg, c = ground_speed_along(0.0, 10.0, 0.0, 9.99)
+    assert (vg, c) == pytest.approx((math.sqrt(0.1999), math.sqrt(0.1999) / 10.0), rel=1e-9)
+    # at or above the airspeed the course cannot be held: no speed along it, no crab cosine
+    assert ground_speed_along(0.0, 10.0, 0.0, 12.0) == (0.0, 0.0)
+    # half a metre per second of airspeed: 0.3 along in 0.3 of tail wind, cos(crab) 0.6
+    assert ground_speed_along(0.0, 0.5, 0.3, 0.4) == pytest.approx((0.6, 0.6), rel=1e-12)
