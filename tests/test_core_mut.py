@@ -23,6 +23,7 @@ from companion.core.laws import (
     air_data,
     bearing_feasibility,
     bounded_feedback,
+    circle_need_accel,
     curvature_feedforward,
     ground_speed_along,
     into_wind_accel,
@@ -1393,3 +1394,26 @@ def test_ground_speed_along_at_its_edges() -> None:
     assert ground_speed_along(0.0, 10.0, 0.0, 12.0) == (0.0, 0.0)
     # half a metre per second of airspeed: 0.3 along in 0.3 of tail wind, cos(crab) 0.6
     assert ground_speed_along(0.0, 0.5, 0.3, 0.4) == pytest.approx((0.6, 0.6), rel=1e-12)
+
+
+def test_no_lead_where_holding_the_path_course_makes_no_ground_speed() -> None:
+    """The need's lead is the need ahead over the need here, taken as 1 where the need here is
+    1e-9 m/s^2 or less: a 20 m/s airspeed in a wind of 19 m/s across a northbound circle's
+    course and 6.245 m/s against it (1.7e-4 m/s short of the root sqrt(V_a^2 - 19^2)) holds
+    that course at 1.7e-4 m/s over the ground, while the vehicle, crabbing 0.1 m/s toward
+    the right, drifts north at 0.3 m/s. A course 1 mrad further round would make 0.019 m/s:
+    a ratio of 1e4 if it were taken."""
+    va, we = 20.0, 19.0
+    wn = -math.sqrt(va * va - we * we) + 1.732e-4
+    an, ae = math.sqrt(va * va - 18.9 ** 2), -18.9  # the air velocity
+    gn, ge = wn + an, we + ae
+    for k in (0.01, 0.010408940655197645):  # the need here under 1e-9 and exactly 1e-9
+        err = PathError(0.0, ge, 0.0, math.atan2(ge, gn), k, math.hypot(gn, ge), 0.0,
+                        1.0 / k, 0, wn, we)
+        air = air_data(err)
+        assert air.airspeed_m_s == 20.0 and air.wind_m_s < air.airspeed_m_s  # no excess
+        here = circle_need_accel(k, 0.0, air.airspeed_m_s, wn, we)
+        assert here <= 1e-9 and (here == 1e-9) is (k > 0.01)
+        for law in (LqrLaw(), LqrLaw(accel_limit_m_s2=20.0)):
+            a, _, _ = lqr_reference(law, err, 0.0, 0.1)
+            assert law.step(err, 0.0, 0.1).accel_m_s2 == pytest.approx(a, rel=1e-9, abs=1e-12)
