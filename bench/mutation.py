@@ -169,7 +169,10 @@ def sync_tree(dst: Path) -> None:
         target = dst / rel
         target.parent.mkdir(parents=True, exist_ok=True)
         if not target.exists() or target.read_bytes() != src.read_bytes():
-            shutil.copy2(src, target)
+            # the copy's time is now, not the source's: mutmut re-mutates a module only when
+            # it is newer than its mutants/ copy, and a tree checked out (or rebased) before
+            # the last run would otherwise be tested as the old mutants
+            shutil.copy(src, target)
 
 
 def configure(dst: Path, modules: list[str], tests: list[str]) -> None:
