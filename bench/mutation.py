@@ -60,7 +60,7 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
         ["tests/test_loop.py", "tests/test_safety.py", "tests/test_flight_gaps.py",
          "tests/test_engage.py", "tests/test_ground.py", "tests/test_link_loop.py",
          "tests/test_feasibility.py", "tests/test_autopilot_params.py",
-         "tests/test_flight_mut.py", "tests/test_flight_mut_core.py"]),
+         "tests/test_flight_mut.py", "tests/test_flight_mut_core.py", "tests/test_wakeups.py"]),
 }
 
 # Fast stages (milliseconds a test) run before the group's whole list, each over the mutants
@@ -78,7 +78,7 @@ QUICK: dict[str, list[list[str]]] = {
             "reconcile_adopts_unset_values_and_announces_each",
             "adopted_values_stay_within_the_companions_own_ranges",
             "reconcile_refuses_beyond_the_limits_with_both_values")],
-        ["tests/test_flight_mut_core.py"]],
+        ["tests/test_flight_mut_core.py", "tests/test_wakeups.py"]],
 }
 
 # The eight hand-made mutants of issue 10 that the suite once let through: (file, original

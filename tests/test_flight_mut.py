@@ -1524,6 +1524,7 @@ def test_watch_mission_ack_and_home() -> None:
     assert w.home is None
     assert not w.on_home(0.0, 0.0, 584.0) and not w.on_home(lat, lon, math.nan)
     assert w.on_home(lat, lon, 584.0) and w.home == (lat, lon, 584.0)
+    assert not w.on_home(lat, lon, 584.0)  # the same home again (every HOME_POSITION)
     assert not w.on_home(lat, lon, 600.0)  # only the altitude: nothing moves
     la, lo, _ = F.to_geodetic(0.9, 0.0, 0.0)
     assert not w.on_home(la, lo, 584.0)  # within HOME_MOVED_M
