@@ -163,9 +163,6 @@ class CompanionCore:
         assert ne is not None
         self.tracker.observe_wind((fix.v_n_m_s, fix.v_e_m_s), self.vehicle.yaw_rad,
                                   self.vehicle.airspeed_m_s, self.cfg.cruise_airspeed_m_s, dt)
-        for why in self.tracker.infeasible(self.mission, self.paths.generation,
-                                           self.cfg.cruise_airspeed_m_s):
-            self._notice(f"not flyable as drawn: {why}")
         if self.tracker.update(self.mission, self.paths.generation, ne,
                                (fix.v_n_m_s, fix.v_e_m_s), dt, self.vehicle.bank_rad,
                                self.commanding):
@@ -193,6 +190,11 @@ class CompanionCore:
             self._send_setpoint(now_s)
         self.trace.append(now_s, ne[0], ne[1], res.error.ys_m, res.error.v_ys_m_s, self.leg,
                           res.bank_cmd_rad, self.vehicle.bank_rad, commanding, guided)
+        # only informs (the law does not use it): after the setpoint, as the feasibility
+        # check over the whole path runs on a new path or wind step, and says so by STATUSTEXT
+        for why in self.tracker.infeasible(self.mission, self.paths.generation,
+                                           self.cfg.cruise_airspeed_m_s):
+            self._notice(f"not flyable as drawn: {why}")
 
     # ---- the decision -------------------------------------------------------------------
 
