@@ -123,8 +123,9 @@ class Background:
         with self._lock:
             self._closing = True
             for p in self._procs.values():
-                if p.poll() is None:
-                    _kill(p)
+                # the whole group, even when its leader has exited: a child it left (the
+                # demo's mock) would live on until its own run length ends
+                _kill(p)
         for t in self._threads:
             t.join(timeout=30)
 
