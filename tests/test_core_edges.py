@@ -8,9 +8,11 @@ import pytest
 
 from companion.core.guidance import BankLimits, bank_command
 from companion.core.path import (
+    SHRUNK_TURN_LEAD_S,
     Line,
     Mission,
     Orbit,
+    corner,
     leg_complete,
     line_error,
     line_error_at,
@@ -210,3 +212,23 @@ def test_errors_on_arrays_mixing_points_and_centres_are_the_float_ones() -> None
         one = orbit_error_at(*args, leg_index=2)
         assert [float(np.broadcast_to(f, (len(orbits),))[i]) for f in got] == pytest.approx(
             list(one), abs=1e-12), i
+
+
+def test_a_shrunk_arcs_curvature_comes_in_earlier_from_its_own_threshold() -> None:
+    """A 90 deg turn onto a 20 m leg holds a fillet of at most 10 m (half the leg, tangent
+    10 tan 45 deg): asked for more, the arc is shrunk and its curvature comes in
+    SHRUNK_TURN_LEAD_S (0.9 s) of ground speed before the tangent point, 18 m at 20 m/s,
+    instead of TURN_LEAD_S (0.6 s, 12 m). Shrunk means below the radius asked by more than
+    1e-6 m: 75 m along the first leg (15 m before the tangent point) is between the two."""
+    a, b = Line(0.0, 0.0, 100.0, 0.0), Line(100.0, 0.0, 100.0, 20.0)
+    m = Mission((a, b))
+    r = corner(a, b, 1000.0).radius_m
+    assert r == pytest.approx(10.0)
+    assert SHRUNK_TURN_LEAD_S == 0.9  # 18 m at 20 m/s
+    for fillet, shrunk in ((r, False), (r + 1e-6, False), (r + 0.5, True), (r + 2e-6, True),
+                           (50.0, True)):
+        err = track_mission(m, 0, 75.0, 0.0, 20.0, 0.0, fillet)
+        assert err.curvature_1_m == (pytest.approx(1.0 / r) if shrunk else 0.0), fillet
+        # 79 m along (11 m before it) both leads have it
+        assert track_mission(m, 0, 79.0, 0.0, 20.0, 0.0, fillet).curvature_1_m == \
+            pytest.approx(1.0 / r)
