@@ -1226,6 +1226,43 @@ def test_core_px4_resume_waits_for_fresh_telemetry() -> None:
     assert "resuming the setpoint stream for PX4 to return to OFFBOARD" in r.said(t)
 
 
+def _other_controller_setpoint(r: Rig) -> None:
+    other = M.MAVLink(None, 200, 191)  # another controller's setpoint
+    r.core.handle(r.session.receive(M.MAVLink_set_attitude_target_message(
+        0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(other), r.t), r.t)
+
+
+def test_core_px4_no_resume_stream_while_another_controller_commands() -> None:
+    """After our stop and PX4's failsafe, a resumed stream brings PX4 back to OFFBOARD by
+    itself: never while another controller is on the autopilot (found in review)."""
+    r = Rig("px4", stale_after_s=0.5)
+    r.start()
+    r.fly(0.5)
+    r.fly(0.8, fixes=False)  # our own stop
+    r.heartbeat(mode=PX4_POSCTL)  # PX4's failsafe: a resume is pending
+    _other_controller_setpoint(r)
+    t = r.t
+    r.fly(0.5, hb=False)  # fresh fixes again, within the other's link timeout
+    assert r.session.other_controllers
+    assert r.setpoint_times(t) == []
+    assert not any(n.startswith("resuming") for n in r.said(t))
+
+
+def test_core_px4_no_offered_stream_while_another_controller_commands() -> None:
+    """After a takeover PX4 is offered setpoints so the pilot can select OFFBOARD: not with
+    another controller on the autopilot."""
+    r = Rig("px4")
+    r.start()
+    r.fly(0.5)
+    r.heartbeat(mode=PX4_POSCTL)  # the pilot takes over
+    r.fly(0.5)
+    assert r.core.pilot_has_control and r.setpoint_times(r.t - 0.2)  # the offer streams
+    _other_controller_setpoint(r)
+    t = r.t
+    r.fly(0.5, hb=False)
+    assert r.session.other_controllers and r.setpoint_times(t) == []
+
+
 def test_core_px4_resume_stops_once_back_in_offboard_even_when_not_commanding() -> None:
     r = Rig("px4", stale_after_s=0.5)
     r.start()

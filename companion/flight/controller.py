@@ -246,13 +246,15 @@ class CompanionCore:
         ready = (self.link_up and self.armed and self.mission is not None
                  and self.fixes.fresh(now_s) and self.result is not None
                  and self.params.refusal is None)
-        resume_ready = ready and not self.failsafes.aborted
+        # another controller on the autopilot: no stream of ours at all, neither the resume
+        # (PX4 would return to OFFBOARD by itself, with two controllers on it) nor the offer
+        alone = not self.session.other_controllers
+        resume_ready = ready and alone and not self.failsafes.aborted
         self._do(self.engage.resume_step(now_s, resume_ready, self.guided), now_s)
         if self.flavour is not None:
             airborne = ready and not self._grounded()
-            may_ask = (airborne and self.mode_name in self.cfg.engage_policy.modes
-                       and not self.session.other_controllers)
-            self._do(self.engage.step(now_s, ready, may_ask, airborne, self.guided,
+            may_ask = airborne and self.mode_name in self.cfg.engage_policy.modes and alone
+            self._do(self.engage.step(now_s, ready and alone, may_ask, airborne, self.guided,
                                       self.flavour.needs_prestream), now_s)
 
     def _do(self, step: EngageStep, now_s: float) -> None:
