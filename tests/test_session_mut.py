@@ -888,3 +888,86 @@ def test_each_frame_received_is_counted_and_telemetry_handed_on() -> None:
     assert all(isinstance(e, TelemetryUpdated) for e in events)
     assert events[0].record.seq == 2 and events[2].record.alt_m == pytest.approx(584.0)
     assert [e.t_s for e in events] == [1.0, 2.0, 3.0]  # the session time each came
+
+
+def test_boot_clock_defaults_are_the_documented_ones() -> None:
+    # the docstring's defaults: max_age_s 0.5 s, drift_per_s 1e-3 s/s. 500 s without a less
+    # delayed message slides the expected time_boot back 1e-3 * 500 = 0.5 s: 100 + 500 - 0.5
+    c = BootClock(1.0)
+    c.check(0, 100.0, 0.0)
+    assert c.check(0, 599.25, 500.0) == "ok"  # 0.25 s behind the slid clock (0.75 unslid)
+    assert c.age_s == pytest.approx(0.25, abs=1e-9)
+    assert c.expected_s == pytest.approx(599.5, abs=1e-9)
+    # 0.625 s behind it: beyond max_age_s 0.5 (within a 1.5 s one)
+    assert c.check(1, 598.875, 500.0) == "stale"
+    assert c.age_s == pytest.approx(0.625, abs=1e-9)
+
+
+def test_boot_clock_a_new_kind_after_a_silence_goes_back_only_beyond_the_tolerance() -> None:
+    c = BootClock(1.0, 0.5, 0.0)
+    c.check(0, 100.0, 0.0)
+    # a new kind after 1.5 s of silence, ahead of the newest: 0.25 s late on the clock
+    assert c.check(1, 101.25, 1.5) == "ok" and c.age_s == 0.25
+    c = BootClock(1.0, 0.5, 0.0)
+    c.check(0, 100.0, 0.0)
+    # exactly the tolerance behind the newest after a silence: not back beyond it, only
+    # late (100 - (99 - 1.5) = 2.5 s)
+    assert c.check(1, 99.0, 1.5) == "stale" and c.age_s == 2.5
+    c = BootClock(1.0, 0.5, 0.0)
+    c.check(0, 100.0, 0.0)
+    # 2 s behind after the silence: a reboot, anchored on this kind, whose own stamp it
+    # keeps: the same stamp again is a duplicate
+    assert c.check(1, 98.0, 1.5) == "reboot"
+    assert c.check(1, 98.0, 1.5) == "out of order"
+
+
+def test_boot_clock_a_jump_after_a_reboot() -> None:
+    c = BootClock(1.0, 0.5, 0.0)
+    c.check(0, 100.0, 0.0)
+    assert c.check(0, 98.0, 0.0) == "reboot"
+    assert c.check(0, 200.0, 1.0) == "jump"  # no clock given up by a restore to confirm
+
+
+def test_boot_clock_restores_a_kind_judged_by_its_own_last() -> None:
+    c = BootClock(1.0, 0.5, 0.0)
+    c.check(0, 100.0, 0.0)
+    assert c.check(1, 97.0, 0.0) == "stale"  # a kind 3 s behind the other (its own last)
+    assert c.check(0, 110.0, 1.0) == "jump"
+    # kind 1 again, 1 s after its own last on the old clock (2 s behind kind 0's): the old
+    # clock, on which it is 4 s late, not a restart
+    assert c.check(1, 98.0, 2.0) == "stale" and c.age_s == 4.0
+
+
+def test_boot_clock_restore_slides_the_old_clock_from_its_own_anchor_time() -> None:
+    d = 2 ** -10
+    c = BootClock(1.0, 0.5, d)
+    c.check(0, 100.0, 512.0)  # offset -412 taken at 512 s
+    assert c.check(0, 1125.0, 513.0) == "jump"
+    # 512 s after the old anchor it expects -412 - 0.5 = -412.5: a message 0.5 s early on
+    # it is the old clock again (sliding it from 0 s, -413.5, puts it 1.5 s early: a restart)
+    assert c.check(0, 1024.0 - 412.5 + 0.5, 1024.0) == "jump" and c.age_s == 0.0
+
+
+@pytest.mark.parametrize("early_s", [1.0, -1.0])
+def test_boot_clock_a_jump_back_to_the_given_up_clock_slid_confirms_it(early_s) -> None:
+    # the clock a restore gave up (offset 611 at 1 s) slid at drift_per_s: 512 s on it
+    # expects 611 - 2**-10 * 512 = 610.5; a jump within the tolerance of that (exactly at
+    # it, either side) confirms it: no return to the restored clock afterwards
+    d = 2 ** -10
+    c = BootClock(1.0, 0.5, d)
+    c.check(0, 100.0, 0.0)
+    assert c.check(0, 612.0, 1.0) == "jump"  # ahead: offset 611
+    assert c.check(0, 101.5, 2.0) == "jump"  # back on the first clock: 611 given up
+    assert c.check(0, 513.0 + 610.5 + early_s, 513.0) == "jump"  # 611 again: confirmed
+    # a message on the first clock once more: far behind, and nothing to return to
+    assert c.check(0, 514.0 + 100.0 - 514 * d - 0.25, 514.0) == "reboot"
+
+
+def test_boot_clock_a_jump_beyond_the_tolerance_of_the_given_up_clock_is_an_outlier() -> None:
+    d = 2 ** -10
+    c = BootClock(1.0, 0.5, d)
+    c.check(0, 100.0, 0.0)
+    c.check(0, 612.0, 1.0)
+    c.check(0, 101.5, 2.0)
+    assert c.check(0, 513.0 + 610.5 + 1.0 + 2 ** -6, 513.0) == "jump"  # not 611's
+    assert c.check(0, 514.0 + 100.0 - 514 * d - 0.25, 514.0) == "jump"  # the first again
