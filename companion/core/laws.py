@@ -99,7 +99,7 @@ def paper_q1(ys_m: float, d_b_m: float, q1_max: float, xp: Ops = SCALAR) -> floa
 
 
 def _wrap(a: float, xp: Ops = SCALAR) -> float:
-    """An angle wrapped to (-pi, pi]."""
+    """An angle wrapped to [-pi, pi) (a half turn, pi, comes back as -pi: a tie in every use)."""
     return a - 2.0 * math.pi * xp.floor((a + math.pi) / (2.0 * math.pi))
 
 
