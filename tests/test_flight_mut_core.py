@@ -1504,3 +1504,14 @@ def test_core_a_loiter_to_altitude_completes_at_its_altitude() -> None:
     r.fix(n_m=60.0, east_m=0.0, v_n=0.0, v_e=20.0)
     assert r.core.leg == 1
     assert "loiter item 1 complete (altitude 100 m): leg 1" in r.said()
+
+
+def test_on_setpoint_is_called_with_each_setpoint_sent_and_its_time() -> None:
+    # the shell's hook (runner: a setpoint is written the moment it is queued): once per
+    # setpoint that left, with its instant
+    r = Rig()
+    calls: list[float] = []
+    r.core.on_setpoint = calls.append
+    r.start()
+    r.fly(1.0)
+    assert len(calls) >= 25 and calls == r.setpoint_times()

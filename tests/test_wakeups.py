@@ -39,3 +39,37 @@ def test_live_values_keep_their_own_instants_when_fixes_are_slow() -> None:
     gaps = [b - a for a, b in zip(ys, ys[1:], strict=False)]
     assert len(ys) >= 14 and max(gaps) == pytest.approx(0.2, abs=1e-6)
     assert min(gaps) == pytest.approx(0.2, abs=1e-6)
+
+
+def _fixes_at(times_s: list[float], live_values_hz: float = 25.0) -> Rig:
+    """Commanding from the first fix (ArduPlane, guided), a fix and a tick at each instant."""
+    r = Rig(live_values_hz=live_values_hz, stale_after_s=1.0)
+    r.heartbeat()
+    r.vfr()
+    for t in times_s:
+        r.t = t
+        r.fix(v_n=r.v_n, v_d=r.v_d)
+        r.core.handle(r.session.handle_timer(r.t), r.t)
+        r.core.tick(r.t)
+        r.collect()
+    assert r.core.commanding
+    return r
+
+
+@pytest.mark.parametrize("times_s, live_hz, often", [
+    ([0.0], 25.0, False),  # one fix: no interval yet
+    ([0.0, 0.03], 25.0, True),  # 30 ms: within 1.25 setpoint periods (50 ms at 25 Hz)
+    ([0.0, 0.05], 10.0, True),  # exactly 1.25 periods: still often
+    ([0.0, 0.07], 10.0, False),  # 70 ms: slower (within 2.25 periods, 90 ms)
+    ([0.0, 0.03, 0.09], 10.0, False),  # the last two count: 60 ms, the one before quick
+])
+def test_the_live_values_timer_only_when_fixes_are_slower_than_1_25_periods(
+        times_s, live_hz, often) -> None:
+    r = _fixes_at(times_s, live_hz)
+    gap_fill_s = times_s[-1] + 1.25 * 0.04 + 1e-6  # the setpoint that fills a gap
+    if len(times_s) == 1:  # the live value went with this tick, the next after the gap fill
+        assert r.core.get_timer() == pytest.approx(gap_fill_s, abs=1e-9)
+        return
+    live_s = r.core.live.next_s
+    assert times_s[-1] < live_s < gap_fill_s  # the case tells the two apart
+    assert r.core.get_timer() == pytest.approx(gap_fill_s if often else live_s, abs=1e-9)
