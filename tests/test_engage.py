@@ -173,13 +173,34 @@ async def test_the_takeover_latch_survives_a_restart_of_the_process(tmp_path) ->
         second = await flight(2)
         assert second.core.counters.fixes > 100  # it heard the vehicle all along
         assert second.core.counters.engagements == 0 and mock.mode_name == "LOITER"
-        assert second.core.stop_reason.startswith("not in guided mode")
+        # the latch held it back, and it asked for nothing: no mode command and no setpoint
+        # in its own tlog (its final stop_reason is only the last instant's: a fix late by
+        # stale_after_s / SPEEDUP of wall time at the end, in mutmut's instrumented run,
+        # made it "telemetry stale")
+        assert second.core.pilot_has_control
+        assert read_pilot_has_control(state) == (True, None)
+        asks = {"SET_MODE", f"COMMAND_LONG:{M.MAV_CMD_DO_SET_MODE}", "SET_ATTITUDE_TARGET"}
+        assert not sent_by_us(tmp_path / "2.tlog") & asks
+        assert sent_by_us(tmp_path / "1.tlog") >= asks - {"SET_MODE"}  # the check can fail
         third = await flight(3, handback=True)
         assert third.core.counters.engagements >= 1 and mock.in_guided
         assert read_pilot_has_control(state) == (False, None)
     finally:
         stop.set()
         await asyncio.wait_for(server, 5)
+
+
+def sent_by_us(tlog) -> set[str]:
+    """The message types a companion's tlog holds from the companion itself (not from the
+    autopilot, sysid 1 compid 1), read with pymavlink's reader; a command with its number."""
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog))
+    kinds = set()
+    while (m := log.recv_match()) is not None:
+        if (m.get_srcSystem(), m.get_srcComponent()) != (1, 1):
+            kinds.add(m.get_type() + (f":{m.command}" if hasattr(m, "command") else ""))
+    return kinds
 
 
 def other_controller_frames(t: float) -> list[bytes]:
