@@ -11,13 +11,15 @@ alternating the two so machine load hits both alike; the replay with its plots, 
 with --no-plots. Beside each wall time its CPU time (user + sys of the process and its
 children), and the ratio of those: on a shared machine the CPU ratio is what the load does not
 move. On an idle machine the wall ratio is the headline figure (both commands are a single
-process, so there it equals the CPU ratio). Scan: messages per second through
-companion.mavlink.tlogscan.scan_tlog, in process.
+process, so there it equals the CPU ratio). Both run with Python's default bytecode caching
+(PYTHONDONTWRITEBYTECODE dropped from their environment), after one untimed run each.
+Scan: messages per second through companion.mavlink.tlogscan.scan_tlog, in process.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import statistics
 import subprocess
@@ -37,10 +39,17 @@ def _children_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
+# Both commands run as on a default Python install, which caches bytecode: this machine's
+# environment sets PYTHONDONTWRITEBYTECODE=1, under which every run recompiles the
+# companion's sources from this (editable) tree (~35 ms a run) while pymavlink's and numpy's
+# were compiled when pip installed them. One untimed run of each command first (compare()).
+CHILD_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def timed(cmd: list[str]) -> tuple[float, float]:
     """(wall s, CPU s of the process and everything it waited for)."""
     c0, t0 = _children_cpu_s(), time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, cwd=ROOT, env=CHILD_ENV)
     return time.perf_counter() - t0, _children_cpu_s() - c0
 
 
@@ -56,6 +65,8 @@ def ratio(theirs: list[float], ours: list[float]) -> str:
 def compare(log: str, repeats: int, dump: Path, out: str) -> None:
     runs: dict[str, list[tuple[float, float]]] = {"ours": [], "theirs": [], "ours_np": []}
     replay = [sys.executable, "-m", "companion", "replay", log, "--out", out, "--quiet"]
+    for warm in (replay, [sys.executable, str(dump), log]):
+        timed(warm)  # bytecode cached, files in the page cache: as every later run finds them
     for _ in range(repeats):
         runs["ours"].append(timed(replay))
         runs["theirs"].append(timed([sys.executable, str(dump), log]))
