@@ -1263,6 +1263,24 @@ def test_core_px4_no_offered_stream_while_another_controller_commands() -> None:
     assert r.session.other_controllers and r.setpoint_times(t) == []
 
 
+def test_core_px4_resume_stream_ends_in_offboard_while_not_commanding_alone() -> None:
+    """Back in OFFBOARD the resume is over, even when the companion cannot command there
+    (here: the autopilot says it is on the ground), with no other controller about."""
+    r = Rig("px4", stale_after_s=0.5)
+    r.start()
+    r.fly(0.5)
+    r.fly(0.8, fixes=False)  # our own stop
+    r.heartbeat(mode=PX4_POSCTL)  # PX4's failsafe: a resume is pending
+    r.fly(0.2)  # resuming
+    assert r.setpoint_times(r.t - 0.1)
+    r.feed(M.MAVLink_extended_sys_state_message(0, M.MAV_LANDED_STATE_ON_GROUND))
+    r.heartbeat(mode=PX4_OFFBOARD)
+    t = r.t
+    r.fly(0.5)
+    assert not r.session.other_controllers and not r.core.commanding
+    assert r.setpoint_times(t) == []
+
+
 def test_core_px4_resume_stops_once_back_in_offboard_even_when_not_commanding() -> None:
     r = Rig("px4", stale_after_s=0.5)
     r.start()
