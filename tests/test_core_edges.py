@@ -188,6 +188,15 @@ def test_the_direct_to_point_and_the_centre_at_their_thresholds() -> None:
     assert err.path_course_rad == pytest.approx(math.pi / 2) and err.v_ys_m_s == -5e-7
 
 
+def _each_row_is_its_float_evaluation(error_at, rows, leg_index: int) -> None:
+    cols = [np.array(c) for c in zip(*rows, strict=True)]
+    got = error_at(*cols, leg_index=leg_index, xp=NUMPY)
+    for i, args in enumerate(rows):
+        one = error_at(*args, leg_index=leg_index)
+        assert [float(np.broadcast_to(f, (len(rows),))[i]) for f in got] == pytest.approx(
+            list(one), abs=1e-12), i
+
+
 def test_errors_on_arrays_mixing_points_and_centres_are_the_float_ones() -> None:
     """line_error_at / orbit_error_at on numpy arrays where some legs are points and some
     vehicles sit at a centre: each element is the float evaluation of its own case."""
@@ -196,22 +205,12 @@ def test_errors_on_arrays_mixing_points_and_centres_are_the_float_ones() -> None
             (5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 12.0, 16.0),
             (-20.0, 10.0, 40.0, -70.0, 0.0, 0.0, -3.0, 8.0),
             (5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 0.0, 0.0)]
-    cols = [np.array(c) for c in zip(*legs, strict=True)]
-    got = line_error_at(*cols, leg_index=3, xp=NUMPY)
-    for i, args in enumerate(legs):
-        one = line_error_at(*args, leg_index=3)
-        assert [float(np.broadcast_to(f, (len(legs),))[i]) for f in got] == pytest.approx(
-            list(one), abs=1e-12), i
+    _each_row_is_its_float_evaluation(line_error_at, legs, 3)
     orbits = [(0.0, 0.0, 100.0, True, 30.0, 40.0, 12.0, -5.0),
               (0.0, 0.0, 100.0, True, 0.0, 0.0, 12.0, 16.0),
               (10.0, -20.0, 50.0, False, 70.0, 60.0, -3.0, 8.0),
               (10.0, -20.0, 50.0, False, 10.0, -20.0, 0.0, 0.0)]
-    cols = [np.array(c) for c in zip(*orbits, strict=True)]
-    got = orbit_error_at(*cols, leg_index=2, xp=NUMPY)
-    for i, args in enumerate(orbits):
-        one = orbit_error_at(*args, leg_index=2)
-        assert [float(np.broadcast_to(f, (len(orbits),))[i]) for f in got] == pytest.approx(
-            list(one), abs=1e-12), i
+    _each_row_is_its_float_evaluation(orbit_error_at, orbits, 2)
 
 
 def test_a_shrunk_arcs_curvature_comes_in_earlier_from_its_own_threshold() -> None:

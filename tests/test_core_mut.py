@@ -9,6 +9,7 @@ import random
 
 import numpy as np
 import pytest
+from test_laws_oracle import l1_loiter_reference, l1_waypoint_reference
 
 from companion.core import laws
 from companion.core.guidance import BankLimits, bank_command, guidance_update
@@ -928,66 +929,8 @@ def test_thresholds_that_are_exact_ties() -> None:
     assert npfg_air_reference(1.0, 0.0, 0.0, -z, 0.0, z) == pytest.approx((0.0, z), abs=1e-15)
 
 
-# L1Law against ArduPilot's AP_L1_Control (update_waypoint, update_loiter) written here in its
-# own vector form: positions and the ground velocity vector, a % b = a.n b.e - a.e b.n, its
-# crosstrack error positive to the left. The product works from the PathError instead.
-
-
-def _xv(a, b) -> float:
-    return float(a[0] * b[1] - a[1] * b[0])
-
-
-def l1_waypoint_reference(law: L1Law, p1, p2, pos, vel, integ: float, dt: float):
-    """(lateral acceleration, integrator) of update_waypoint, without its indecision and
-    'passed B' branches (left out on purpose: see L1Law)."""
-    v = np.array(vel, dtype=float)
-    gs = float(np.linalg.norm(v))
-    if gs < 0.1:  # ArduPilot: a small ground speed vector along the course
-        v = v / gs * 0.1 if gs > 0.0 else np.array([0.1, 0.0])
-        gs = 0.1
-    k_l1 = 4.0 * law.damping ** 2
-    l1 = max(law.damping * law.period_s * gs / math.pi, 0.1)
-    ab = np.subtract(p2, p1)
-    ab = ab / np.linalg.norm(ab)
-    a_air = np.subtract(pos, p1)
-    wp_a = float(np.linalg.norm(a_air))
-    along = float(a_air @ ab)
-    if wp_a > l1 and along / max(wp_a, 1.0) < -0.7071:
-        u = a_air / wp_a
-        nu = math.atan2(_xv(v, -u), float(v @ -u))
-    else:
-        nu2 = math.atan2(_xv(v, ab), float(v @ ab))
-        nu1 = math.asin(min(max(_xv(a_air, ab) / l1, -0.7071), 0.7071))
-        if law.xtrack_i_gain <= 0.0:
-            integ = 0.0
-        elif abs(nu1) < math.radians(5.0):
-            integ = min(max(integ + nu1 * law.xtrack_i_gain * dt, -0.1), 0.1)
-        nu = nu1 + integ + nu2
-    nu = min(max(nu, -0.5 * math.pi), 0.5 * math.pi)
-    return k_l1 * gs * gs / l1 * math.sin(nu), integ
-
-
-def l1_loiter_reference(law: L1Law, centre, radius: float, clockwise: bool, pos, vel):
-    v = np.array(vel, dtype=float)
-    gs = max(float(np.linalg.norm(v)), 0.1)
-    direction = 1.0 if clockwise else -1.0
-    omega = 2.0 * math.pi / law.period_s
-    kx, kv = omega * omega, 2.0 * law.damping * omega
-    k_l1 = 4.0 * law.damping ** 2
-    l1 = law.damping * law.period_s * max(gs, 1.0) / math.pi
-    a_air = np.subtract(pos, centre)
-    u = a_air / np.linalg.norm(a_air)
-    xtrack_vel_cap = _xv(u, v)
-    ltrack_vel_cap = -float(v @ u)
-    nu = min(max(math.atan2(xtrack_vel_cap, ltrack_vel_cap), -0.5 * math.pi), 0.5 * math.pi)
-    cap = k_l1 * gs * gs / l1 * math.sin(nu)
-    xtrack_err = float(np.linalg.norm(a_air)) - radius
-    pd = xtrack_err * kx - ltrack_vel_cap * kv
-    vel_tangent = xtrack_vel_cap * direction
-    if ltrack_vel_cap < 0.0 and vel_tangent < 0.0:  # flying the wrong way round
-        pd = max(pd, 0.0)
-    circ = direction * (pd + vel_tangent ** 2 / max(0.5 * radius, radius + xtrack_err))
-    return cap if xtrack_err > 0.0 and direction * cap < direction * circ else circ
+# L1Law against ArduPilot's AP_L1_Control (update_waypoint, update_loiter) in its own vector
+# form, the references in test_laws_oracle. The product works from the PathError instead.
 
 
 L1_LAWS = [L1Law(), L1Law(period_s=8.0, damping=0.9, xtrack_i_gain=0.3),

@@ -1025,12 +1025,18 @@ def test_core_trace_rows_are_the_fixes_and_commands() -> None:
     assert len(cols["t_s"]) == r.core.counters.fixes
 
 
-def test_core_px4_abort_with_no_mode_offers_nothing_after_px4s_failsafe() -> None:
-    r = Rig("px4", failsafe=FailsafeConfig(abort_xtrack_m=100.0, abort_mode="none"))
+def aborted_rig(flavour: str, abort_mode: str) -> Rig:
+    """Commanding for 0.3 s, then 130 m off the leg: the 100 m abort hands back."""
+    r = Rig(flavour, failsafe=FailsafeConfig(abort_xtrack_m=100.0, abort_mode=abort_mode))
     r.start()
     r.fly(0.3)
     r.east_m = 130.0
     r.fly(0.1)
+    return r
+
+
+def test_core_px4_abort_with_no_mode_offers_nothing_after_px4s_failsafe() -> None:
+    r = aborted_rig("px4", "none")
     assert r.core.counters.aborts == 1
     r.heartbeat(mode=PX4_POSCTL)  # PX4's offboard-loss failsafe
     t = r.t
@@ -1039,11 +1045,7 @@ def test_core_px4_abort_with_no_mode_offers_nothing_after_px4s_failsafe() -> Non
 
 
 def test_core_our_own_abort_mode_is_no_takeover() -> None:
-    r = Rig(failsafe=FailsafeConfig(abort_xtrack_m=100.0, abort_mode="LOITER"))
-    r.start()
-    r.fly(0.3)
-    r.east_m = 130.0
-    r.fly(0.1)
+    r = aborted_rig("arduplane", "LOITER")
     t = r.t
     r.heartbeat(mode=ARDUPLANE_LOITER)  # the mode we asked for
     assert not any("pilot took over" in n for n in r.said(t))
@@ -1387,11 +1389,7 @@ def test_core_aborts_again_after_the_pilot_re_enters_guided() -> None:
 
 
 def test_core_arduplane_abort_with_no_mode_says_nothing_of_px4s_failsafe() -> None:
-    r = Rig(failsafe=FailsafeConfig(abort_xtrack_m=100.0, abort_mode="none"))
-    r.start()
-    r.fly(0.3)
-    r.east_m = 130.0
-    r.fly(0.1)
+    r = aborted_rig("arduplane", "none")
     assert r.core.counters.aborts == 1 and r.mode_asks() == []
     r.heartbeat(mode=ARDUPLANE_LOITER)  # the pilot's
     n = len(r.notices)

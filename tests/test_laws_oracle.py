@@ -37,56 +37,62 @@ def cross(a, b) -> float:
     return float(a[0] * b[1] - a[1] * b[0])
 
 
-def ap_update_waypoint(a, b, p, v, period, damping, xtrack_i, i_gain, dt):
-    """AP_L1_Control::update_waypoint -> (latAccDem, _L1_xtrack_i)."""
-    k_l1 = 4.0 * damping * damping
-    gs = float(np.hypot(*v))
-    l1_dist = 0.3183099 * damping * period * gs
-    ab = (b - a) / np.hypot(*(b - a))
-    a_air = p - a
-    xtrack = cross(a_air, ab)
-    wp_a_dist = float(np.hypot(*a_air))
+# ArduPilot's AP_L1_Control (update_waypoint, update_loiter) in its own vector form: positions
+# and the ground velocity vector, a % b = a.n b.e - a.e b.n (cross), its crosstrack error
+# positive to the left; one reference for this file and test_core_mut.
+
+
+def l1_waypoint_reference(law: L1Law, p1, p2, pos, vel, integ: float, dt: float):
+    """(lateral acceleration, integrator) of update_waypoint, without its indecision and
+    'passed B' branches (left out on purpose: see L1Law)."""
+    v = np.array(vel, dtype=float)
+    gs = float(np.linalg.norm(v))
+    if gs < 0.1:  # ArduPilot: a small ground speed vector along the course
+        v = v / gs * 0.1 if gs > 0.0 else np.array([0.1, 0.0])
+        gs = 0.1
+    k_l1 = 4.0 * law.damping ** 2
+    l1 = max(law.damping * law.period_s * gs / math.pi, 0.1)
+    ab = np.subtract(p2, p1)
+    ab = ab / np.linalg.norm(ab)
+    a_air = np.subtract(pos, p1)
+    wp_a = float(np.linalg.norm(a_air))
     along = float(a_air @ ab)
-    if wp_a_dist > l1_dist and along / max(wp_a_dist, 1.0) < -0.7071:
-        u = a_air / wp_a_dist
+    if wp_a > l1 and along / max(wp_a, 1.0) < -0.7071:
+        u = a_air / wp_a
         nu = math.atan2(cross(v, -u), float(v @ -u))
     else:
         nu2 = math.atan2(cross(v, ab), float(v @ ab))
-        sine_nu1 = min(max(xtrack / max(l1_dist, 0.1), -0.7071), 0.7071)
-        nu1 = math.asin(sine_nu1)
-        if i_gain <= 0:
-            xtrack_i = 0.0
-        elif abs(nu1) < math.radians(5):
-            xtrack_i = min(max(xtrack_i + nu1 * i_gain * dt, -0.1), 0.1)
-        nu = nu1 + xtrack_i + nu2
-    nu = min(max(nu, -1.5708), 1.5708)
-    return k_l1 * gs * gs / l1_dist * math.sin(nu), xtrack_i
+        nu1 = math.asin(min(max(cross(a_air, ab) / l1, -0.7071), 0.7071))
+        if law.xtrack_i_gain <= 0.0:
+            integ = 0.0
+        elif abs(nu1) < math.radians(5.0):
+            integ = min(max(integ + nu1 * law.xtrack_i_gain * dt, -0.1), 0.1)
+        nu = nu1 + integ + nu2
+    nu = min(max(nu, -0.5 * math.pi), 0.5 * math.pi)
+    return k_l1 * gs * gs / l1 * math.sin(nu), integ
 
 
-def ap_update_loiter(c, radius, direction, p, v, period, damping):
-    """AP_L1_Control::update_loiter -> latAccDem (loiter_direction +1 clockwise)."""
-    omega = 6.2832 / period
-    kx, kv = omega * omega, 2.0 * damping * omega
-    k_l1 = 4.0 * damping * damping
-    gs = max(float(np.hypot(*v)), 1.0)
-    l1_dist = 0.3183099 * damping * period * gs
-    a_air = p - c
-    u = a_air / np.hypot(*a_air)
+def l1_loiter_reference(law: L1Law, centre, radius: float, clockwise: bool, pos, vel):
+    v = np.array(vel, dtype=float)
+    gs = max(float(np.linalg.norm(v)), 0.1)
+    direction = 1.0 if clockwise else -1.0
+    omega = 2.0 * math.pi / law.period_s
+    kx, kv = omega * omega, 2.0 * law.damping * omega
+    k_l1 = 4.0 * law.damping ** 2
+    l1 = law.damping * law.period_s * max(gs, 1.0) / math.pi
+    a_air = np.subtract(pos, centre)
+    u = a_air / np.linalg.norm(a_air)
     xtrack_vel_cap = cross(u, v)
     ltrack_vel_cap = -float(v @ u)
-    nu = min(max(math.atan2(xtrack_vel_cap, ltrack_vel_cap), -math.pi / 2), math.pi / 2)
-    acc_cap = k_l1 * gs * gs / l1_dist * math.sin(nu)
-    xtrack_vel_circ = -ltrack_vel_cap
-    xtrack_err_circ = float(np.hypot(*a_air)) - radius
-    pd = xtrack_err_circ * kx + xtrack_vel_circ * kv
+    nu = min(max(math.atan2(xtrack_vel_cap, ltrack_vel_cap), -0.5 * math.pi), 0.5 * math.pi)
+    cap = k_l1 * gs * gs / l1 * math.sin(nu)
+    xtrack_err = float(np.linalg.norm(a_air)) - radius
+    pd = xtrack_err * kx - ltrack_vel_cap * kv
     vel_tangent = xtrack_vel_cap * direction
-    if ltrack_vel_cap < 0.0 and vel_tangent < 0.0:
+    if ltrack_vel_cap < 0.0 and vel_tangent < 0.0:  # flying the wrong way round
         pd = max(pd, 0.0)
-    ctr = vel_tangent * vel_tangent / max(0.5 * radius, radius + xtrack_err_circ)
-    acc_circ = direction * (pd + ctr)
-    if xtrack_err_circ > 0.0 and direction * acc_cap < direction * acc_circ:
-        return acc_cap
-    return acc_circ
+    circ = direction * (pd + vel_tangent ** 2 / max(0.5 * radius, radius + xtrack_err))
+    return cap if xtrack_err > 0.0 and direction * cap < direction * circ else circ
 
 
 coord = st.floats(-3000.0, 3000.0)
@@ -114,7 +120,7 @@ def test_l1_waypoint_is_ardupilots(an, ae, bn, be, pn, pe, vg, chi, params, i_ga
     law = L1Law(period_s=period, damping=damping, xtrack_i_gain=i_gain)
     res = guidance_update(Mission((Line(an, ae, bn, be),)), 0, pn, pe, float(v[0]),
                           float(v[1]), law, mem, 0.0, dt, NO_LIMIT)
-    want, want_i = ap_update_waypoint(a, b, p, v, period, damping, mem, i_gain, dt)
+    want, want_i = l1_waypoint_reference(law, a, b, p, v, mem, dt)
     assert res.accel_m_s2 == pytest.approx(want, rel=1e-4, abs=1e-4)
     assert res.memory == pytest.approx(want_i, abs=1e-9)
 
@@ -131,7 +137,7 @@ def test_l1_loiter_is_ardupilots(cn, ce, r, cw, dist, bearing, vg, chi, params) 
     law = L1Law(period_s=period, damping=damping)
     res = guidance_update(Mission((Orbit(cn, ce, r, cw),)), 0, float(p[0]), float(p[1]),
                           float(v[0]), float(v[1]), law, 0.0, 0.0, 0.02, NO_LIMIT)
-    want = ap_update_loiter(c, r, 1 if cw else -1, p, v, period, damping)
+    want = l1_loiter_reference(law, c, r, cw, p, v)
     assert res.accel_m_s2 == pytest.approx(want, rel=1e-4, abs=1e-4)
 
 
